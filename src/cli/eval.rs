@@ -1,0 +1,174 @@
+//! `epiflow eval`: refine every pair of the benchmark layouts under a data root and score it
+//! (EPE, EPE-noc, Fl-all, AE, seconds), as a table and as JSON; `--out-dir` keeps the `.flo`
+//! outputs (`<stem>.flo` and `times.json`) so `peers.py --flo-dir` can score the same files.
+
+use super::solver_args::SolverArgs;
+use anyhow::{bail, Result};
+use clap::Args;
+use epiflow::eval::datasets::{self, Pair};
+use epiflow::eval::metrics::{score, Scores};
+use epiflow::io::{atomic, flo};
+use epiflow::solver;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Data root holding the benchmark folders.
+    #[arg(long, default_value = "../shared/data")]
+    pub data: PathBuf,
+    /// Only pairs whose id matches this pattern (`*` and `?` wildcards; several separated by commas).
+    #[arg(long)]
+    pub pairs: Option<String>,
+    /// Keep the flows here as `<stem>.flo`, with `times.json`.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Write the results as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Only list the pairs found.
+    #[arg(long)]
+    pub list: bool,
+    #[command(flatten)]
+    pub solver: SolverArgs,
+}
+
+/// Result of one pair.
+#[derive(Serialize)]
+struct Row {
+    id: String,
+    group: String,
+    width: usize,
+    height: usize,
+    all: Option<Scores>,
+    noc: Option<Scores>,
+    seconds: f64,
+}
+
+/// `*`/`?` wildcard match.
+pub fn wildcard(pattern: &str, text: &str) -> bool {
+    let (p, t): (Vec<char>, Vec<char>) = (pattern.chars().collect(), text.chars().collect());
+    let (mut pi, mut ti, mut star, mut mark) = (0, 0, None, 0);
+    while ti < t.len() {
+        if pi < p.len() && (p[pi] == '?' || p[pi] == t[ti]) {
+            pi += 1;
+            ti += 1;
+        } else if pi < p.len() && p[pi] == '*' {
+            star = Some(pi);
+            mark = ti;
+            pi += 1;
+        } else if let Some(s) = star {
+            pi = s + 1;
+            mark += 1;
+            ti = mark;
+        } else {
+            return false;
+        }
+    }
+    p[pi..].iter().all(|&c| c == '*')
+}
+
+fn selected(pairs: Vec<Pair>, pattern: &Option<String>) -> Vec<Pair> {
+    match pattern {
+        None => pairs,
+        Some(p) => pairs.into_iter().filter(|x| p.split(',').any(|q| wildcard(q.trim(), &x.id))).collect(),
+    }
+}
+
+fn fmt(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into())
+}
+
+pub fn run(a: &EvalArgs) -> Result<()> {
+    let cfg = a.solver.config();
+    cfg.validate()?;
+    let pairs = selected(datasets::discover(&a.data)?, &a.pairs);
+    if pairs.is_empty() {
+        bail!("no pairs found under {} (pattern {:?})", a.data.display(), a.pairs);
+    }
+    if a.list {
+        for p in &pairs {
+            println!("{}\t{}\t{}", p.id, p.frame1.display(), p.frame2.display());
+        }
+        return Ok(());
+    }
+    if let Some(d) = &a.out_dir {
+        std::fs::create_dir_all(d)?;
+    }
+    let bar = ProgressBar::new(pairs.len() as u64);
+    bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed} < {eta}]").expect("template"));
+    let mut rows = Vec::new();
+    let mut times = BTreeMap::new();
+    for p in &pairs {
+        bar.set_message(p.id.clone());
+        let l = datasets::load(p)?;
+        let t = Instant::now();
+        let r = solver::refine(&l.first, &l.second, &cfg, None)?;
+        let seconds = t.elapsed().as_secs_f64();
+        let (all, noc) = score(&r.forward, &l.gt, &l.valid, l.noc.as_deref());
+        if let Some(d) = &a.out_dir {
+            flo::write(&d.join(format!("{}.flo", p.stem())), &r.forward)?;
+        }
+        times.insert(p.stem(), seconds);
+        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!("| pair | size | EPE | EPE-noc | Fl-all % | AE ° | s |\n|---|---|---|---|---|---|---|");
+    for r in &rows {
+        println!(
+            "| {} | {}x{} | {} | {} | {} | {} | {:.3} |",
+            r.id,
+            r.width,
+            r.height,
+            fmt(r.all.map(|s| s.epe)),
+            fmt(r.noc.map(|s| s.epe)),
+            fmt(r.all.map(|s| s.fl)),
+            fmt(r.all.map(|s| s.ae)),
+            r.seconds
+        );
+    }
+    let mut groups: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
+    rows.iter().for_each(|r| groups.entry(r.group.clone()).or_default().push(r));
+    println!("\n| group | pairs | mean EPE | mean EPE-noc | mean Fl-all % | median s |\n|---|---|---|---|---|---|");
+    let mut summary = BTreeMap::new();
+    for (g, rs) in &groups {
+        let mean = |f: &dyn Fn(&Row) -> Option<f64>| -> Option<f64> {
+            let v: Vec<f64> = rs.iter().filter_map(|r| f(r)).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        };
+        let epe = mean(&|r| r.all.map(|s| s.epe));
+        let noc = mean(&|r| r.noc.map(|s| s.epe));
+        let fl = mean(&|r| r.all.map(|s| s.fl));
+        let mut secs: Vec<f64> = rs.iter().map(|r| r.seconds).collect();
+        secs.sort_by(f64::total_cmp);
+        let med = secs[secs.len() / 2];
+        println!("| {g} | {} | {} | {} | {} | {med:.3} |", rs.len(), fmt(epe), fmt(noc), fmt(fl));
+        summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med}));
+    }
+    if let Some(d) = &a.out_dir {
+        atomic::write_bytes(&d.join("times.json"), serde_json::to_string_pretty(&times)?.as_bytes())?;
+    }
+    if let Some(j) = &a.json {
+        let doc = serde_json::json!({"config": cfg, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
+        atomic::write_bytes(j, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::wildcard;
+
+    #[test]
+    fn wildcards() {
+        assert!(wildcard("middlebury/*", "middlebury/Grove2"));
+        assert!(wildcard("*Grove?", "middlebury/Grove3"));
+        assert!(!wildcard("sintel/*", "middlebury/Grove2"));
+        assert!(wildcard("*", ""));
+    }
+}

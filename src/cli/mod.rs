@@ -1,0 +1,5 @@
+//! The command line: one module per subcommand; each only parses and calls the library.
+
+pub mod eval;
+pub mod refine;
+pub mod solver_args;

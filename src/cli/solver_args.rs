@@ -1,0 +1,133 @@
+//! The solver flags shared by `refine` and `eval`, mapped onto `RefineConfig`.
+
+use clap::{Args, ValueEnum};
+use epiflow::energy::occlusion::OcclusionCheck;
+use epiflow::solver::{Optimizer, RefineConfig};
+
+/// Forward-backward occlusion test.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum OccMode {
+    /// |V_f + V_b| > τ (paper).
+    Abs,
+    /// UnFlow's relative test.
+    Rel,
+    /// No occlusion masking.
+    None,
+}
+
+/// Which L-BFGS runs.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum OptimizerArg {
+    /// In-place f32 L-BFGS under argmin's executor.
+    Inplace,
+    /// argmin's stock LBFGS + More–Thuente on Vec<f64>.
+    Stock,
+}
+
+/// Energy and solver settings.
+#[derive(Args, Debug, Clone)]
+pub struct SolverArgs {
+    /// Weight of brightness constancy.
+    #[arg(long)]
+    pub intensity: Option<f32>,
+    /// Weight of gradient constancy.
+    #[arg(long)]
+    pub gradient: Option<f32>,
+    /// Weight of the soft census term.
+    #[arg(long)]
+    pub census: Option<f32>,
+    /// Census window radius (3 = 7×7).
+    #[arg(long)]
+    pub census_radius: Option<usize>,
+    /// Weight of first-order smoothness.
+    #[arg(long)]
+    pub smooth1: Option<f32>,
+    /// Weight of second-order smoothness.
+    #[arg(long)]
+    pub smooth2: Option<f32>,
+    /// Edge sensitivity of the first-order weight exp(−α|∇I|).
+    #[arg(long)]
+    pub alpha1: Option<f32>,
+    /// Edge sensitivity of the second-order weight.
+    #[arg(long)]
+    pub alpha2: Option<f32>,
+    /// ε of the smoothness Charbonnier (px).
+    #[arg(long)]
+    pub smooth_eps: Option<f32>,
+    /// Pyramid levels (default: down to a 16-pixel side).
+    #[arg(long)]
+    pub levels: Option<usize>,
+    /// Warping stages per level.
+    #[arg(long)]
+    pub stages: Option<usize>,
+    /// L-BFGS iterations per stage at the coarser levels.
+    #[arg(long)]
+    pub iterations: Option<u64>,
+    /// L-BFGS iterations per stage at the finest level.
+    #[arg(long)]
+    pub finest_iterations: Option<u64>,
+    /// Stop this many levels above full resolution and upsample (faster, coarser).
+    #[arg(long)]
+    pub skip_finest: Option<usize>,
+    /// Median filter radius between stages (0 = off).
+    #[arg(long)]
+    pub median: Option<usize>,
+    /// Occlusion test.
+    #[arg(long, value_enum)]
+    pub occlusion: Option<OccMode>,
+    /// Occlusion threshold τ in pixels (with --occlusion abs).
+    #[arg(long)]
+    pub tau: Option<f32>,
+    /// Optimiser.
+    #[arg(long, value_enum)]
+    pub optimizer: Option<OptimizerArg>,
+}
+
+impl SolverArgs {
+    /// The configuration: defaults overridden by the flags given.
+    pub fn config(&self) -> RefineConfig {
+        let mut c = RefineConfig::default();
+        let e = &mut c.energy;
+        macro_rules! set {
+            ($field:expr, $opt:expr) => {
+                if let Some(v) = $opt {
+                    $field = v;
+                }
+            };
+        }
+        set!(e.intensity, self.intensity);
+        set!(e.gradient, self.gradient);
+        set!(e.census, self.census);
+        set!(e.census_radius, self.census_radius);
+        set!(e.smooth1, self.smooth1);
+        set!(e.smooth2, self.smooth2);
+        set!(e.alpha1, self.alpha1);
+        set!(e.alpha2, self.alpha2);
+        set!(e.smooth_penalty.eps, self.smooth_eps);
+        set!(c.stages, self.stages);
+        set!(c.iterations, self.iterations);
+        set!(c.finest_iterations, self.finest_iterations);
+        set!(c.skip_finest, self.skip_finest);
+        set!(c.median_radius, self.median);
+        if self.levels.is_some() {
+            c.levels = self.levels;
+        }
+        let tau = self.tau.unwrap_or(3.0);
+        match self.occlusion {
+            Some(OccMode::Abs) => c.occlusion = OcclusionCheck::Absolute { tau },
+            Some(OccMode::Rel) => c.occlusion = OcclusionCheck::RELATIVE,
+            Some(OccMode::None) => c.occlusion = OcclusionCheck::None,
+            None => {
+                if let (Some(t), OcclusionCheck::Absolute { .. }) = (self.tau, c.occlusion) {
+                    c.occlusion = OcclusionCheck::Absolute { tau: t };
+                }
+            }
+        }
+        match self.optimizer {
+            Some(OptimizerArg::Inplace) => c.optimizer = Optimizer::InPlace,
+            Some(OptimizerArg::Stock) => c.optimizer = Optimizer::Stock,
+            None => {}
+        }
+        c
+    }
+}

@@ -1,0 +1,79 @@
+//! Finite-difference check of a term's analytic gradient, shared by every term's tests.
+//!
+//! Central differences D(h) = (E(V + h e_j) − E(V − h e_j)) / 2h, Richardson-extrapolated
+//! (4·D(h/2) − D(h))/3 with h = 1e-3 px, every sum in f64. Flow vectors are drawn so that x + V(x) stays ≥ 0.05 px away from pixel grid lines, where
+//! bilinear sampling has kinks and the derivative is one-sided.
+
+use super::{Frame, Level, Term};
+use crate::flow::Flow;
+use crate::plane::Plane;
+use crate::pyramid;
+use data_synth::rng::Rng;
+
+/// A smooth random frame of `w × h` pixels in [0, 1].
+pub fn random_frame(rng: &mut Rng, w: usize, h: usize) -> Frame {
+    let noise = Plane::from_vec(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect());
+    let mut img = pyramid::gaussian_blur(&noise, 0.8);
+    let (lo, hi) = img.data.iter().fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    img.data.iter_mut().for_each(|x| *x = (*x - lo) / (hi - lo + 1e-6));
+    Frame::new(img)
+}
+
+/// A random flow whose targets avoid the grid lines.
+pub fn random_flow(rng: &mut Rng, w: usize, h: usize, amplitude: f64) -> Flow {
+    let n = w * h;
+    let mut data = vec![0.0f32; 2 * n];
+    for d in data.iter_mut() {
+        let mut x = rng.uniform_in(-amplitude, amplitude);
+        let frac = x - x.floor();
+        if !(0.05..=0.95).contains(&frac) {
+            x += 0.5;
+        }
+        *d = x as f32;
+    }
+    Flow::from_vec(w, h, data)
+}
+
+/// Relative error ‖g − g_fd‖₂ / ‖g_fd‖₂ of the term built by `make` on a random 14×11 level with
+/// a random visibility mask (about 10 % occluded).
+pub fn term_gradient_error(make: &dyn Fn(&Level) -> Box<dyn Term>, seed: u64) -> f64 {
+    let mut rng = Rng::new(seed);
+    let (w, h) = (14, 11);
+    let f1 = random_frame(&mut rng, w, h);
+    let f2 = random_frame(&mut rng, w, h);
+    let mut level = Level::new(&f1, &f2);
+    level.set_visible((0..w * h).map(|_| if rng.uniform() < 0.1 { 0.0 } else { 1.0 }).collect());
+    let flow = random_flow(&mut rng, w, h, 1.5);
+    let mut term = make(&level);
+    term.restage(&level, &flow);
+    gradient_error(term.as_ref(), &level, &flow)
+}
+
+/// Relative error of `term`'s gradient at `flow`.
+pub fn gradient_error(term: &dyn Term, level: &Level, flow: &Flow) -> f64 {
+    let mut grad = Flow::zeros(flow.width, flow.height);
+    term.eval(level, flow, &mut grad);
+    let mut scratch = Flow::zeros(flow.width, flow.height);
+    let mut probe = flow.clone();
+    // Central difference of step h at component j, with the step actually representable in f32.
+    let mut central = |j: usize, h: f32| -> f64 {
+        let x0 = probe.data[j];
+        probe.data[j] = x0 + h;
+        let ep = term.eval(level, &probe, &mut scratch);
+        probe.data[j] = x0 - h;
+        let em = term.eval(level, &probe, &mut scratch);
+        probe.data[j] = x0;
+        (ep - em) / (((x0 + h) as f64) - ((x0 - h) as f64))
+    };
+    let h = 1e-3f32;
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for j in 0..flow.data.len() {
+        // Richardson extrapolation (4·D(h/2) − D(h))/3 cancels the O(h²) error of the steep
+        // census transform, leaving O(h⁴) truncation and f32 rounding.
+        let fd = (4.0 * central(j, 0.5 * h) - central(j, h)) / 3.0;
+        num += (grad.data[j] as f64 - fd).powi(2);
+        den += fd * fd;
+    }
+    assert!(den > 0.0, "gradient is identically zero: the check would be vacuous");
+    (num / den).sqrt()
+}

@@ -1,0 +1,164 @@
+//! The energy over a flow field at one pyramid level: a weighted list of terms behind one trait.
+//!
+//! E(V) = Σ_t E_t(V). Each term returns its (weighted) value and *adds* its gradient ∂E_t/∂V into a
+//! buffer the caller owns, so the solver, the network's unsupervised training and the
+//! finite-difference tests all call the same code.
+
+pub mod census;
+pub mod gradient;
+pub mod intensity;
+pub mod occlusion;
+pub mod params;
+pub mod penalty;
+mod photometric;
+pub mod smoothness;
+
+#[cfg(test)]
+pub(crate) mod check;
+
+use crate::flow::Flow;
+use crate::plane::Plane;
+use crate::pyramid;
+use rayon::prelude::*;
+
+pub use params::EnergyParams;
+
+/// One frame at one pyramid level with the derivatives the terms need (computed once).
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Intensities in [0, 1].
+    pub image: Plane,
+    /// ∂I/∂x.
+    pub gx: Plane,
+    /// ∂I/∂y.
+    pub gy: Plane,
+}
+
+impl Frame {
+    /// Precomputes the derivatives of `image`.
+    pub fn new(image: Plane) -> Self {
+        let (gx, gy) = pyramid::gradients(&image);
+        Frame { image, gx, gy }
+    }
+}
+
+/// What the terms see at one level for one direction: the reference frame (`first`), the frame
+/// that is warped (`second`), and the non-occlusion mask, fixed within a warping stage.
+#[derive(Clone, Debug)]
+pub struct Level<'a> {
+    /// Frame the flow starts in.
+    pub first: &'a Frame,
+    /// Frame the flow points into (sampled at x + V(x)).
+    pub second: &'a Frame,
+    /// 1 where the pixel is visible in both frames, 0 where the forward-backward check says occluded.
+    pub visible: Vec<f32>,
+    /// Σ visible, at least 1: the photometric terms are normalised by it (paper, Sec. 4).
+    pub visible_count: f64,
+}
+
+impl<'a> Level<'a> {
+    /// A level with every pixel visible.
+    pub fn new(first: &'a Frame, second: &'a Frame) -> Self {
+        let n = first.image.len();
+        Level { first, second, visible: vec![1.0; n], visible_count: n as f64 }
+    }
+
+    /// Replaces the visibility mask.
+    pub fn set_visible(&mut self, visible: Vec<f32>) {
+        self.visible_count = visible.iter().map(|&x| x as f64).sum::<f64>().max(1.0);
+        self.visible = visible;
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> usize {
+        self.first.image.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> usize {
+        self.first.image.height
+    }
+}
+
+/// One weighted term of the energy.
+pub trait Term: Send + Sync {
+    /// Short name, used in reports.
+    fn name(&self) -> &'static str;
+    /// Returns the term's weighted value and adds its gradient with respect to the flow into `grad`.
+    fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64;
+    /// Between warping stages: recompute whatever depends on the flow (masks, a fitted model).
+    fn restage(&mut self, _level: &Level, _flow: &Flow) {}
+}
+
+/// The total energy: the sum of its terms.
+#[derive(Default)]
+pub struct Energy {
+    terms: Vec<Box<dyn Term>>,
+}
+
+impl Energy {
+    /// An energy with no terms.
+    pub fn new() -> Self {
+        Energy { terms: Vec::new() }
+    }
+
+    /// Adds a term.
+    pub fn push(&mut self, term: Box<dyn Term>) {
+        self.terms.push(term);
+    }
+
+    /// The standard energy from `params`: photometric terms with non-zero weight, then smoothness.
+    pub fn from_params(params: &EnergyParams, level: &Level) -> Self {
+        let mut e = Energy::new();
+        if params.intensity > 0.0 {
+            e.push(Box::new(intensity::Intensity::new(params.intensity, params.data_penalty)));
+        }
+        if params.gradient > 0.0 {
+            e.push(Box::new(gradient::GradientConstancy::new(params.gradient, params.data_penalty)));
+        }
+        if params.census > 0.0 {
+            e.push(Box::new(census::Census::new(params.census, params.census_radius, params.census_penalty)));
+        }
+        if params.smooth1 > 0.0 || params.smooth2 > 0.0 {
+            e.push(Box::new(smoothness::Smoothness::new(level, params)));
+        }
+        e
+    }
+
+    /// Term names, in order.
+    pub fn names(&self) -> Vec<&'static str> {
+        self.terms.iter().map(|t| t.name()).collect()
+    }
+
+    /// E(V); `grad` is overwritten with ∂E/∂V.
+    pub fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
+        grad.clear();
+        self.terms.iter().map(|t| t.eval(level, flow, grad)).sum()
+    }
+
+    /// Each term's value (gradients go to a scratch field).
+    pub fn eval_terms(&self, level: &Level, flow: &Flow) -> Vec<(&'static str, f64)> {
+        let mut scratch = Flow::zeros(flow.width, flow.height);
+        self.terms.iter().map(|t| (t.name(), t.eval(level, flow, &mut scratch))).collect()
+    }
+
+    /// Lets every term refit what depends on the flow.
+    pub fn restage(&mut self, level: &Level, flow: &Flow) {
+        for t in &mut self.terms {
+            t.restage(level, flow);
+        }
+    }
+}
+
+/// Runs `row(y, grad_u_row, grad_v_row) -> partial value` over all rows in parallel and sums the
+/// partial values in row order, so the result is bit-identical for any number of threads.
+pub(crate) fn sum_rows<F>(grad: &mut Flow, row: F) -> f64
+where
+    F: Fn(usize, &mut [f32], &mut [f32]) -> f64 + Sync,
+{
+    let w = grad.width;
+    let (gu, gv) = grad.planes_mut();
+    let parts: Vec<f64> =
+        gu.par_chunks_mut(w).zip(gv.par_chunks_mut(w)).enumerate().map(|(y, (a, b))| row(y, a, b)).collect();
+    parts.iter().sum()
+}

@@ -1,0 +1,87 @@
+//! Occlusion by forward-backward consistency (paper, Sec. 4; Meister et al. 2018). With
+//! δ(x) = V_f(x) + V_b(x + V_f(x)) (V_b sampled bilinearly), a pixel is occluded where
+//!   absolute:  |δ|  > τ                                   (τ = 3 px at full resolution, the paper's)
+//!   relative:  |δ|² > α₁(|V_f|² + |V_b(x+V_f)|²) + α₂      (α₁ = 0.01, α₂ = 0.5 px², UnFlow's)
+//! The mask is held fixed within one warping stage, which keeps the energy smooth in V.
+
+use crate::flow::Flow;
+use crate::plane::Plane;
+use crate::warp;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Which forward-backward test marks a pixel occluded.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum OcclusionCheck {
+    /// Never occluded.
+    None,
+    /// |δ| > τ (in full-resolution pixels).
+    Absolute {
+        /// τ in pixels.
+        tau: f32,
+    },
+    /// |δ|² > α₁(|V_f|² + |V_b|²) + α₂.
+    Relative {
+        /// α₁, dimensionless.
+        alpha1: f32,
+        /// α₂ in full-resolution px².
+        alpha2: f32,
+    },
+}
+
+impl OcclusionCheck {
+    /// The paper's absolute test, τ = 3 px.
+    pub const PAPER: OcclusionCheck = OcclusionCheck::Absolute { tau: 3.0 };
+    /// UnFlow's relative test.
+    pub const RELATIVE: OcclusionCheck = OcclusionCheck::Relative { alpha1: 0.01, alpha2: 0.5 };
+}
+
+/// Visibility of each pixel of `fwd`'s first frame (1 visible, 0 occluded). `scale` is the
+/// level's size relative to full resolution (0.5 one level up), so that τ and α₂ keep their
+/// full-resolution meaning at every level.
+pub fn visibility(fwd: &Flow, bwd: &Flow, check: OcclusionCheck, scale: f32) -> Vec<f32> {
+    let (w, h) = (fwd.width, fwd.height);
+    let n = w * h;
+    if check == OcclusionCheck::None {
+        return vec![1.0; n];
+    }
+    let bu = Plane::from_vec(w, h, bwd.u().to_vec());
+    let bv = Plane::from_vec(w, h, bwd.v().to_vec());
+    let (fu, fv) = (fwd.u(), fwd.v());
+    let mut out = vec![0.0f32; n];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, o) in row.iter_mut().enumerate() {
+            let i = y * w + x;
+            let (px, py) = (x as f32 + fu[i], y as f32 + fv[i]);
+            let (ub, vb) = (warp::sample(&bu, px, py).value, warp::sample(&bv, px, py).value);
+            let (du, dv) = (fu[i] + ub, fv[i] + vb);
+            let d2 = du * du + dv * dv;
+            let occluded = match check {
+                OcclusionCheck::None => false,
+                OcclusionCheck::Absolute { tau } => d2 > (tau * scale) * (tau * scale),
+                OcclusionCheck::Relative { alpha1, alpha2 } => {
+                    d2 > alpha1 * (fu[i] * fu[i] + fv[i] * fv[i] + ub * ub + vb * vb) + alpha2 * scale * scale
+                }
+            };
+            *o = if occluded { 0.0 } else { 1.0 };
+        }
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn consistent_translation_is_visible_and_inconsistent_is_not() {
+        let f = Flow::constant(10, 8, 2.0, 1.0);
+        let b = Flow::constant(10, 8, -2.0, -1.0);
+        assert!(visibility(&f, &b, OcclusionCheck::PAPER, 1.0).iter().all(|&m| m == 1.0));
+        let wrong = Flow::constant(10, 8, 2.0, 3.0);
+        assert!(visibility(&f, &wrong, OcclusionCheck::PAPER, 1.0).iter().all(|&m| m == 0.0));
+        // Relative test: |δ| = 4 > sqrt(0.01·(5 + 13) + 0.5).
+        assert!(visibility(&f, &wrong, OcclusionCheck::RELATIVE, 1.0).iter().all(|&m| m == 0.0));
+        assert!(visibility(&f, &wrong, OcclusionCheck::None, 1.0).iter().all(|&m| m == 1.0));
+    }
+}

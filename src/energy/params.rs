@@ -1,0 +1,49 @@
+//! Weights and constants of the standard energy, with defaults in one place.
+
+use super::penalty::Charbonnier;
+use serde::{Deserialize, Serialize};
+
+/// Weights and constants of the photometric and smoothness terms.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnergyParams {
+    /// Weight of brightness constancy (paper: 0.5).
+    pub intensity: f32,
+    /// Weight of gradient constancy (paper: 1).
+    pub gradient: f32,
+    /// Weight of the soft census term (paper: 1).
+    pub census: f32,
+    /// Census window radius (3 → 7×7).
+    pub census_radius: usize,
+    /// Penalty on intensity and gradient residuals (intensities in [0, 1]).
+    pub data_penalty: Charbonnier,
+    /// Penalty on the soft Hamming distance of the census term.
+    pub census_penalty: Charbonnier,
+    /// Weight of first-order smoothness.
+    pub smooth1: f32,
+    /// Weight of second-order smoothness.
+    pub smooth2: f32,
+    /// Edge sensitivity α₁ of the first-order weight exp(−α₁|∇I|) (I in [0, 1]).
+    pub alpha1: f32,
+    /// Edge sensitivity α₂ of the second-order weight exp(−α₂|∇²I|).
+    pub alpha2: f32,
+    /// Penalty on flow differences (pixels).
+    pub smooth_penalty: Charbonnier,
+}
+
+impl Default for EnergyParams {
+    fn default() -> Self {
+        EnergyParams {
+            intensity: 0.5,
+            gradient: 1.0,
+            census: 1.0,
+            census_radius: 3,
+            data_penalty: Charbonnier::new(0.001, 0.45),
+            census_penalty: Charbonnier::new(0.01, 0.45),
+            smooth1: 0.05,
+            smooth2: 0.0,
+            alpha1: 10.0,
+            alpha2: 10.0,
+            smooth_penalty: Charbonnier::new(0.01, 0.5),
+        }
+    }
+}

@@ -1,0 +1,76 @@
+//! Robust penalties. The generalised Charbonnier ρ(x) = (x² + ε²)^q is smooth everywhere (so the
+//! gradient exists for L-BFGS) and behaves like |x|^{2q} away from 0; q = ½ is the classic
+//! Charbonnier, q = 0.45 the slightly non-convex variant of Sun, Roth and Black (2010).
+
+use serde::{Deserialize, Serialize};
+
+/// ρ(x) = (x² + ε²)^q.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Charbonnier {
+    /// ε: the scale below which the penalty is quadratic.
+    pub eps: f32,
+    /// q: the exponent (½ for the classic Charbonnier).
+    pub q: f32,
+}
+
+impl Charbonnier {
+    /// A penalty with the given ε and exponent.
+    pub const fn new(eps: f32, q: f32) -> Self {
+        Charbonnier { eps, q }
+    }
+
+    /// ρ(x).
+    #[inline]
+    pub fn value(&self, x: f32) -> f32 {
+        let s = x * x + self.eps * self.eps;
+        if self.q == 0.5 {
+            s.sqrt()
+        } else {
+            s.powf(self.q)
+        }
+    }
+
+    /// ρ'(x) = 2 q x (x² + ε²)^{q−1}.
+    #[inline]
+    pub fn derivative(&self, x: f32) -> f32 {
+        let s = x * x + self.eps * self.eps;
+        if self.q == 0.5 {
+            x / s.sqrt()
+        } else {
+            2.0 * self.q * x * s.powf(self.q - 1.0)
+        }
+    }
+
+    /// (ρ(x), ρ'(x)) together (one power evaluation).
+    #[inline]
+    pub fn value_derivative(&self, x: f32) -> (f32, f32) {
+        let s = x * x + self.eps * self.eps;
+        if self.q == 0.5 {
+            let r = s.sqrt();
+            (r, x / r)
+        } else {
+            let p = s.powf(self.q - 1.0);
+            (p * s, 2.0 * self.q * x * p)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn derivative_matches_finite_difference() {
+        for p in [Charbonnier::new(0.01, 0.45), Charbonnier::new(0.1, 0.5)] {
+            for &x in &[-2.0f32, -0.3, 0.0, 0.05, 1.7] {
+                let h = 1e-3f64;
+                let f = |t: f64| ((t * t + (p.eps as f64).powi(2)).powf(p.q as f64));
+                let fd = (f(x as f64 + h) - f(x as f64 - h)) / (2.0 * h);
+                let (v, d) = p.value_derivative(x);
+                assert!((v as f64 - f(x as f64)).abs() < 1e-5);
+                assert!((d as f64 - fd).abs() < 1e-3 * (1.0 + fd.abs()), "{x}: {d} vs {fd}");
+                assert_eq!(d, p.derivative(x));
+            }
+        }
+    }
+}

@@ -1,0 +1,160 @@
+//! Edge-aware first- and second-order smoothness (paper, Sec. 4, after Zimmer et al. and UnFlow):
+//!
+//!   E_S = 1/N Σ_{c∈{u,v}} Σ_x Σ_{d∈{x,y}} [ λ₁ e^{−α₁|∂_d I₁|} ρ(∂_d c) + λ₂ e^{−α₂|∂²_d I₁|} ρ(∂²_d c) ]
+//!
+//! with forward differences ∂_d c(x) = c(x + e_d) − c(x) and ∂²_d c(x) = c(x − e_d) − 2c(x) + c(x + e_d)
+//! (only where all samples are inside the image), ρ a Charbonnier so the gradient exists. The edge
+//! weights depend on the first frame only and are computed once per level.
+
+use super::penalty::Charbonnier;
+use super::{sum_rows, EnergyParams, Level, Term};
+use crate::flow::Flow;
+
+/// The edge-aware smoothness term.
+pub struct Smoothness {
+    lambda1: f32,
+    lambda2: f32,
+    penalty: Charbonnier,
+    /// e^{−α₁|∂ₓI|}, e^{−α₁|∂ᵧI|}, e^{−α₂|∂ₓ²I|}, e^{−α₂|∂ᵧ²I|} (0 where the stencil leaves the image).
+    wx1: Vec<f32>,
+    wy1: Vec<f32>,
+    wx2: Vec<f32>,
+    wy2: Vec<f32>,
+}
+
+impl Smoothness {
+    /// Builds the term and its edge weights from `level.first`.
+    pub fn new(level: &Level, p: &EnergyParams) -> Self {
+        let (w, h) = (level.width(), level.height());
+        let img = &level.first.image.data;
+        let n = w * h;
+        let (mut wx1, mut wy1, mut wx2, mut wy2) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if x + 1 < w {
+                    wx1[i] = (-p.alpha1 * (img[i + 1] - img[i]).abs()).exp();
+                }
+                if y + 1 < h {
+                    wy1[i] = (-p.alpha1 * (img[i + w] - img[i]).abs()).exp();
+                }
+                if x >= 1 && x + 1 < w {
+                    wx2[i] = (-p.alpha2 * (img[i - 1] - 2.0 * img[i] + img[i + 1]).abs()).exp();
+                }
+                if y >= 1 && y + 1 < h {
+                    wy2[i] = (-p.alpha2 * (img[i - w] - 2.0 * img[i] + img[i + w]).abs()).exp();
+                }
+            }
+        }
+        Smoothness { lambda1: p.smooth1, lambda2: p.smooth2, penalty: p.smooth_penalty, wx1, wy1, wx2, wy2 }
+    }
+
+    /// Value and gradient contribution of one channel at pixel (x, y).
+    #[inline]
+    fn pixel(&self, c: &[f32], w: usize, h: usize, x: usize, y: usize) -> (f32, f32) {
+        let i = y * w + x;
+        let rho = &self.penalty;
+        let (l1, l2) = (self.lambda1, self.lambda2);
+        let mut val = 0.0;
+        let mut g = 0.0;
+        // First order: pairs (i, i+1) and (i, i+w) anchored here; pairs anchored at i−1 and i−w.
+        if x + 1 < w {
+            let (r, d) = rho.value_derivative(c[i + 1] - c[i]);
+            val += l1 * self.wx1[i] * r;
+            g -= l1 * self.wx1[i] * d;
+        }
+        if x >= 1 {
+            g += l1 * self.wx1[i - 1] * rho.derivative(c[i] - c[i - 1]);
+        }
+        if y + 1 < h {
+            let (r, d) = rho.value_derivative(c[i + w] - c[i]);
+            val += l1 * self.wy1[i] * r;
+            g -= l1 * self.wy1[i] * d;
+        }
+        if y >= 1 {
+            g += l1 * self.wy1[i - w] * rho.derivative(c[i] - c[i - w]);
+        }
+        if l2 > 0.0 {
+            // Second order: q(j) = w₂(j) ρ'(c(j−1) − 2c(j) + c(j+1)); ∂/∂c(i) = q(i−1) − 2q(i) + q(i+1).
+            let qx = |j: usize| self.wx2[j] * rho.derivative(c[j - 1] - 2.0 * c[j] + c[j + 1]);
+            let qy = |j: usize| self.wy2[j] * rho.derivative(c[j - w] - 2.0 * c[j] + c[j + w]);
+            if x >= 1 && x + 1 < w {
+                let (r, d) = rho.value_derivative(c[i - 1] - 2.0 * c[i] + c[i + 1]);
+                val += l2 * self.wx2[i] * r;
+                g -= 2.0 * l2 * self.wx2[i] * d;
+            }
+            if x >= 2 {
+                g += l2 * qx(i - 1);
+            }
+            if x + 2 < w {
+                g += l2 * qx(i + 1);
+            }
+            if y >= 1 && y + 1 < h {
+                let (r, d) = rho.value_derivative(c[i - w] - 2.0 * c[i] + c[i + w]);
+                val += l2 * self.wy2[i] * r;
+                g -= 2.0 * l2 * self.wy2[i] * d;
+            }
+            if y >= 2 {
+                g += l2 * qy(i - w);
+            }
+            if y + 2 < h {
+                g += l2 * qy(i + w);
+            }
+        }
+        (val, g)
+    }
+}
+
+impl Term for Smoothness {
+    fn name(&self) -> &'static str {
+        "smoothness"
+    }
+
+    fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
+        let (w, h) = (level.width(), level.height());
+        let scale = 1.0 / (w * h) as f64;
+        let (u, v) = (flow.u(), flow.v());
+        let s = scale as f32;
+        sum_rows(grad, |y, gu, gv| {
+            let mut acc = 0.0f64;
+            for x in 0..w {
+                let (vu, du) = self.pixel(u, w, h, x, y);
+                let (vv, dv) = self.pixel(v, w, h, x, y);
+                acc += (vu + vv) as f64;
+                gu[x] += s * du;
+                gv[x] += s * dv;
+            }
+            acc
+        }) * scale
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::check;
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let p = EnergyParams { smooth1: 0.7, smooth2: 0.3, smooth_penalty: Charbonnier::new(0.1, 0.5), ..Default::default() };
+        let err = check::term_gradient_error(&|l| Box::new(Smoothness::new(l, &p)), 14);
+        println!("smoothness (1st+2nd order): relative gradient error {err:.2e}");
+        assert!(err < 1e-3, "relative error {err}");
+    }
+
+    #[test]
+    fn constant_flow_costs_only_the_epsilon_floor() {
+        let mut rng = data_synth::rng::Rng::new(3);
+        let f = check::random_frame(&mut rng, 9, 8);
+        let level = Level::new(&f, &f);
+        let p = EnergyParams { smooth2: 0.5, ..Default::default() };
+        let t = Smoothness::new(&level, &p);
+        let mut g = Flow::zeros(9, 8);
+        let flat = Flow::constant(9, 8, 2.0, -1.0);
+        let e0 = t.eval(&level, &flat, &mut g);
+        assert!(g.data.iter().all(|x| x.abs() < 1e-6));
+        let mut bumpy = flat.clone();
+        bumpy.data[20] += 1.0;
+        assert!(t.eval(&level, &bumpy, &mut g) > e0);
+    }
+}

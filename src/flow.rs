@@ -1,0 +1,89 @@
+//! The flow field: planar u (right) and v (down) in pixels, stored as one contiguous buffer
+//! `[u_0 … u_{N-1}, v_0 … v_{N-1}]` so that the optimiser's parameter vector *is* the field.
+//!
+//! Convention: pixel (x, y) of the first frame moves to (x + u, y + v) in the second.
+
+use crate::plane::Plane;
+use crate::warp;
+
+/// A dense flow field (u, v) of `width × height` pixels.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Flow {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `2 * width * height` values: the u plane, then the v plane.
+    pub data: Vec<f32>,
+}
+
+impl Flow {
+    /// The zero field.
+    pub fn zeros(width: usize, height: usize) -> Self {
+        Flow { width, height, data: vec![0.0; 2 * width * height] }
+    }
+
+    /// Wraps a buffer of `2 * width * height` values (u plane, then v plane).
+    pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
+        assert_eq!(data.len(), 2 * width * height, "flow data length");
+        Flow { width, height, data }
+    }
+
+    /// A constant field.
+    pub fn constant(width: usize, height: usize, u: f32, v: f32) -> Self {
+        let n = width * height;
+        let mut data = vec![u; 2 * n];
+        data[n..].fill(v);
+        Flow { width, height, data }
+    }
+
+    /// Number of pixels.
+    pub fn pixels(&self) -> usize {
+        self.width * self.height
+    }
+
+    /// The u plane.
+    pub fn u(&self) -> &[f32] {
+        &self.data[..self.pixels()]
+    }
+
+    /// The v plane.
+    pub fn v(&self) -> &[f32] {
+        &self.data[self.pixels()..]
+    }
+
+    /// Both planes, mutably.
+    pub fn planes_mut(&mut self) -> (&mut [f32], &mut [f32]) {
+        let n = self.pixels();
+        self.data.split_at_mut(n)
+    }
+
+    /// Sets every value to zero (keeps the allocation).
+    pub fn clear(&mut self) {
+        self.data.fill(0.0);
+    }
+
+    /// True when every value is finite.
+    pub fn is_finite(&self) -> bool {
+        self.data.iter().all(|x| x.is_finite())
+    }
+
+    /// The field resampled to `width × height`, with vectors scaled by the size ratio, as the
+    /// coarse-to-fine solver needs between pyramid levels. Pixel centres are aligned:
+    /// x_src = (x + ½)·W_src/W − ½.
+    pub fn resized(&self, width: usize, height: usize) -> Flow {
+        let sx = self.width as f32 / width as f32;
+        let sy = self.height as f32 / height as f32;
+        let n = self.pixels();
+        let u = Plane::from_vec(self.width, self.height, self.data[..n].to_vec());
+        let v = Plane::from_vec(self.width, self.height, self.data[n..].to_vec());
+        let mut out = Flow::zeros(width, height);
+        let m = width * height;
+        let (ou, ov) = out.data.split_at_mut(m);
+        warp::resample(&u, width, height, ou);
+        warp::resample(&v, width, height, ov);
+        ou.iter_mut().for_each(|x| *x /= sx);
+        ov.iter_mut().for_each(|x| *x /= sy);
+        out
+    }
+}

@@ -1,0 +1,11 @@
+//! epiflow: dense optical flow on the CPU.
+pub mod energy;
+pub mod error;
+pub mod flow;
+pub mod io;
+pub mod plane;
+pub mod pyramid;
+pub mod warp;
+pub mod solver;
+pub mod eval;
+pub mod viz;

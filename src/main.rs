@@ -1,0 +1,32 @@
+//! `epiflow`: dense optical flow on the CPU.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "epiflow", version, about = "Dense optical flow on the CPU (coarse-to-fine variational solver)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Flow between two frames.
+    Refine(cli::refine::RefineArgs),
+    /// Refine and score every pair of the benchmark layouts under a data root.
+    Eval(cli::eval::EvalArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Refine(a) => cli::refine::run(a),
+        Command::Eval(a) => cli::eval::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,43 @@
+//! A single-channel f32 image plane, row-major, the type every image-side computation works on.
+
+/// A `width × height` single-channel f32 image, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plane {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `width * height` samples, row-major.
+    pub data: Vec<f32>,
+}
+
+impl Plane {
+    /// A plane of zeros.
+    pub fn zeros(width: usize, height: usize) -> Self {
+        Plane { width, height, data: vec![0.0; width * height] }
+    }
+
+    /// Wraps `data`, which must hold `width * height` samples.
+    pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
+        assert_eq!(data.len(), width * height, "plane data length");
+        Plane { width, height, data }
+    }
+
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+
+    /// True for a plane without pixels.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// The sample at (x, y), clamped to the border (replicate padding).
+    #[inline]
+    pub fn at_clamped(&self, x: isize, y: isize) -> f32 {
+        let xc = x.clamp(0, self.width as isize - 1) as usize;
+        let yc = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[yc * self.width + xc]
+    }
+}

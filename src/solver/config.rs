@@ -1,0 +1,99 @@
+//! Settings of the coarse-to-fine solver, with defaults in one place and named presets.
+
+use crate::energy::occlusion::OcclusionCheck;
+use crate::energy::EnergyParams;
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Which L-BFGS implementation runs the levels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Optimizer {
+    /// The in-place f32 L-BFGS (`solver::lbfgs`), run by argmin's executor.
+    InPlace,
+    /// argmin's stock `LBFGS` with its More–Thuente line search on `Vec<f64>` (oracle, baseline).
+    Stock,
+}
+
+/// Settings of `refine`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefineConfig {
+    /// The energy's weights and constants.
+    pub energy: EnergyParams,
+    /// Shorter side of the coarsest pyramid level, in pixels.
+    pub min_side: usize,
+    /// Pyramid levels; `None` = as many as `min_side` allows.
+    pub levels: Option<usize>,
+    /// Levels below full resolution at which to stop (0 = solve the finest level too). Skipped
+    /// levels are filled by upsampling.
+    pub skip_finest: usize,
+    /// Warping stages per level (occlusion masks are recomputed between stages).
+    pub stages: usize,
+    /// L-BFGS iterations per stage and direction.
+    pub iterations: u64,
+    /// Iterations at the finest solved level (it dominates the cost).
+    pub finest_iterations: u64,
+    /// L-BFGS memory.
+    pub memory: usize,
+    /// Relative cost decrease below which a stage stops.
+    pub tol_cost: f64,
+    /// Forward-backward occlusion test.
+    pub occlusion: OcclusionCheck,
+    /// Median filter radius applied to the flow after each stage (0 = off), as in Classic+NL.
+    pub median_radius: usize,
+    /// Optimiser.
+    pub optimizer: Optimizer,
+    /// Solve the backward flow too (needed by the occlusion check and `--backward`).
+    pub backward: bool,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        RefineConfig {
+            energy: EnergyParams::default(),
+            min_side: 16,
+            levels: None,
+            skip_finest: 0,
+            stages: 2,
+            iterations: 40,
+            finest_iterations: 40,
+            memory: 5,
+            tol_cost: 1e-6,
+            occlusion: OcclusionCheck::PAPER,
+            median_radius: 0,
+            optimizer: Optimizer::InPlace,
+            backward: true,
+        }
+    }
+}
+
+impl RefineConfig {
+    /// Rejects settings that cannot work.
+    pub fn validate(&self) -> Result<()> {
+        let e = &self.energy;
+        let weights = [e.intensity, e.gradient, e.census, e.smooth1, e.smooth2, e.alpha1, e.alpha2];
+        if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
+            return Err(Error::Invalid("energy weights must be finite and non-negative".into()));
+        }
+        if e.intensity + e.gradient + e.census == 0.0 {
+            return Err(Error::Invalid("at least one photometric term needs a positive weight".into()));
+        }
+        if e.census_radius == 0 || e.census_radius > 7 {
+            return Err(Error::Invalid(format!("census radius {} outside 1..=7", e.census_radius)));
+        }
+        for p in [e.data_penalty, e.census_penalty, e.smooth_penalty] {
+            if !(p.eps > 0.0 && p.eps.is_finite() && p.q > 0.0 && p.q <= 1.0) {
+                return Err(Error::Invalid(format!("penalty needs eps > 0 and 0 < q <= 1, got {p:?}")));
+            }
+        }
+        if self.min_side < 4 {
+            return Err(Error::Invalid("min_side must be at least 4".into()));
+        }
+        if self.stages == 0 || self.memory == 0 {
+            return Err(Error::Invalid("stages and memory must be positive".into()));
+        }
+        if self.levels == Some(0) {
+            return Err(Error::Invalid("levels must be positive".into()));
+        }
+        Ok(())
+    }
+}

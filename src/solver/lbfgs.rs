@@ -1,0 +1,318 @@
+//! In-place limited-memory BFGS on f32 fields with f64 dot products, as an argmin `Solver`.
+//!
+//! Nocedal & Wright, *Numerical Optimization*, Alg. 7.4 (two-loop recursion) and Alg. 3.5/3.6
+//! (line search for the strong Wolfe conditions f(x+αd) ≤ f + c₁α gᵀd, |g(x+αd)ᵀd| ≤ c₂|gᵀd|,
+//! bracketing then zooming with safeguarded cubic interpolation — the same conditions
+//! Moré–Thuente's search enforces). Why not argmin's stock `LBFGS`: it allocates about 36
+//! full-size vectors per iteration and calls cost and gradient separately; here every buffer is
+//! allocated once, one call gives E and ∇E, and the history is f32 (half the memory traffic).
+//! argmin still owns the loop (executor, termination, observers, evaluation counts).
+
+use super::problem::FlowProblem;
+use crate::flow::Flow;
+use argmin::core::{Error as ArgminError, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV};
+use rayon::prelude::*;
+
+/// The state type the solver runs on: parameter and gradient are flow fields, cost f64.
+pub type FlowState = IterState<Flow, Flow, (), (), (), f64>;
+
+const C1: f64 = 1e-4;
+const C2: f64 = 0.9;
+const MAX_LINE_EVALS: usize = 12;
+
+/// In-place L-BFGS.
+pub struct Lbfgs {
+    memory: usize,
+    /// Stop when ‖∇E‖∞ falls below this.
+    tol_grad: f64,
+    /// Stop when the relative decrease (f_prev − f)/|f| falls below this.
+    tol_cost: f64,
+    /// Largest step of any flow component in one line-search trial, in pixels.
+    max_step_px: f32,
+    s: Vec<Vec<f32>>,
+    y: Vec<Vec<f32>>,
+    rho: Vec<f64>,
+    head: usize,
+    len: usize,
+    alpha: Vec<f64>,
+    dir: Vec<f32>,
+    x_new: Option<Flow>,
+    g_new: Option<Flow>,
+    converged: bool,
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f64 {
+    a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| x.iter().zip(y).map(|(&p, &q)| p as f64 * q as f64).sum::<f64>()).collect::<Vec<f64>>().iter().sum()
+}
+
+fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+    y.par_chunks_mut(4096).zip(x.par_chunks(4096)).for_each(|(yc, xc)| yc.iter_mut().zip(xc).for_each(|(p, &q)| *p += alpha * q));
+}
+
+impl Lbfgs {
+    /// A solver keeping `memory` correction pairs.
+    pub fn new(memory: usize) -> Self {
+        Lbfgs {
+            memory: memory.max(1),
+            tol_grad: 0.0,
+            tol_cost: 0.0,
+            max_step_px: f32::INFINITY,
+            s: Vec::new(),
+            y: Vec::new(),
+            rho: vec![0.0; memory.max(1)],
+            head: 0,
+            len: 0,
+            alpha: vec![0.0; memory.max(1)],
+            dir: Vec::new(),
+            x_new: None,
+            g_new: None,
+            converged: false,
+        }
+    }
+
+    /// Sets the gradient tolerance (‖∇E‖∞).
+    pub fn with_tolerance_grad(mut self, tol: f64) -> Self {
+        self.tol_grad = tol;
+        self
+    }
+
+    /// Sets the relative cost-decrease tolerance.
+    pub fn with_tolerance_cost(mut self, tol: f64) -> Self {
+        self.tol_cost = tol;
+        self
+    }
+
+    /// Caps the first trial step so that no component moves more than `px` pixels.
+    pub fn with_max_step(mut self, px: f32) -> Self {
+        self.max_step_px = px;
+        self
+    }
+
+    /// d = −H g by the two-loop recursion, H₀ = γI with γ = sᵀy / yᵀy of the newest pair.
+    fn direction(&mut self, g: &[f32]) {
+        self.dir.clear();
+        self.dir.extend(g.iter().map(|&x| -x));
+        let m = self.memory;
+        for k in 0..self.len {
+            let i = (self.head + m - 1 - k) % m;
+            let a = self.rho[i] * dot(&self.s[i], &self.dir);
+            self.alpha[i] = a;
+            axpy(-a as f32, &self.y[i], &mut self.dir);
+        }
+        if self.len > 0 {
+            let i = (self.head + m - 1) % m;
+            let gamma = 1.0 / (self.rho[i] * dot(&self.y[i], &self.y[i]));
+            self.dir.par_iter_mut().for_each(|x| *x *= gamma as f32);
+        }
+        for k in (0..self.len).rev() {
+            let i = (self.head + m - 1 - k) % m;
+            let b = self.rho[i] * dot(&self.y[i], &self.dir);
+            axpy((self.alpha[i] - b) as f32, &self.s[i], &mut self.dir);
+        }
+    }
+
+    fn push_pair(&mut self, x_old: &Flow, x: &Flow, g_old: &Flow, g: &Flow) {
+        let n = x.data.len();
+        let m = self.memory;
+        if self.s.len() < m {
+            self.s.push(vec![0.0; n]);
+            self.y.push(vec![0.0; n]);
+        }
+        let i = self.head;
+        self.s[i].par_iter_mut().zip(x.data.par_iter().zip(&x_old.data)).for_each(|(s, (a, b))| *s = a - b);
+        self.y[i].par_iter_mut().zip(g.data.par_iter().zip(&g_old.data)).for_each(|(y, (a, b))| *y = a - b);
+        let sy = dot(&self.s[i], &self.y[i]);
+        if sy <= 1e-12 * dot(&self.y[i], &self.y[i]).max(1e-300) || !sy.is_finite() {
+            return; // curvature condition failed: keep the old pairs
+        }
+        self.rho[i] = 1.0 / sy;
+        self.head = (self.head + 1) % m;
+        self.len = (self.len + 1).min(m);
+    }
+}
+
+/// Evaluates E and ∇E at `x`, counted by argmin as one "cost_gradient" call.
+fn evaluate(problem: &mut Problem<FlowProblem>, x: &Flow, g: &mut Flow) -> Result<f64, ArgminError> {
+    problem.problem("cost_gradient", |p| Ok(p.cost_gradient(x, g)))
+}
+
+impl Solver<FlowProblem<'_>, FlowState> for Lbfgs {
+    fn name(&self) -> &str {
+        "L-BFGS (in-place, f32)"
+    }
+
+    fn init(&mut self, problem: &mut Problem<FlowProblem>, mut state: FlowState) -> Result<(FlowState, Option<KV>), ArgminError> {
+        let x = state.take_param().ok_or_else(|| -> ArgminError { argmin::argmin_error!(NotInitialized, "initial flow required") })?;
+        let mut g = Flow::zeros(x.width, x.height);
+        let f = evaluate(problem, &x, &mut g)?;
+        self.x_new = Some(x.clone());
+        self.g_new = Some(g.clone());
+        Ok((state.param(x).gradient(g).cost(f), None))
+    }
+
+    fn next_iter(&mut self, problem: &mut Problem<FlowProblem>, mut state: FlowState) -> Result<(FlowState, Option<KV>), ArgminError> {
+        let x = state.take_param().expect("param set in init");
+        let g = state.take_gradient().expect("gradient set in init");
+        let f = state.get_cost();
+        self.direction(&g.data);
+        let mut dg = dot(&g.data, &self.dir);
+        if dg >= 0.0 || !dg.is_finite() {
+            // Not a descent direction: restart from steepest descent.
+            self.len = 0;
+            self.dir.iter_mut().zip(&g.data).for_each(|(d, &x)| *d = -x);
+            dg = dot(&g.data, &self.dir);
+        }
+        if dg == 0.0 {
+            self.converged = true;
+            return Ok((state.param(x).gradient(g).cost(f), None));
+        }
+        // First trial step: α = 1 for a quasi-Newton direction, else one that moves ≤ 1 px.
+        let dmax = self.dir.iter().fold(0.0f32, |a, &d| a.max(d.abs()));
+        let cap = if self.len == 0 { 1.0f32.min(self.max_step_px) } else { self.max_step_px };
+        let alpha0 = if dmax > cap { (cap / dmax) as f64 } else { 1.0 };
+
+        let mut xn = self.x_new.take().expect("buffer");
+        let mut gn = self.g_new.take().expect("buffer");
+        let (alpha, fnew) = self.line_search(problem, &x, f, dg, alpha0, &mut xn, &mut gn)?;
+        if alpha == 0.0 {
+            // No decrease found along d: we are at a (numerical) minimum.
+            self.converged = true;
+            self.x_new = Some(xn);
+            self.g_new = Some(gn);
+            return Ok((state.param(x).gradient(g).cost(f), None));
+        }
+        self.push_pair(&x, &xn, &g, &gn);
+        self.x_new = Some(x);
+        self.g_new = Some(g);
+        Ok((state.param(xn).gradient(gn).cost(fnew), None))
+    }
+
+    fn terminate(&mut self, state: &FlowState) -> TerminationStatus {
+        if self.converged {
+            return TerminationStatus::Terminated(TerminationReason::SolverConverged);
+        }
+        if let Some(g) = state.get_gradient() {
+            let gmax = g.data.iter().fold(0.0f32, |a, &x| a.max(x.abs())) as f64;
+            if gmax <= self.tol_grad {
+                return TerminationStatus::Terminated(TerminationReason::SolverConverged);
+            }
+        }
+        let (f, fp) = (state.get_cost(), state.get_prev_cost());
+        if state.get_iter() > 0 && fp.is_finite() && (fp - f) <= self.tol_cost * f.abs().max(1e-300) {
+            return TerminationStatus::Terminated(TerminationReason::SolverConverged);
+        }
+        TerminationStatus::NotTerminated
+    }
+}
+
+impl Lbfgs {
+    /// Strong-Wolfe line search along `self.dir` from `x` (value `f`, slope `dg` < 0). On return
+    /// `xn`, `gn` hold the accepted point; returns (α, f(x + αd)), α = 0 if no decrease was found.
+    #[allow(clippy::too_many_arguments)]
+    fn line_search(
+        &self,
+        problem: &mut Problem<FlowProblem>,
+        x: &Flow,
+        f: f64,
+        dg: f64,
+        alpha0: f64,
+        xn: &mut Flow,
+        gn: &mut Flow,
+    ) -> Result<(f64, f64), ArgminError> {
+        let trial = |a: f64, xn: &mut Flow, gn: &mut Flow, problem: &mut Problem<FlowProblem>| -> Result<(f64, f64), ArgminError> {
+            let af = a as f32;
+            xn.data.par_iter_mut().zip(x.data.par_iter().zip(&self.dir)).for_each(|(o, (&xi, &di))| *o = xi + af * di);
+            let fa = evaluate(problem, xn, gn)?;
+            Ok((fa, dot(&gn.data, &self.dir)))
+        };
+        // A point of the search: (α, f, gᵀd).
+        type Pt = (f64, f64, f64);
+        let armijo = |p: Pt| p.1.is_finite() && p.1 <= f + C1 * p.0 * dg;
+        let curvature = |p: Pt| p.2.abs() <= -C2 * dg;
+        let mut evals = 0;
+        let mut best: Pt = (0.0, f, dg);
+        let mut last_a;
+        // Bracketing (N&W Alg. 3.5): grow α until the interval must contain a Wolfe point.
+        let mut prev: Pt = (0.0, f, dg);
+        let mut a = alpha0;
+        let (mut lo, mut hi): (Pt, Pt);
+        loop {
+            let (fa, da) = trial(a, xn, gn, problem)?;
+            evals += 1;
+            last_a = a;
+            let cur = (a, fa, da);
+            if armijo(cur) && fa < best.1 {
+                best = cur;
+            }
+            if !armijo(cur) || (prev.0 > 0.0 && fa >= prev.1) {
+                (lo, hi) = (prev, cur);
+                break;
+            }
+            if curvature(cur) {
+                return Ok((a, fa));
+            }
+            if da >= 0.0 {
+                (lo, hi) = (cur, prev);
+                break;
+            }
+            if evals >= MAX_LINE_EVALS {
+                return Ok((a, fa));
+            }
+            prev = cur;
+            a *= 2.5;
+        }
+        // Zoom (N&W Alg. 3.6) with safeguarded cubic interpolation.
+        while evals < MAX_LINE_EVALS {
+            let a = cubic_min(lo.0, lo.1, lo.2, hi.0, hi.1, hi.2);
+            let (fa, da) = trial(a, xn, gn, problem)?;
+            evals += 1;
+            last_a = a;
+            let cur = (a, fa, da);
+            if armijo(cur) && fa < best.1 {
+                best = cur;
+            }
+            if !armijo(cur) || fa >= lo.1 {
+                hi = cur;
+            } else {
+                if curvature(cur) {
+                    return Ok((a, fa));
+                }
+                if da * (hi.0 - lo.0) >= 0.0 {
+                    hi = lo;
+                }
+                lo = cur;
+            }
+            if (hi.0 - lo.0).abs() < 1e-12 * lo.0.abs().max(1e-12) {
+                break;
+            }
+        }
+        // Budget exhausted: take the best sufficient-decrease point seen (α = 0 if none).
+        if best.0 > 0.0 && best.0 != last_a {
+            trial(best.0, xn, gn, problem)?;
+        }
+        Ok((best.0, best.1))
+    }
+}
+
+/// Minimiser of the cubic interpolating (a, fa, da) and (b, fb, db), safeguarded to lie in the
+/// middle 80 % of the interval (bisection when the cubic has no usable minimum).
+fn cubic_min(a: f64, fa: f64, da: f64, b: f64, fb: f64, db: f64) -> f64 {
+    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+    let mid = 0.5 * (a + b);
+    if !fb.is_finite() || !db.is_finite() {
+        return a + 0.3 * (b - a);
+    }
+    let d1 = da + db - 3.0 * (fa - fb) / (a - b);
+    let disc = d1 * d1 - da * db;
+    if disc < 0.0 {
+        return mid;
+    }
+    let d2 = (b - a).signum() * disc.sqrt();
+    let t = b - (b - a) * (db + d2 - d1) / (db - da + 2.0 * d2);
+    let margin = 0.1 * (hi - lo);
+    if t.is_finite() && t > lo + margin && t < hi - margin {
+        t
+    } else {
+        mid
+    }
+}

@@ -1,0 +1,14 @@
+//! Minimising the energy: the argmin problem adapter, the in-place L-BFGS solver and the
+//! coarse-to-fine driver.
+
+pub mod coarse_to_fine;
+pub mod config;
+pub mod lbfgs;
+pub mod median;
+pub mod minimize;
+pub mod problem;
+pub mod report;
+
+pub use coarse_to_fine::{refine, Refined};
+pub use config::{Optimizer, RefineConfig};
+pub use report::{LevelReport, Report, SolveReport};

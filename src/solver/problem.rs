@@ -1,0 +1,89 @@
+//! The flow objective as an optimisation problem: argmin's problem side (problem and solver are
+//! separate roles, as in argmin). `FlowProblem` evaluates E and ∂E/∂V in one pass into the
+//! caller's buffer; `StockProblem` adapts it to argmin's `CostFunction` + `Gradient` on
+//! `Vec<f64>` so argmin's own L-BFGS can serve as a test oracle and a speed baseline.
+
+use crate::energy::{Energy, Level};
+use crate::flow::Flow;
+use argmin::core::{CostFunction, Error as ArgminError, Gradient};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// E(V) at one level for one direction.
+pub struct FlowProblem<'a> {
+    /// The terms.
+    pub energy: &'a Energy,
+    /// Frames and masks.
+    pub level: &'a Level<'a>,
+    /// Nanoseconds spent in evaluations, to measure what the optimiser itself costs.
+    pub nanos: AtomicU64,
+}
+
+impl<'a> FlowProblem<'a> {
+    /// The problem of minimising `energy` on `level`.
+    pub fn new(energy: &'a Energy, level: &'a Level<'a>) -> Self {
+        FlowProblem { energy, level, nanos: AtomicU64::new(0) }
+    }
+
+    /// E(V), writing ∂E/∂V into `grad`.
+    pub fn cost_gradient(&self, flow: &Flow, grad: &mut Flow) -> f64 {
+        let t = Instant::now();
+        let e = self.energy.eval(self.level, flow, grad);
+        self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        e
+    }
+
+    /// Seconds spent in evaluations so far.
+    pub fn seconds(&self) -> f64 {
+        self.nanos.load(Ordering::Relaxed) as f64 * 1e-9
+    }
+}
+
+/// `FlowProblem` on `Vec<f64>` for argmin's stock solvers. `cost` computes the gradient too and
+/// caches it, so the `gradient` call that follows at the same point costs no second evaluation.
+pub struct StockProblem<'a> {
+    /// The wrapped problem.
+    pub inner: FlowProblem<'a>,
+    width: usize,
+    height: usize,
+    cache: Mutex<Option<(Vec<f64>, Vec<f64>)>>,
+}
+
+impl<'a> StockProblem<'a> {
+    /// Wraps a problem of `width × height` pixels.
+    pub fn new(inner: FlowProblem<'a>, width: usize, height: usize) -> Self {
+        StockProblem { inner, width, height, cache: Mutex::new(None) }
+    }
+
+    fn evaluate(&self, p: &[f64]) -> (f64, Vec<f64>) {
+        let flow = Flow::from_vec(self.width, self.height, p.iter().map(|&x| x as f32).collect());
+        let mut grad = Flow::zeros(self.width, self.height);
+        let e = self.inner.cost_gradient(&flow, &mut grad);
+        let g: Vec<f64> = grad.data.iter().map(|&x| x as f64).collect();
+        (e, g)
+    }
+}
+
+impl CostFunction for StockProblem<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, p: &Self::Param) -> Result<f64, ArgminError> {
+        let (e, g) = self.evaluate(p);
+        *self.cache.lock().expect("cache lock") = Some((p.clone(), g));
+        Ok(e)
+    }
+}
+
+impl Gradient for StockProblem<'_> {
+    type Param = Vec<f64>;
+    type Gradient = Vec<f64>;
+    fn gradient(&self, p: &Self::Param) -> Result<Vec<f64>, ArgminError> {
+        if let Some((cp, g)) = self.cache.lock().expect("cache lock").as_ref() {
+            if cp == p {
+                return Ok(g.clone());
+            }
+        }
+        Ok(self.evaluate(p).1)
+    }
+}

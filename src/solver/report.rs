@@ -1,0 +1,57 @@
+//! What a solve did, per level and direction: the energy per term, iterations, evaluations and
+//! time — the content of `--report report.json`.
+
+use serde::Serialize;
+
+/// One L-BFGS run (one stage, one direction).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SolveReport {
+    /// "forward" or "backward".
+    pub direction: &'static str,
+    /// Warping stage within the level.
+    pub stage: usize,
+    /// Iterations run.
+    pub iterations: u64,
+    /// Energy-and-gradient evaluations.
+    pub evaluations: u64,
+    /// Energy before.
+    pub energy_start: f64,
+    /// Energy after.
+    pub energy_end: f64,
+    /// Each term's weighted value at the end.
+    pub terms: Vec<(String, f64)>,
+    /// Why the run stopped.
+    pub termination: String,
+    /// Seconds spent.
+    pub seconds: f64,
+    /// Seconds spent inside energy evaluations (the rest is the optimiser and the framework).
+    pub seconds_in_energy: f64,
+}
+
+/// One pyramid level.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LevelReport {
+    /// 0 = full resolution.
+    pub level: usize,
+    /// Width.
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+    /// Fraction of forward-flow pixels marked occluded at the last stage.
+    pub occluded_fraction: f64,
+    /// The L-BFGS runs.
+    pub solves: Vec<SolveReport>,
+    /// Seconds for the level.
+    pub seconds: f64,
+}
+
+/// The whole solve.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Report {
+    /// Per level, coarsest first.
+    pub levels: Vec<LevelReport>,
+    /// Seconds for everything.
+    pub seconds: f64,
+    /// Optimiser used.
+    pub optimizer: String,
+}

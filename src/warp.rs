@@ -1,0 +1,161 @@
+//! Bilinear sampling and its exact derivative — the only warp in the project.
+//!
+//! For p = (x, y) with x0 = ⌊x⌋, fx = x − x0 (likewise y):
+//!   I(p) = (1−fy)[(1−fx) I00 + fx I10] + fy[(1−fx) I01 + fx I11]
+//!   ∂I/∂x = (1−fy)(I10 − I00) + fy(I11 − I01),   ∂I/∂y = (1−fx)(I01 − I00) + fx(I11 − I10).
+//! Coordinates are clamped to [0, W−1] × [0, H−1]; along a clamped axis the derivative is 0, which
+//! is the exact derivative of the clamped sampler, so energies and gradients stay consistent for
+//! pixels that leave the frame (the photometric terms mask those pixels anyway).
+
+use crate::flow::Flow;
+use crate::plane::Plane;
+use rayon::prelude::*;
+
+/// One bilinear sample: value, ∂/∂x, ∂/∂y, and whether (x, y) was inside the frame.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Sample {
+    /// Interpolated value.
+    pub value: f32,
+    /// Derivative with respect to x.
+    pub dx: f32,
+    /// Derivative with respect to y.
+    pub dy: f32,
+    /// (x, y) lies in [0, W−1] × [0, H−1].
+    pub inside: bool,
+}
+
+/// Samples `img` at (x, y) (the plane must be at least 2×2).
+#[inline]
+pub fn sample(img: &Plane, x: f32, y: f32) -> Sample {
+    let (w, h) = (img.width, img.height);
+    let xmax = (w - 1) as f32;
+    let ymax = (h - 1) as f32;
+    let inside_x = (0.0..=xmax).contains(&x);
+    let inside_y = (0.0..=ymax).contains(&y);
+    // NaN coordinates fall to 0 through clamp's NaN-free path below.
+    let xc = if x.is_nan() { 0.0 } else { x.clamp(0.0, xmax) };
+    let yc = if y.is_nan() { 0.0 } else { y.clamp(0.0, ymax) };
+    let x0 = (xc as usize).min(w - 2);
+    let y0 = (yc as usize).min(h - 2);
+    let fx = xc - x0 as f32;
+    let fy = yc - y0 as f32;
+    let r0 = y0 * w + x0;
+    let r1 = r0 + w;
+    let (i00, i10, i01, i11) = (img.data[r0], img.data[r0 + 1], img.data[r1], img.data[r1 + 1]);
+    let top = i00 + fx * (i10 - i00);
+    let bot = i01 + fx * (i11 - i01);
+    let value = top + fy * (bot - top);
+    let dx = if inside_x { (1.0 - fy) * (i10 - i00) + fy * (i11 - i01) } else { 0.0 };
+    let dy = if inside_y { bot - top } else { 0.0 };
+    Sample { value, dx, dy, inside: inside_x && inside_y }
+}
+
+/// A plane warped by a flow: `value[p] = img(p + flow(p))` with the derivatives with respect
+/// to the flow at p, and the in-frame mask.
+#[derive(Clone, Debug, Default)]
+pub struct Warped {
+    /// Warped values.
+    pub value: Vec<f32>,
+    /// ∂value/∂u.
+    pub du: Vec<f32>,
+    /// ∂value/∂v.
+    pub dv: Vec<f32>,
+    /// 1 where p + flow(p) is inside the frame, else 0.
+    pub inside: Vec<f32>,
+}
+
+impl Warped {
+    /// Warps `img` by `flow` (same size), in parallel over rows.
+    pub fn new(img: &Plane, flow: &Flow) -> Self {
+        let n = flow.pixels();
+        let mut w = Warped { value: vec![0.0; n], du: vec![0.0; n], dv: vec![0.0; n], inside: vec![0.0; n] };
+        w.update(img, flow);
+        w
+    }
+
+    /// Re-warps in place (no allocation).
+    pub fn update(&mut self, img: &Plane, flow: &Flow) {
+        debug_assert_eq!((img.width, img.height), (flow.width, flow.height));
+        let width = flow.width;
+        let (u, v) = (flow.u(), flow.v());
+        self.value
+            .par_chunks_mut(width)
+            .zip(self.du.par_chunks_mut(width))
+            .zip(self.dv.par_chunks_mut(width))
+            .zip(self.inside.par_chunks_mut(width))
+            .enumerate()
+            .for_each(|(y, (((val, du), dv), ins))| {
+                let row = y * width;
+                for x in 0..width {
+                    let s = sample(img, x as f32 + u[row + x], y as f32 + v[row + x]);
+                    val[x] = s.value;
+                    du[x] = s.dx;
+                    dv[x] = s.dy;
+                    ins[x] = if s.inside { 1.0 } else { 0.0 };
+                }
+            });
+    }
+}
+
+/// Resamples `src` to `width × height` with aligned pixel centres (bilinear), writing into `out`.
+/// Used for upsampling flow between pyramid levels.
+pub fn resample(src: &Plane, width: usize, height: usize, out: &mut [f32]) {
+    let sx = src.width as f32 / width as f32;
+    let sy = src.height as f32 / height as f32;
+    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        let ys = (y as f32 + 0.5) * sy - 0.5;
+        for (x, o) in row.iter_mut().enumerate() {
+            let xs = (x as f32 + 0.5) * sx - 0.5;
+            *o = sample_any(src, xs, ys);
+        }
+    });
+}
+
+/// Clamped bilinear sample that also works for planes of width or height 1.
+#[inline]
+fn sample_any(src: &Plane, x: f32, y: f32) -> f32 {
+    if src.width >= 2 && src.height >= 2 {
+        return sample(src, x, y).value;
+    }
+    let xi = x.round().clamp(0.0, (src.width - 1) as f32) as usize;
+    let yi = y.round().clamp(0.0, (src.height - 1) as f32) as usize;
+    src.data[yi * src.width + xi]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp() -> Plane {
+        // I = 2x + 3y + xy: bilinear interpolation is exact for it.
+        let (w, h) = (6, 5);
+        let data = (0..w * h).map(|i| {
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            2.0 * x + 3.0 * y + x * y
+        });
+        Plane::from_vec(w, h, data.collect())
+    }
+
+    #[test]
+    fn bilinear_is_exact_on_bilinear_functions() {
+        let img = ramp();
+        for &(x, y) in &[(0.0, 0.0), (1.25, 2.5), (4.9, 3.99), (5.0, 4.0), (2.5, 0.1)] {
+            let s = sample(&img, x, y);
+            assert!((s.value - (2.0 * x + 3.0 * y + x * y)).abs() < 1e-4, "{x},{y}: {}", s.value);
+            assert!((s.dx - (2.0 + y)).abs() < 1e-4);
+            assert!((s.dy - (3.0 + x)).abs() < 1e-4);
+            assert!(s.inside);
+        }
+    }
+
+    #[test]
+    fn outside_is_clamped_with_zero_derivative() {
+        let img = ramp();
+        let s = sample(&img, -3.0, 2.0);
+        assert!(!s.inside);
+        assert_eq!(s.dx, 0.0);
+        assert!((s.value - sample(&img, 0.0, 2.0).value).abs() < 1e-6);
+        let s = sample(&img, f32::NAN, 1.0);
+        assert!(s.value.is_finite());
+    }
+}
