@@ -17,6 +17,8 @@ enum Command {
     Refine(cli::refine::RefineArgs),
     /// Refine and score every pair of the benchmark layouts under a data root.
     Eval(cli::eval::EvalArgs),
+    /// Synthetic pairs with exact flow, occlusion and camera geometry.
+    Synth(cli::synth::SynthArgs),
 }
 
 fn main() {
@@ -24,6 +26,7 @@ fn main() {
     let result = match &cli.command {
         Command::Refine(a) => cli::refine::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::Synth(a) => cli::synth::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -1,2 +1,122 @@
 //! Synthetic optical-flow scenes with exact flow, occlusion and camera geometry.
+//!
+//! A scene is a static 3-D world of textured planes and boxes seen by a pinhole camera that moves
+//! by (R, t) between two frames — a stationary scene with exactly one fundamental matrix — plus
+//! 0–N independently moving rigid objects, each with its own motion and F. [`generate`] renders
+//! both frames and computes, by construction, the forward and backward flow, the occlusion masks
+//! (visibility test), per-pixel motion labels and every F. Deterministic for a given seed and index.
+
+pub mod camera;
+pub mod nuisance;
+pub mod render;
 pub mod rng;
+pub mod scene;
+pub mod texture;
+
+use camera::{fundamental, Intrinsics, Rigid};
+use nalgebra::Matrix3;
+use nuisance::Nuisances;
+use rng::Rng;
+use scene::{Scene, SceneParams};
+use serde::{Deserialize, Serialize};
+
+/// One object's geometry in the metadata.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ObjectMeta {
+    /// Label in the motion-label image (0 = static world).
+    pub id: usize,
+    /// Relative motion first camera → second camera for this object's points.
+    pub relative: Rigid,
+    /// Its fundamental matrix (x₂ᵀ F x₁ = 0, unit Frobenius norm).
+    pub f: Matrix3<f64>,
+    /// Fraction of pixels of frame 1 it covers.
+    pub coverage: f64,
+}
+
+/// The metadata written beside the images.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Meta {
+    /// Seed of the stream.
+    pub seed: u64,
+    /// Index within the stream.
+    pub index: u64,
+    /// Image width.
+    pub width: usize,
+    /// Image height.
+    pub height: usize,
+    /// Intrinsics of both views.
+    pub k: Intrinsics,
+    /// World (= first camera) → second camera.
+    pub camera: Rigid,
+    /// The static world (id 0) and every moving object.
+    pub objects: Vec<ObjectMeta>,
+    /// Photometric nuisances applied (None for a clean pass).
+    pub nuisances: Option<Nuisances>,
+}
+
+/// A rendered pair with exact ground truth.
+pub struct Sample {
+    /// Frame 1 (intensities in [0, 1], row-major).
+    pub frame1: Vec<f32>,
+    /// Frame 2.
+    pub frame2: Vec<f32>,
+    /// Forward flow: u plane then v plane.
+    pub forward: Vec<f32>,
+    /// Backward flow.
+    pub backward: Vec<f32>,
+    /// Occlusion of frame-1 pixels in frame 2.
+    pub occluded: Vec<bool>,
+    /// Occlusion of frame-2 pixels in frame 1.
+    pub occluded_backward: Vec<bool>,
+    /// Object id per frame-1 pixel.
+    pub labels: Vec<u8>,
+    /// Geometry.
+    pub meta: Meta,
+}
+
+/// Generation settings.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Config {
+    /// Scene ranges.
+    pub scene: SceneParams,
+    /// Apply photometric nuisances ("final" pass).
+    pub nuisances: bool,
+    /// Supersampling factor per axis at surface edges.
+    pub supersampling: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config { scene: SceneParams::default(), nuisances: false, supersampling: 3 }
+    }
+}
+
+/// Generates the `index`-th pair of the stream `seed`.
+pub fn generate(cfg: &Config, seed: u64, index: u64) -> Sample {
+    let mut rng = Rng::for_item(seed, index);
+    let p = &cfg.scene;
+    let scene = Scene::random(p, &mut rng);
+    let (w, h) = (p.width, p.height);
+    let mut frame1 = render::render(&scene, 0, w, h, cfg.supersampling);
+    let mut frame2 = render::render(&scene, 1, w, h, cfg.supersampling);
+    let fwd = render::truth(&scene, 0, w, h);
+    let bwd = render::truth(&scene, 1, w, h);
+    let nuisances = cfg.nuisances.then(|| Nuisances::random(&mut rng));
+    if let Some(n) = &nuisances {
+        n.apply(&mut frame1, w, h, false, &mut rng);
+        n.apply(&mut frame2, w, h, true, &mut rng);
+    }
+    let meta = meta(&scene, &fwd.labels, seed, index, w, h, nuisances);
+    Sample { frame1, frame2, forward: fwd.flow, backward: bwd.flow, occluded: fwd.occluded, occluded_backward: bwd.occluded, labels: fwd.labels, meta }
+}
+
+fn meta(scene: &Scene, labels: &[u8], seed: u64, index: u64, w: usize, h: usize, nuisances: Option<Nuisances>) -> Meta {
+    let objects = (0..scene.motions.len())
+        .map(|id| {
+            let relative = scene.relative(id);
+            let coverage = labels.iter().filter(|&&l| l as usize == id).count() as f64 / labels.len() as f64;
+            ObjectMeta { id, relative, f: fundamental(&scene.k, &relative), coverage }
+        })
+        .collect();
+    Meta { seed, index, width: w, height: h, k: scene.k, camera: scene.camera, objects, nuisances }
+}

@@ -3,3 +3,4 @@
 pub mod eval;
 pub mod refine;
 pub mod solver_args;
+pub mod synth;

@@ -37,7 +37,7 @@ impl Default for EnergyParams {
             gradient: 1.0,
             census: 1.0,
             census_radius: 3,
-            data_penalty: Charbonnier::new(0.001, 0.45),
+            data_penalty: Charbonnier::new(0.001, 0.5),
             census_penalty: Charbonnier::new(0.01, 0.45),
             smooth1: 0.05,
             smooth2: 0.0,

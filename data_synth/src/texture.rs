@@ -1,0 +1,117 @@
+//! Procedural textures, band-limited so that point sampling does not alias: value noise summed
+//! over octaves with amplitude ∝ 1/frequency (a natural 1/f spectrum), stripes, checkers and
+//! blobs (all smoothed at the edges), evaluated at texture coordinates in texels.
+
+use crate::rng::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Kinds of texture.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Kind {
+    /// Multi-octave 1/f value noise.
+    Noise,
+    /// Smooth stripes over noise.
+    Stripes,
+    /// Smooth checkers over noise.
+    Checkers,
+    /// Soft blobs over noise.
+    Blobs,
+}
+
+const LATTICE: usize = 256;
+
+/// A texture: a random lattice and its parameters.
+#[derive(Clone, Debug)]
+pub struct Texture {
+    kind: Kind,
+    lattice: Vec<f32>,
+    base_period: f64,
+    octaves: usize,
+    angle: (f64, f64),
+    period: f64,
+    blobs: Vec<(f64, f64, f64, f64)>,
+    contrast: f64,
+    mean: f64,
+}
+
+impl Texture {
+    /// A random texture of a random kind.
+    pub fn random(rng: &mut Rng) -> Self {
+        let kind = match rng.below(4) {
+            0 | 1 => Kind::Noise,
+            2 => Kind::Stripes,
+            _ => Kind::Checkers,
+        };
+        Self::new(kind, rng)
+    }
+
+    /// A random texture of the given kind.
+    pub fn new(kind: Kind, rng: &mut Rng) -> Self {
+        let lattice = (0..LATTICE * LATTICE).map(|_| rng.uniform() as f32).collect();
+        let a = rng.uniform_in(0.0, std::f64::consts::PI);
+        let blobs = (0..24).map(|_| (rng.uniform_in(0.0, 512.0), rng.uniform_in(0.0, 512.0), rng.uniform_in(6.0, 30.0), rng.uniform_in(-1.0, 1.0))).collect();
+        Texture {
+            kind: if kind == Kind::Blobs { Kind::Blobs } else { kind },
+            lattice,
+            base_period: rng.uniform_in(24.0, 64.0),
+            octaves: 5,
+            angle: (a.cos(), a.sin()),
+            period: rng.uniform_in(8.0, 24.0),
+            blobs,
+            contrast: rng.uniform_in(0.5, 0.9),
+            mean: rng.uniform_in(0.35, 0.65),
+        }
+    }
+
+    /// Smooth (cubic-Hermite) value noise at (s, t) with period 1 lattice cell.
+    fn value_noise(&self, s: f64, t: f64) -> f64 {
+        let (fs, ft) = (s.floor(), t.floor());
+        let (xs, xt) = (s - fs, t - ft);
+        let (ws, wt) = (xs * xs * (3.0 - 2.0 * xs), xt * xt * (3.0 - 2.0 * xt));
+        let i = (fs as i64).rem_euclid(LATTICE as i64) as usize;
+        let j = (ft as i64).rem_euclid(LATTICE as i64) as usize;
+        let (i1, j1) = ((i + 1) % LATTICE, (j + 1) % LATTICE);
+        let l = |a: usize, b: usize| self.lattice[b * LATTICE + a] as f64;
+        let top = l(i, j) + ws * (l(i1, j) - l(i, j));
+        let bot = l(i, j1) + ws * (l(i1, j1) - l(i, j1));
+        top + wt * (bot - top) - 0.5
+    }
+
+    /// 1/f noise: Σ_o 2^{−o} n(2^o s / P), normalised to about [−0.5, 0.5].
+    fn fractal(&self, s: f64, t: f64) -> f64 {
+        let (mut acc, mut amp, mut freq, mut norm) = (0.0, 1.0, 1.0 / self.base_period, 0.0);
+        for o in 0..self.octaves {
+            // Offsets decorrelate octaves.
+            acc += amp * self.value_noise(s * freq + 17.0 * o as f64, t * freq + 31.0 * o as f64);
+            norm += amp;
+            amp *= 0.5;
+            freq *= 2.0;
+        }
+        acc / norm * 2.0
+    }
+
+    /// Intensity in [0, 1] at texture coordinates (s, t).
+    pub fn sample(&self, s: f64, t: f64) -> f32 {
+        let n = self.fractal(s, t);
+        let pattern = match self.kind {
+            Kind::Noise => n,
+            Kind::Stripes => {
+                let p = (s * self.angle.0 + t * self.angle.1) / self.period;
+                0.35 * (2.0 * std::f64::consts::PI * p).sin() + 0.6 * n
+            }
+            Kind::Checkers => {
+                let (a, b) = ((std::f64::consts::PI * s / self.period).sin(), (std::f64::consts::PI * t / self.period).sin());
+                0.4 * (4.0 * a * b).tanh() + 0.6 * n
+            }
+            Kind::Blobs => {
+                let mut v = 0.5 * n;
+                for &(bx, by, r, a) in &self.blobs {
+                    let d2 = ((s.rem_euclid(512.0) - bx).powi(2) + (t.rem_euclid(512.0) - by).powi(2)) / (r * r);
+                    v += 0.4 * a * (-d2).exp();
+                }
+                v
+            }
+        };
+        (self.mean + self.contrast * pattern).clamp(0.0, 1.0) as f32
+    }
+}

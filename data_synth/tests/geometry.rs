@@ -1,0 +1,106 @@
+//! Ground truth by construction: epipolar constraint, analytic flow of a translating camera over
+//! a fronto-parallel plane, determinism.
+
+use data_synth::camera::{Intrinsics, Rigid};
+use data_synth::rng::Rng;
+use data_synth::scene::{Scene, SceneParams, Surface};
+use data_synth::texture::{Kind, Texture};
+use data_synth::{generate, render, Config};
+use nalgebra::{Vector3, Matrix3};
+
+fn small(objects: (usize, usize)) -> Config {
+    let mut c = Config::default();
+    c.scene.width = 160;
+    c.scene.height = 120;
+    c.scene.objects = objects;
+    c
+}
+
+#[test]
+fn static_pixels_satisfy_the_epipolar_constraint() {
+    for index in 0..3 {
+        let s = generate(&small((1, 2)), 11, index);
+        let m = &s.meta;
+        let ki = m.k.matrix().try_inverse().unwrap();
+        let (w, h) = (m.width, m.height);
+        let n = w * h;
+        for obj in &m.objects {
+            // Essential matrix in normalised coordinates: x̂₂ᵀ [t]ₓ R x̂₁ = 0, |t| = 1.
+            let t = obj.relative.t / obj.relative.t.norm().max(1e-12);
+            let e = data_synth::camera::skew(&t) * obj.relative.r;
+            let mut worst = 0.0f64;
+            let mut count = 0;
+            for i in 0..n {
+                if s.labels[i] as usize != obj.id || s.occluded[i] {
+                    continue;
+                }
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let x1 = ki * Vector3::new(x, y, 1.0);
+                let x2 = ki * Vector3::new(x + s.forward[i] as f64, y + s.forward[n + i] as f64, 1.0);
+                worst = worst.max((x2.transpose() * e * x1)[0].abs());
+                count += 1;
+            }
+            if obj.coverage > 0.0 {
+                assert!(count > 0);
+                // f32 flow storage limits this to about 1e-7 in normalised coordinates.
+                assert!(worst < 1e-6, "object {}: max |x2' E x1| = {worst:e} over {count} px", obj.id);
+            }
+            // F from the metadata agrees with E up to scale.
+            let f = ki.transpose() * e * ki;
+            let f = f / f.norm();
+            let d = (f - obj.f).norm().min((f + obj.f).norm());
+            assert!(d < 1e-9, "F mismatch {d}");
+        }
+    }
+}
+
+#[test]
+fn translating_camera_over_a_fronto_parallel_plane_gives_the_analytic_flow() {
+    let mut rng = Rng::new(5);
+    let (w, h) = (64, 48);
+    let k = Intrinsics { f: 70.0, cx: 31.5, cy: 23.5 };
+    let depth = 7.0;
+    let wall = Surface {
+        origin: Vector3::new(0.0, 0.0, depth),
+        a: Vector3::x(),
+        b: Vector3::y(),
+        half_a: f64::INFINITY,
+        half_b: f64::INFINITY,
+        texture: 0,
+        texel_density: 50.0,
+        object: 0,
+    };
+    let c = Vector3::new(0.3, -0.2, 0.0); // camera centre moves by c
+    let camera = Rigid { r: Matrix3::identity(), t: -c };
+    let scene = Scene { k, camera, surfaces: vec![wall], motions: vec![Rigid::identity()], textures: vec![Texture::new(Kind::Noise, &mut rng)] };
+    let t = render::truth(&scene, 0, w, h);
+    let (eu, ev) = (-k.f * c.x / depth, -k.f * c.y / depth);
+    let n = w * h;
+    for i in 0..n {
+        assert!((t.flow[i] as f64 - eu).abs() < 1e-4 && (t.flow[n + i] as f64 - ev).abs() < 1e-4);
+        let (x, y) = ((i % w) as f64 + eu, (i / w) as f64 + ev);
+        let inside = x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64;
+        assert_eq!(t.occluded[i], !inside, "pixel {i}");
+    }
+    let b = render::truth(&scene, 1, w, h);
+    assert!((b.flow[0] as f64 + eu).abs() < 1e-4);
+}
+
+#[test]
+fn same_seed_same_pair_and_different_seed_different_pair() {
+    let a = generate(&small((0, 2)), 3, 7);
+    let b = generate(&small((0, 2)), 3, 7);
+    assert_eq!(a.frame1, b.frame1);
+    assert_eq!(a.forward, b.forward);
+    assert_eq!(a.labels, b.labels);
+    let c = generate(&small((0, 2)), 4, 7);
+    assert_ne!(a.frame1, c.frame1);
+}
+
+#[test]
+fn scene_ranges_are_respected() {
+    let p = SceneParams { objects: (2, 2), ..Default::default() };
+    let mut rng = Rng::new(1);
+    let s = Scene::random(&p, &mut rng);
+    assert_eq!(s.motions.len(), 3);
+}

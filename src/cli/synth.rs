@@ -1,0 +1,103 @@
+//! `epiflow synth`: synthetic pairs with exact ground truth, one folder per pair in the layout
+//! `eval` reads: `frame1.png`, `frame2.png`, `flow.flo`, `occ.png` (255 = occluded), `scene.json`
+//! (K, R, t and every F), `pair.json` (file roles, for other tools), and `extra/` with the backward
+//! flow, its occlusion mask and the motion labels.
+
+use anyhow::{bail, Result};
+use clap::Args;
+use data_synth::{generate, Config};
+use epiflow::flow::Flow;
+use epiflow::io::{self, atomic, flo};
+use epiflow::plane::Plane;
+use image::{DynamicImage, GrayImage};
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `synth`.
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of pairs.
+    #[arg(long, default_value_t = 10)]
+    pub count: u64,
+    /// Width.
+    #[arg(long, default_value_t = 512)]
+    pub width: usize,
+    /// Height.
+    #[arg(long, default_value_t = 384)]
+    pub height: usize,
+    /// Seed of the stream (pair i is the same for a seed whatever --count is).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Moving objects per scene: "K" or "MIN-MAX".
+    #[arg(long, default_value = "0-3")]
+    pub objects: String,
+    /// Scale of camera and object motion (1 = default ranges).
+    #[arg(long, default_value_t = 1.0)]
+    pub motion: f64,
+    /// Apply photometric nuisances (gain, bias, vignetting, blur, noise).
+    #[arg(long)]
+    pub nuisances: bool,
+    /// Index of the first pair.
+    #[arg(long, default_value_t = 0)]
+    pub start: u64,
+}
+
+fn range(s: &str) -> Result<(usize, usize)> {
+    let parse = |x: &str| x.trim().parse::<usize>().map_err(|_| anyhow::anyhow!("--objects: '{s}' is not K or MIN-MAX"));
+    let r = match s.split_once('-') {
+        Some((a, b)) => (parse(a)?, parse(b)?),
+        None => (parse(s)?, parse(s)?),
+    };
+    if r.0 > r.1 || r.1 > 20 {
+        bail!("--objects: range {s} must satisfy MIN <= MAX <= 20");
+    }
+    Ok(r)
+}
+
+fn gray_png(path: &Path, w: usize, h: usize, data: Vec<u8>) -> Result<()> {
+    let img = GrayImage::from_raw(w as u32, h as u32, data).ok_or_else(|| anyhow::anyhow!("image size"))?;
+    Ok(io::image::write_png(path, &DynamicImage::ImageLuma8(img))?)
+}
+
+pub fn run(a: &SynthArgs) -> Result<()> {
+    if a.width < 16 || a.height < 16 || a.width > 8192 || a.height > 8192 {
+        bail!("--width and --height must be within 16..=8192");
+    }
+    if !(a.motion.is_finite() && a.motion >= 0.0) {
+        bail!("--motion must be a non-negative number");
+    }
+    let mut cfg = Config { nuisances: a.nuisances, ..Default::default() };
+    cfg.scene.width = a.width;
+    cfg.scene.height = a.height;
+    cfg.scene.objects = range(&a.objects)?;
+    for m in [&mut cfg.scene.camera_translation, &mut cfg.scene.camera_rotation, &mut cfg.scene.object_translation, &mut cfg.scene.object_rotation] {
+        *m *= a.motion;
+    }
+    std::fs::create_dir_all(&a.out)?;
+    let bar = ProgressBar::new(a.count);
+    (a.start..a.start + a.count).into_par_iter().try_for_each(|i| -> Result<()> {
+        let s = generate(&cfg, a.seed, i);
+        let dir = a.out.join(format!("{i:06}"));
+        std::fs::create_dir_all(dir.join("extra"))?;
+        let (w, h) = (a.width, a.height);
+        io::image::write_gray_png(&dir.join("frame1.png"), &Plane::from_vec(w, h, s.frame1.clone()))?;
+        io::image::write_gray_png(&dir.join("frame2.png"), &Plane::from_vec(w, h, s.frame2.clone()))?;
+        flo::write(&dir.join("flow.flo"), &Flow::from_vec(w, h, s.forward))?;
+        flo::write(&dir.join("extra/flow_backward.flo"), &Flow::from_vec(w, h, s.backward))?;
+        gray_png(&dir.join("occ.png"), w, h, s.occluded.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
+        gray_png(&dir.join("extra/occ_backward.png"), w, h, s.occluded_backward.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
+        gray_png(&dir.join("extra/labels.png"), w, h, s.labels.clone())?;
+        atomic::write_bytes(&dir.join("scene.json"), serde_json::to_string_pretty(&s.meta)?.as_bytes())?;
+        let pair = serde_json::json!({"frame1": "frame1.png", "frame2": "frame2.png", "gt": "flow.flo", "noc": "occ.png", "noc_kind": "occ"});
+        atomic::write_bytes(&dir.join("pair.json"), serde_json::to_string_pretty(&pair)?.as_bytes())?;
+        bar.inc(1);
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    eprintln!("wrote {} pairs to {}", a.count, a.out.display());
+    Ok(())
+}
