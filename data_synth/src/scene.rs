@@ -94,14 +94,14 @@ fn card(rng: &mut Rng, c: Vector3<f64>, half: (f64, f64), texture: usize, object
     let rot = nalgebra::Rotation3::new(tilt);
     let spin = nalgebra::Rotation3::new(Vector3::new(0.0, 0.0, rng.uniform_in(-0.5, 0.5)));
     let (a, b) = (rot * spin * Vector3::x(), rot * spin * Vector3::y());
-    Surface { origin: c, a, b, half_a: half.0, half_b: half.1, texture, texel_density: rng.uniform_in(60.0, 140.0), object }
+    Surface { origin: c, a, b, half_a: half.0, half_b: half.1, texture, texel_density: rng.uniform_in(25.0, 60.0), object }
 }
 
 /// The six faces of a box with half sizes `h`, rotated randomly, centred at `c`.
 fn cuboid(rng: &mut Rng, c: Vector3<f64>, h: Vector3<f64>, texture: usize, object: usize) -> Vec<Surface> {
     let r = nalgebra::Rotation3::new(Vector3::new(rng.uniform_in(-0.5, 0.5), rng.uniform_in(-0.8, 0.8), rng.uniform_in(-0.3, 0.3)));
     let (ex, ey, ez) = (r * Vector3::x(), r * Vector3::y(), r * Vector3::z());
-    let density = rng.uniform_in(60.0, 140.0);
+    let density = rng.uniform_in(25.0, 60.0);
     let face = |n: Vector3<f64>, dn: f64, a: Vector3<f64>, ha: f64, b: Vector3<f64>, hb: f64| Surface {
         origin: c + n * dn,
         a,
@@ -137,7 +137,7 @@ impl Scene {
         let wall_depth = rng.uniform_in(8.0, 14.0);
         let t0 = tex(rng);
         let mut wall = card(rng, Vector3::new(0.0, 0.0, wall_depth), (f64::INFINITY, f64::INFINITY), t0, 0);
-        wall.texel_density = rng.uniform_in(30.0, 60.0);
+        wall.texel_density = rng.uniform_in(15.0, 30.0);
         surfaces.push(wall);
         if rng.uniform() < 0.7 {
             let t1 = tex(rng);
@@ -148,7 +148,7 @@ impl Scene {
                 half_a: f64::INFINITY,
                 half_b: f64::INFINITY,
                 texture: t1,
-                texel_density: rng.uniform_in(40.0, 80.0),
+                texel_density: rng.uniform_in(20.0, 40.0),
                 object: 0,
             });
         }
@@ -185,6 +185,11 @@ impl Scene {
             let omega = random_axis(rng) * rng.uniform_in(0.0, p.object_rotation);
             let tr = random_axis(rng) * rng.uniform_in(0.3, 1.0) * p.object_translation;
             motions.push(Rigid::about(omega, c, Vector3::new(tr.x, tr.y, 0.3 * tr.z)));
+        }
+        // Texel densities above are for f ≈ 512 px; keep about one texel per pixel or coarser at
+        // any resolution so that the band-limited textures never alias.
+        for s in &mut surfaces {
+            s.texel_density *= f / 512.0;
         }
         // The second camera: a small rotation and a translation, mostly sideways and forwards.
         let omega = random_axis(rng) * rng.uniform_in(0.0, p.camera_rotation);

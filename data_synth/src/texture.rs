@@ -54,7 +54,7 @@ impl Texture {
             kind: if kind == Kind::Blobs { Kind::Blobs } else { kind },
             lattice,
             base_period: rng.uniform_in(24.0, 64.0),
-            octaves: 5,
+            octaves: 4,
             angle: (a.cos(), a.sin()),
             period: rng.uniform_in(8.0, 24.0),
             blobs,

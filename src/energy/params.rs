@@ -35,7 +35,7 @@ impl Default for EnergyParams {
         EnergyParams {
             intensity: 0.5,
             gradient: 1.0,
-            census: 1.0,
+            census: 0.0,
             census_radius: 3,
             data_penalty: Charbonnier::new(0.001, 0.5),
             census_penalty: Charbonnier::new(0.01, 0.45),

@@ -58,8 +58,8 @@ impl Default for RefineConfig {
             finest_iterations: 40,
             memory: 5,
             tol_cost: 1e-6,
-            occlusion: OcclusionCheck::PAPER,
-            median_radius: 0,
+            occlusion: OcclusionCheck::None,
+            median_radius: 1,
             optimizer: Optimizer::InPlace,
             backward: true,
         }

@@ -1,0 +1,98 @@
+//! The command line: outputs written, bad input refused with a clear message and exit code 1.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_epiflow"))
+}
+
+fn dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("epiflow-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn synth_pair(d: &Path) -> (PathBuf, PathBuf) {
+    let out = bin().args(["synth", "--out"]).arg(d.join("syn")).args(["--count", "1", "--width", "96", "--height", "72", "--seed", "4", "--objects", "1"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let p = d.join("syn/000000");
+    (p.join("frame1.png"), p.join("frame2.png"))
+}
+
+fn fails_with(args: &[&std::ffi::OsStr], needle: &str) {
+    let out = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
+    assert!(err.contains(needle), "expected '{needle}' in: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn refine_writes_every_output_and_bad_input_is_refused() {
+    let d = dir();
+    let (a, b) = synth_pair(&d);
+    let out = bin()
+        .arg("refine")
+        .arg("--pair")
+        .arg(&a)
+        .arg(&b)
+        .arg("-o")
+        .arg(d.join("f.flo"))
+        .arg("--viz")
+        .arg(d.join("f.png"))
+        .arg("--occ")
+        .arg(d.join("occ.png"))
+        .arg("--backward")
+        .arg(d.join("b.npy"))
+        .arg("--report")
+        .arg(d.join("r.json"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["f.flo", "f.png", "occ.png", "b.npy", "r.json"] {
+        assert!(d.join(f).metadata().unwrap().len() > 0, "{f}");
+    }
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+    assert!(report["report"]["levels"].as_array().unwrap().len() >= 2);
+
+    // Bad inputs.
+    let missing = d.join("nope.png");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), missing.as_os_str(), b.as_os_str()], "nope.png");
+    let corrupt = d.join("corrupt.png");
+    std::fs::write(&corrupt, b"\x89PNG\r\n\x1a\nthis is not a png").unwrap();
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), corrupt.as_os_str(), b.as_os_str()], "corrupt.png");
+    let tiny = d.join("tiny.png");
+    image::GrayImage::new(1, 1).save(&tiny).unwrap();
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), tiny.as_os_str(), tiny.as_os_str()], "too small");
+    let other = d.join("other.png");
+    image::GrayImage::new(50, 40).save(&other).unwrap();
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), other.as_os_str()], "differ in size");
+    let badflo = d.join("bad.flo");
+    std::fs::write(&badflo, b"PIEH").unwrap();
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--init".as_ref(), badflo.as_os_str()], "bad.flo");
+    // An init field with NaN.
+    let mut nan = epiflow::flow::Flow::zeros(96, 72);
+    nan.data[5] = f32::NAN;
+    let nanflo = d.join("nan.flo");
+    epiflow::io::flo::write(&nanflo, &nan).unwrap();
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--init".as_ref(), nanflo.as_os_str()], "non-finite");
+    // A failed run leaves no output behind.
+    let never = d.join("never.flo");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), other.as_os_str(), "-o".as_ref(), never.as_os_str()], "differ");
+    assert!(!never.exists());
+}
+
+#[test]
+fn eval_scores_a_synth_folder() {
+    let d = dir().join("evalcase");
+    std::fs::create_dir_all(&d).unwrap();
+    let out = bin().args(["synth", "--out"]).arg(d.join("syn")).args(["--count", "2", "--width", "96", "--height", "72", "--seed", "9"]).output().unwrap();
+    assert!(out.status.success());
+    let out = bin().args(["eval", "--data"]).arg(d.join("syn")).arg("--json").arg(d.join("e.json")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("e.json")).unwrap()).unwrap();
+    let pairs = doc["pairs"].as_array().unwrap();
+    assert_eq!(pairs.len(), 2);
+    assert!(pairs.iter().all(|p| p["noc"]["epe"].as_f64().unwrap() < 2.0));
+}

@@ -1,0 +1,38 @@
+//! Shared helpers of the integration tests: exact renders of procedural textures under known motions.
+#![allow(dead_code)]
+
+use data_synth::rng::Rng;
+use data_synth::texture::{Kind, Texture};
+use epiflow::flow::Flow;
+use epiflow::plane::Plane;
+
+/// Renders `tex` at the coordinates `map(x, y)` for every pixel (exact, no resampling error).
+pub fn render(tex: &Texture, w: usize, h: usize, map: impl Fn(f64, f64) -> (f64, f64)) -> Plane {
+    let data = (0..w * h)
+        .map(|i| {
+            let (s, t) = map((i % w) as f64, (i / w) as f64);
+            tex.sample(s, t)
+        })
+        .collect();
+    Plane::from_vec(w, h, data)
+}
+
+/// A noise texture.
+pub fn texture(seed: u64) -> Texture {
+    Texture::new(Kind::Noise, &mut Rng::new(seed))
+}
+
+/// Mean end-point error over the pixels where `mask` is true (all if None), skipping a border.
+pub fn epe(a: &Flow, b: &Flow, border: usize) -> f64 {
+    let (w, h) = (a.width, a.height);
+    let mut s = 0.0;
+    let mut n = 0usize;
+    for y in border..h - border {
+        for x in border..w - border {
+            let i = y * w + x;
+            s += (((a.u()[i] - b.u()[i]) as f64).powi(2) + ((a.v()[i] - b.v()[i]) as f64).powi(2)).sqrt();
+            n += 1;
+        }
+    }
+    s / n as f64
+}

@@ -1,0 +1,82 @@
+//! Known motions are recovered: sub-pixel and large translations, a rotation, and data_synth scenes.
+
+mod common;
+use common::{epe, render, texture};
+use epiflow::flow::Flow;
+use epiflow::solver::{refine, RefineConfig};
+
+#[test]
+fn translation_is_recovered() {
+    let tex = texture(1);
+    let (w, h) = (96, 80);
+    for &(du, dv) in &[(0.4f64, -0.3f64), (2.6, 1.7), (-7.5, 5.0)] {
+        // frame2(x + d) = frame1(x): frame 2 samples the texture at x − d.
+        let f1 = render(&tex, w, h, |x, y| (x * 1.3, y * 1.3));
+        let f2 = render(&tex, w, h, |x, y| ((x - du) * 1.3, (y - dv) * 1.3));
+        let r = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
+        let gt = Flow::constant(w, h, du as f32, dv as f32);
+        let e = epe(&r.forward, &gt, 10);
+        let e0 = epe(&Flow::zeros(w, h), &gt, 10);
+        println!("translation ({du}, {dv}): EPE {e:.4} (zero flow {e0:.3})");
+        assert!(e < 0.05, "EPE {e} for ({du}, {dv})");
+        let back = Flow::constant(w, h, -du as f32, -dv as f32);
+        assert!(epe(&r.backward, &back, 10) < 0.05);
+    }
+}
+
+#[test]
+fn rotation_is_recovered() {
+    let tex = texture(2);
+    let (w, h) = (96, 96);
+    let (cx, cy) = (47.5, 47.5);
+    let a = 3.0f64.to_radians();
+    let (c, s) = (a.cos(), a.sin());
+    // Frame 2 is frame 1 rotated by a about the centre: x₂ = R(x₁ − c) + c.
+    let f1 = render(&tex, w, h, |x, y| (x, y));
+    let f2 = render(&tex, w, h, |x, y| {
+        let (dx, dy) = (x - cx, y - cy);
+        (c * dx + s * dy + cx, -s * dx + c * dy + cy)
+    });
+    let mut gt = Flow::zeros(w, h);
+    let n = w * h;
+    for i in 0..n {
+        let (dx, dy) = ((i % w) as f64 - cx, (i / w) as f64 - cy);
+        gt.data[i] = (c * dx - s * dy - dx) as f32;
+        gt.data[n + i] = (s * dx + c * dy - dy) as f32;
+    }
+    let r = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
+    let e = epe(&r.forward, &gt, 12);
+    let e0 = epe(&Flow::zeros(w, h), &gt, 12);
+    println!("rotation 3°: EPE {e:.4} (zero flow {e0:.3})");
+    assert!(e < 0.1, "EPE {e}");
+}
+
+#[test]
+fn data_synth_static_scene_is_recovered() {
+    let mut cfg = data_synth::Config::default();
+    cfg.scene.width = 192;
+    cfg.scene.height = 144;
+    cfg.scene.objects = (0, 0);
+    cfg.scene.camera_translation = 0.15;
+    for index in 0..3 {
+        let s = data_synth::generate(&cfg, 21, index);
+        let (w, h) = (cfg.scene.width, cfg.scene.height);
+        let f1 = epiflow::plane::Plane::from_vec(w, h, s.frame1.clone());
+        let f2 = epiflow::plane::Plane::from_vec(w, h, s.frame2.clone());
+        let r = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
+        let n = w * h;
+        let (mut e, mut e0, mut k) = (0.0, 0.0, 0);
+        for i in 0..n {
+            if s.occluded[i] {
+                continue;
+            }
+            let (gu, gv) = (s.forward[i] as f64, s.forward[n + i] as f64);
+            e += ((r.forward.u()[i] as f64 - gu).powi(2) + (r.forward.v()[i] as f64 - gv).powi(2)).sqrt();
+            e0 += (gu * gu + gv * gv).sqrt();
+            k += 1;
+        }
+        let (e, e0) = (e / k as f64, e0 / k as f64);
+        println!("data_synth static scene {index}: EPE-noc {e:.3} px, zero flow {e0:.3} px");
+        assert!(e < 0.5, "EPE {e}");
+    }
+}

@@ -1,0 +1,78 @@
+//! Solver properties: determinism, the in-place L-BFGS against argmin's stock L-BFGS, and the
+//! data_synth ground truth warping frame 2 onto frame 1.
+
+mod common;
+use common::{render, texture};
+use epiflow::energy::{Energy, Frame, Level};
+use epiflow::flow::Flow;
+use epiflow::plane::Plane;
+use epiflow::solver::{refine, Optimizer, RefineConfig};
+use epiflow::warp;
+
+#[test]
+fn same_input_same_output() {
+    let tex = texture(3);
+    let f1 = render(&tex, 80, 64, |x, y| (x, y));
+    let f2 = render(&tex, 80, 64, |x, y| (x - 1.5, y + 0.5));
+    let a = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
+    let b = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
+    assert!(a.forward.data.iter().zip(&b.forward.data).all(|(x, y)| x.to_bits() == y.to_bits()));
+}
+
+#[test]
+fn in_place_lbfgs_matches_argmin_stock_lbfgs() {
+    let tex = texture(4);
+    let (w, h) = (48, 40);
+    let f1 = render(&tex, w, h, |x, y| (x, y));
+    let f2 = render(&tex, w, h, |x, y| (x - 0.8, y - 0.6));
+    let mut cfg = RefineConfig { levels: Some(1), stages: 1, iterations: 200, finest_iterations: 200, median_radius: 0, backward: false, tol_cost: 1e-10, ..Default::default() };
+    let ours = refine(&f1, &f2, &cfg, None).unwrap();
+    cfg.optimizer = Optimizer::Stock;
+    let stock = refine(&f1, &f2, &cfg, None).unwrap();
+    let (fr1, fr2) = (Frame::new(f1.clone()), Frame::new(f2.clone()));
+    let level = Level::new(&fr1, &fr2);
+    let energy = Energy::from_params(&cfg.energy, &level);
+    let mut g = Flow::zeros(w, h);
+    let e_ours = energy.eval(&level, &ours.forward, &mut g);
+    let e_stock = energy.eval(&level, &stock.forward, &mut g);
+    let e_zero = energy.eval(&level, &Flow::zeros(w, h), &mut g);
+    println!("energy: zero {e_zero:.6}, in-place {e_ours:.6}, stock {e_stock:.6}");
+    assert!(e_ours < 0.5 * e_zero);
+    assert!((e_ours - e_stock).abs() <= 0.02 * e_stock, "in-place {e_ours} vs stock {e_stock}");
+}
+
+#[test]
+fn data_synth_ground_truth_warps_frame2_onto_frame1() {
+    let mut cfg = data_synth::Config::default();
+    cfg.scene.width = 128;
+    cfg.scene.height = 96;
+    cfg.scene.objects = (1, 2);
+    for index in 0..3 {
+        let s = data_synth::generate(&cfg, 8, index);
+        let (w, h) = (128, 96);
+        let f2 = Plane::from_vec(w, h, s.frame2.clone());
+        let gt = Flow::from_vec(w, h, s.forward.clone());
+        let wp = warp::Warped::new(&f2, &gt);
+        let (mut err, mut k) = (0.0f64, 0);
+        let (mut err0, mut k0) = (0.0f64, 0);
+        for i in 0..w * h {
+            // Skip pixels next to a surface boundary, where anti-aliasing mixes surfaces.
+            let (x, y) = (i % w, i / w);
+            if s.occluded[i] || x < 2 || y < 2 || x + 2 >= w || y + 2 >= h {
+                continue;
+            }
+            let edge = (-2i64..=2).any(|dy| (-2i64..=2).any(|dx| s.labels[(y as i64 + dy) as usize * w + (x as i64 + dx) as usize] != s.labels[i]));
+            if edge {
+                continue;
+            }
+            err += (wp.value[i] - s.frame1[i]).abs() as f64;
+            k += 1;
+            err0 += (s.frame2[i] - s.frame1[i]).abs() as f64;
+            k0 += 1;
+        }
+        let (err, err0) = (err / k as f64, err0 / k0 as f64);
+        println!("pair {index}: mean |I2(x+V) - I1| = {err:.4} (no warp {err0:.4}) over {k} px");
+        assert!(err < 0.01, "photometric error {err}");
+        assert!(err < 0.25 * err0);
+    }
+}
