@@ -64,7 +64,7 @@ mod tests {
         for p in [Charbonnier::new(0.01, 0.45), Charbonnier::new(0.1, 0.5)] {
             for &x in &[-2.0f32, -0.3, 0.0, 0.05, 1.7] {
                 let h = 1e-3f64;
-                let f = |t: f64| ((t * t + (p.eps as f64).powi(2)).powf(p.q as f64));
+                let f = |t: f64| (t * t + (p.eps as f64).powi(2)).powf(p.q as f64);
                 let fd = (f(x as f64 + h) - f(x as f64 - h)) / (2.0 * h);
                 let (v, d) = p.value_derivative(x);
                 assert!((v as f64 - f(x as f64)).abs() < 1e-5);
