@@ -93,6 +93,29 @@ fn name(p: &Path) -> String {
     p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
 }
 
+/// Sort key that compares runs of digits by value ("yos9" < "yos10").
+fn natural_key(s: &str) -> Vec<(u64, String)> {
+    let mut out = Vec::new();
+    let mut chars = s.chars().peekable();
+    while chars.peek().is_some() {
+        let mut text = String::new();
+        while let Some(&c) = chars.peek().filter(|c| !c.is_ascii_digit()) {
+            text.push(c.to_ascii_lowercase());
+            chars.next();
+        }
+        let mut num = String::new();
+        while let Some(&c) = chars.peek().filter(|c| c.is_ascii_digit()) {
+            num.push(c);
+            chars.next();
+        }
+        out.push((0, text));
+        if !num.is_empty() {
+            out.push((num.parse().unwrap_or(u64::MAX), String::new()));
+        }
+    }
+    out
+}
+
 fn is_image(p: &Path) -> bool {
     matches!(p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(), Some("png" | "ppm" | "pgm" | "jpg" | "jpeg"))
 }
@@ -241,7 +264,10 @@ fn flat(root: &Path, dir: &Path, out: &mut Vec<Pair>) {
     let frames: Vec<PathBuf> = if m1.is_file() && m2.is_file() {
         vec![m1, m2]
     } else {
-        fs_.iter().filter(|p| is_image(p) && !masks(p) && !lower(p).contains("color")).cloned().collect()
+        let mut v: Vec<PathBuf> = fs_.iter().filter(|p| is_image(p) && !masks(p) && !lower(p).contains("color")).cloned().collect();
+        // Natural order, as peers.py: yos9 before yos10.
+        v.sort_by_key(|p| natural_key(&name(p)));
+        v
     };
     if frames.len() != 2 {
         return;
@@ -255,6 +281,17 @@ fn flat(root: &Path, dir: &Path, out: &mut Vec<Pair>) {
         noc: occ.map(NonOcclusion::OcclusionImage).unwrap_or(NonOcclusion::None),
         invalid: None,
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::natural_key;
+
+    #[test]
+    fn natural_order() {
+        assert!(natural_key("yos9.png") < natural_key("yos10.png"));
+        assert!(natural_key("frame_0002.png") < natural_key("frame_0003.png"));
+    }
 }
 
 /// First channel of an 8/16-bit mask image as it would be read by OpenCV (B of BGR for colour).
