@@ -6,7 +6,7 @@
 //! at 1e-4 relative depth). The backward flow is the same construction from frame 2. Frames are
 //! rendered with 3×3 supersampling (anti-aliased edges).
 
-use crate::camera::{Intrinsics, Rigid};
+use crate::camera::Rigid;
 use crate::scene::{Scene, Surface};
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -115,7 +115,7 @@ pub fn truth(scene: &Scene, frame: usize, width: usize, height: usize) -> Truth 
                     let m = scene.motions[obj];
                     let moved = if frame == 0 { m.apply(&xw) } else { m.inverse().apply(&xw) };
                     let pc = pose(scene, other).apply(&moved);
-                    let Some((x2, y2)) = project(&scene.k, &pc) else { return (0.0, 0.0, true, obj as u8) };
+                    let Some((x2, y2)) = scene.k.project(&pc) else { return (0.0, 0.0, true, obj as u8) };
                     let inside = x2 >= 0.0 && y2 >= 0.0 && x2 <= (width - 1) as f64 && y2 <= (height - 1) as f64;
                     let visible = inside
                         && cast(scene, other, x2, y2).is_some_and(|g| g.surface == h.surface && (g.depth - pc.z).abs() <= 1e-4 * pc.z);
@@ -137,8 +137,4 @@ pub fn truth(scene: &Scene, frame: usize, width: usize, height: usize) -> Truth 
         }
     }
     Truth { flow, occluded, labels }
-}
-
-fn project(k: &Intrinsics, p: &Vector3<f64>) -> Option<(f64, f64)> {
-    k.project(p)
 }

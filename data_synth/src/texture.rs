@@ -51,7 +51,7 @@ impl Texture {
         let a = rng.uniform_in(0.0, std::f64::consts::PI);
         let blobs = (0..24).map(|_| (rng.uniform_in(0.0, 512.0), rng.uniform_in(0.0, 512.0), rng.uniform_in(6.0, 30.0), rng.uniform_in(-1.0, 1.0))).collect();
         Texture {
-            kind: if kind == Kind::Blobs { Kind::Blobs } else { kind },
+            kind,
             lattice,
             base_period: rng.uniform_in(24.0, 64.0),
             octaves: 4,
