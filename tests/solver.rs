@@ -53,25 +53,39 @@ fn data_synth_ground_truth_warps_frame2_onto_frame1() {
         let f2 = Plane::from_vec(w, h, s.frame2.clone());
         let gt = Flow::from_vec(w, h, s.forward.clone());
         let wp = warp::Warped::new(&f2, &gt);
+        // The same flow off by half a pixel: a GT error of that size must show.
+        let mut off = gt.clone();
+        off.planes_mut().0.iter_mut().for_each(|u| *u += 0.5);
+        let wo = warp::Warped::new(&f2, &off);
         let (mut err, mut k) = (0.0f64, 0);
         let (mut err0, mut k0) = (0.0f64, 0);
         for i in 0..w * h {
-            // Skip pixels next to a surface boundary, where anti-aliasing mixes surfaces.
+            // Skip pixels within 2 px of a surface boundary in frame 1, or whose target in frame
+            // 2 is within 2 px of one: anti-aliasing mixes surfaces there and no warp can match.
             let (x, y) = (i % w, i / w);
             if s.occluded[i] || x < 2 || y < 2 || x + 2 >= w || y + 2 >= h {
                 continue;
             }
-            let edge = (-2i64..=2).any(|dy| (-2i64..=2).any(|dx| s.labels[(y as i64 + dy) as usize * w + (x as i64 + dx) as usize] != s.labels[i]));
-            if edge {
+            let own = s.surfaces[i];
+            let near_edge = |map: &[u16], cx: i64, cy: i64| {
+                (-2i64..=3).any(|dy| {
+                    (-2i64..=3).any(|dx| {
+                        let (xx, yy) = ((cx + dx).clamp(0, w as i64 - 1), (cy + dy).clamp(0, h as i64 - 1));
+                        map[yy as usize * w + xx as usize] != own
+                    })
+                })
+            };
+            let (tx, ty) = ((x as f32 + s.forward[i]).floor() as i64, (y as f32 + s.forward[w * h + i]).floor() as i64);
+            if near_edge(&s.surfaces, x as i64, y as i64) || near_edge(&s.surfaces_backward, tx, ty) {
                 continue;
             }
             err += (wp.value[i] - s.frame1[i]).abs() as f64;
             k += 1;
-            err0 += (s.frame2[i] - s.frame1[i]).abs() as f64;
+            err0 += (wo.value[i] - s.frame1[i]).abs() as f64;
             k0 += 1;
         }
         let (err, err0) = (err / k as f64, err0 / k0 as f64);
-        println!("pair {index}: mean |I2(x+V) - I1| = {err:.4} (no warp {err0:.4}) over {k} px");
+        println!("pair {index}: mean |I2(x+V) - I1| = {err:.4} (V off by 0.5 px: {err0:.4}) over {k} px");
         assert!(err < 0.01, "photometric error {err}");
         assert!(err < 0.25 * err0);
     }

@@ -70,6 +70,10 @@ pub struct Sample {
     pub occluded_backward: Vec<bool>,
     /// Object id per frame-1 pixel.
     pub labels: Vec<u8>,
+    /// Surface index per frame-1 pixel (u16::MAX = none).
+    pub surfaces: Vec<u16>,
+    /// Surface index per frame-2 pixel.
+    pub surfaces_backward: Vec<u16>,
     /// Geometry.
     pub meta: Meta,
 }
@@ -87,7 +91,7 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { scene: SceneParams::default(), nuisances: false, supersampling: 3 }
+        Config { scene: SceneParams::default(), nuisances: false, supersampling: 2 }
     }
 }
 
@@ -97,17 +101,19 @@ pub fn generate(cfg: &Config, seed: u64, index: u64) -> Sample {
     let p = &cfg.scene;
     let scene = Scene::random(p, &mut rng);
     let (w, h) = (p.width, p.height);
-    let mut frame1 = render::render(&scene, 0, w, h, cfg.supersampling);
-    let mut frame2 = render::render(&scene, 1, w, h, cfg.supersampling);
-    let fwd = render::truth(&scene, 0, w, h);
-    let bwd = render::truth(&scene, 1, w, h);
+    let (v1, v2) = (render::View::new(&scene, 0), render::View::new(&scene, 1));
+    let (h1, h2) = (render::hit_map(&v1, w, h), render::hit_map(&v2, w, h));
+    let mut frame1 = render::render(&scene, &v1, &h1, w, h, cfg.supersampling);
+    let mut frame2 = render::render(&scene, &v2, &h2, w, h, cfg.supersampling);
+    let fwd = render::truth(&scene, &v1, &h1, &v2, true, w, h);
+    let bwd = render::truth(&scene, &v2, &h2, &v1, false, w, h);
     let nuisances = cfg.nuisances.then(|| Nuisances::random(&mut rng));
     if let Some(n) = &nuisances {
         n.apply(&mut frame1, w, h, false, &mut rng);
         n.apply(&mut frame2, w, h, true, &mut rng);
     }
     let meta = meta(&scene, &fwd.labels, seed, index, w, h, nuisances);
-    Sample { frame1, frame2, forward: fwd.flow, backward: bwd.flow, occluded: fwd.occluded, occluded_backward: bwd.occluded, labels: fwd.labels, meta }
+    Sample { frame1, frame2, forward: fwd.flow, backward: bwd.flow, occluded: fwd.occluded, occluded_backward: bwd.occluded, labels: fwd.labels, surfaces: fwd.surfaces, surfaces_backward: bwd.surfaces, meta }
 }
 
 fn meta(scene: &Scene, labels: &[u8], seed: u64, index: u64, w: usize, h: usize, nuisances: Option<Nuisances>) -> Meta {

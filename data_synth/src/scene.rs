@@ -27,6 +27,8 @@ pub struct Surface {
     pub texel_density: f64,
     /// Object id (0 = static world).
     pub object: usize,
+    /// A face of a closed box, with a × b the outward normal: seen only from the front.
+    pub one_sided: bool,
 }
 
 /// Ranges the random scenes are drawn from.
@@ -94,7 +96,7 @@ fn card(rng: &mut Rng, c: Vector3<f64>, half: (f64, f64), texture: usize, object
     let rot = nalgebra::Rotation3::new(tilt);
     let spin = nalgebra::Rotation3::new(Vector3::new(0.0, 0.0, rng.uniform_in(-0.5, 0.5)));
     let (a, b) = (rot * spin * Vector3::x(), rot * spin * Vector3::y());
-    Surface { origin: c, a, b, half_a: half.0, half_b: half.1, texture, texel_density: rng.uniform_in(25.0, 60.0), object }
+    Surface { origin: c, a, b, half_a: half.0, half_b: half.1, texture, texel_density: rng.uniform_in(25.0, 60.0), object, one_sided: false }
 }
 
 /// The six faces of a box with half sizes `h`, rotated randomly, centred at `c`.
@@ -111,14 +113,16 @@ fn cuboid(rng: &mut Rng, c: Vector3<f64>, h: Vector3<f64>, texture: usize, objec
         texture,
         texel_density: density,
         object,
+        one_sided: true,
     };
+    // Axes ordered so that a × b points out of the box.
     vec![
         face(ex, h.x, ey, h.y, ez, h.z),
-        face(-ex, h.x, ey, h.y, ez, h.z),
-        face(ey, h.y, ex, h.x, ez, h.z),
+        face(-ex, h.x, ez, h.z, ey, h.y),
+        face(ey, h.y, ez, h.z, ex, h.x),
         face(-ey, h.y, ex, h.x, ez, h.z),
         face(ez, h.z, ex, h.x, ey, h.y),
-        face(-ez, h.z, ex, h.x, ey, h.y),
+        face(-ez, h.z, ey, h.y, ex, h.x),
     ]
 }
 
@@ -150,6 +154,7 @@ impl Scene {
                 texture: t1,
                 texel_density: rng.uniform_in(20.0, 40.0),
                 object: 0,
+                one_sided: false,
             });
         }
         let place = |rng: &mut Rng, zmin: f64, zmax: f64| {

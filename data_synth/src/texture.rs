@@ -18,7 +18,8 @@ pub enum Kind {
     Blobs,
 }
 
-const LATTICE: usize = 256;
+/// Lattice side: the noise repeats every LATTICE cells (≥ 1500 texels at the shortest base period).
+const LATTICE: usize = 64;
 
 /// A texture: a random lattice and its parameters.
 #[derive(Clone, Debug)]
@@ -32,6 +33,22 @@ pub struct Texture {
     blobs: Vec<(f64, f64, f64, f64)>,
     contrast: f64,
     mean: f64,
+}
+
+/// Weight of a component of period `period` texels at `footprint` texels per pixel: 1 above
+/// 4 pixels per period, 0 below 2, smooth in between.
+#[inline]
+fn band_limit(period: f64, footprint: f64) -> f64 {
+    let px = period / footprint.max(1e-9);
+    let t = ((px - 2.0) / 2.0).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// ⌊x⌋ as an integer without a libm call (|x| < 2⁶³).
+#[inline]
+fn fast_floor(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x { t - 1 } else { t }
 }
 
 impl Texture {
@@ -65,12 +82,13 @@ impl Texture {
 
     /// Smooth (cubic-Hermite) value noise at (s, t) with period 1 lattice cell.
     fn value_noise(&self, s: f64, t: f64) -> f64 {
-        let (fs, ft) = (s.floor(), t.floor());
-        let (xs, xt) = (s - fs, t - ft);
+        let (fs, ft) = (fast_floor(s), fast_floor(t));
+        let (xs, xt) = (s - fs as f64, t - ft as f64);
         let (ws, wt) = (xs * xs * (3.0 - 2.0 * xs), xt * xt * (3.0 - 2.0 * xt));
-        let i = (fs as i64).rem_euclid(LATTICE as i64) as usize;
-        let j = (ft as i64).rem_euclid(LATTICE as i64) as usize;
-        let (i1, j1) = ((i + 1) % LATTICE, (j + 1) % LATTICE);
+        // LATTICE is a power of two: wrapping is a mask (two's complement keeps negatives periodic).
+        let mask = LATTICE as i64 - 1;
+        let (i, j) = ((fs & mask) as usize, (ft & mask) as usize);
+        let (i1, j1) = ((i + 1) & mask as usize, (j + 1) & mask as usize);
         let l = |a: usize, b: usize| self.lattice[b * LATTICE + a] as f64;
         let top = l(i, j) + ws * (l(i1, j) - l(i, j));
         let bot = l(i, j1) + ws * (l(i1, j1) - l(i, j1));
@@ -78,11 +96,14 @@ impl Texture {
     }
 
     /// 1/f noise: Σ_o 2^{−o} n(2^o s / P), normalised to about [−0.5, 0.5].
-    fn fractal(&self, s: f64, t: f64) -> f64 {
+    fn fractal(&self, s: f64, t: f64, footprint: f64) -> f64 {
         let (mut acc, mut amp, mut freq, mut norm) = (0.0, 1.0, 1.0 / self.base_period, 0.0);
         for o in 0..self.octaves {
-            // Offsets decorrelate octaves.
-            acc += amp * self.value_noise(s * freq + 17.0 * o as f64, t * freq + 31.0 * o as f64);
+            let keep = band_limit(1.0 / freq, footprint);
+            if keep > 0.0 {
+                // Offsets decorrelate octaves.
+                acc += keep * amp * self.value_noise(s * freq + 17.0 * o as f64, t * freq + 31.0 * o as f64);
+            }
             norm += amp;
             amp *= 0.5;
             freq *= 2.0;
@@ -90,18 +111,23 @@ impl Texture {
         acc / norm * 2.0
     }
 
-    /// Intensity in [0, 1] at texture coordinates (s, t).
-    pub fn sample(&self, s: f64, t: f64) -> f32 {
-        let n = self.fractal(s, t);
+    /// Intensity in [0, 1] at texture coordinates (s, t), for a pixel that covers `footprint`
+    /// texels: components whose period is under 4 pixels fade out (gone under 2), the
+    /// frequency clamping that keeps grazing and distant surfaces from aliasing.
+    pub fn sample(&self, s: f64, t: f64, footprint: f64) -> f32 {
+        let n = self.fractal(s, t, footprint);
+        let keep = band_limit(self.period, footprint);
         let pattern = match self.kind {
             Kind::Noise => n,
             Kind::Stripes => {
                 let p = (s * self.angle.0 + t * self.angle.1) / self.period;
-                0.35 * (2.0 * std::f64::consts::PI * p).sin() + 0.6 * n
+                0.35 * keep * (2.0 * std::f64::consts::PI * p).sin() + 0.6 * n
             }
             Kind::Checkers => {
+                // tanh(4ab) has strong odd harmonics: band-limit by the third one.
+                let keep = band_limit(self.period / 3.0, footprint);
                 let (a, b) = ((std::f64::consts::PI * s / self.period).sin(), (std::f64::consts::PI * t / self.period).sin());
-                0.4 * (4.0 * a * b).tanh() + 0.6 * n
+                0.4 * keep * (4.0 * a * b).tanh() + 0.6 * n
             }
             Kind::Blobs => {
                 let mut v = 0.5 * n;

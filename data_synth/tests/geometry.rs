@@ -69,11 +69,14 @@ fn translating_camera_over_a_fronto_parallel_plane_gives_the_analytic_flow() {
         texture: 0,
         texel_density: 50.0,
         object: 0,
+        one_sided: false,
     };
     let c = Vector3::new(0.3, -0.2, 0.0); // camera centre moves by c
     let camera = Rigid { r: Matrix3::identity(), t: -c };
     let scene = Scene { k, camera, surfaces: vec![wall], motions: vec![Rigid::identity()], textures: vec![Texture::new(Kind::Noise, &mut rng)] };
-    let t = render::truth(&scene, 0, w, h);
+    let (v1, v2) = (render::View::new(&scene, 0), render::View::new(&scene, 1));
+    let (h1, h2) = (render::hit_map(&v1, w, h), render::hit_map(&v2, w, h));
+    let t = render::truth(&scene, &v1, &h1, &v2, true, w, h);
     let (eu, ev) = (-k.f * c.x / depth, -k.f * c.y / depth);
     let n = w * h;
     for i in 0..n {
@@ -82,7 +85,7 @@ fn translating_camera_over_a_fronto_parallel_plane_gives_the_analytic_flow() {
         let inside = x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64;
         assert_eq!(t.occluded[i], !inside, "pixel {i}");
     }
-    let b = render::truth(&scene, 1, w, h);
+    let b = render::truth(&scene, &v2, &h2, &v1, false, w, h);
     assert!((b.flow[0] as f64 + eu).abs() < 1e-4);
 }
 

@@ -6,12 +6,13 @@ use data_synth::texture::{Kind, Texture};
 use epiflow::flow::Flow;
 use epiflow::plane::Plane;
 
-/// Renders `tex` at the coordinates `map(x, y)` for every pixel (exact, no resampling error).
+/// Renders `tex` at the coordinates `map(x, y)` for every pixel (exact, no resampling error;
+/// band-limited for one texel per pixel).
 pub fn render(tex: &Texture, w: usize, h: usize, map: impl Fn(f64, f64) -> (f64, f64)) -> Plane {
     let data = (0..w * h)
         .map(|i| {
             let (s, t) = map((i % w) as f64, (i / w) as f64);
-            tex.sample(s, t)
+            tex.sample(s, t, 1.0)
         })
         .collect();
     Plane::from_vec(w, h, data)
