@@ -41,52 +41,62 @@ fn in_place_lbfgs_matches_argmin_stock_lbfgs() {
     assert!((e_ours - e_stock).abs() <= 0.02 * e_stock, "in-place {e_ours} vs stock {e_stock}");
 }
 
+/// Mean |I₂(x + V) − I₁(x)| (I₂ warped bilinearly) over visible pixels away from surface
+/// boundaries, with the exact V and with V off by half a pixel. The exactness of V itself, free of
+/// interpolation error, is tested in data_synth/tests/geometry.rs.
+fn gt_warp_error(s: &data_synth::Sample, w: usize, h: usize) -> (f64, f64, usize) {
+    let f2 = Plane::from_vec(w, h, s.frame2.clone());
+    let gt = Flow::from_vec(w, h, s.forward.clone());
+    let wp = warp::Warped::new(&f2, &gt);
+    // The same flow off by half a pixel: a GT error of that size must show.
+    let mut off = gt.clone();
+    off.planes_mut().0.iter_mut().for_each(|u| *u += 0.5);
+    let wo = warp::Warped::new(&f2, &off);
+    let (mut err, mut err_off, mut k) = (0.0f64, 0.0f64, 0);
+    for i in 0..w * h {
+        // Skip pixels within 2 px of a surface boundary in frame 1, or whose target in frame
+        // 2 is within 2 px of one: anti-aliasing mixes surfaces there and no warp can match.
+        let (x, y) = (i % w, i / w);
+        if s.occluded[i] || x < 2 || y < 2 || x + 2 >= w || y + 2 >= h {
+            continue;
+        }
+        let own = s.surfaces[i];
+        let near_edge = |map: &[u16], cx: i64, cy: i64| {
+            (-2i64..=3).any(|dy| {
+                (-2i64..=3).any(|dx| {
+                    let (xx, yy) = ((cx + dx).clamp(0, w as i64 - 1), (cy + dy).clamp(0, h as i64 - 1));
+                    map[yy as usize * w + xx as usize] != own
+                })
+            })
+        };
+        let (tx, ty) = ((x as f32 + s.forward[i]).floor() as i64, (y as f32 + s.forward[w * h + i]).floor() as i64);
+        if near_edge(&s.surfaces, x as i64, y as i64) || near_edge(&s.surfaces_backward, tx, ty) {
+            continue;
+        }
+        err += (wp.value[i] - s.frame1[i]).abs() as f64;
+        err_off += (wo.value[i] - s.frame1[i]).abs() as f64;
+        k += 1;
+    }
+    (err / k as f64, err_off / k as f64, k)
+}
+
 #[test]
 fn data_synth_ground_truth_warps_frame2_onto_frame1() {
     let mut cfg = data_synth::Config::default();
     cfg.scene.width = 128;
     cfg.scene.height = 96;
     cfg.scene.objects = (1, 2);
-    for index in 0..3 {
-        let s = data_synth::generate(&cfg, 8, index);
-        let (w, h) = (128, 96);
-        let f2 = Plane::from_vec(w, h, s.frame2.clone());
-        let gt = Flow::from_vec(w, h, s.forward.clone());
-        let wp = warp::Warped::new(&f2, &gt);
-        // The same flow off by half a pixel: a GT error of that size must show.
-        let mut off = gt.clone();
-        off.planes_mut().0.iter_mut().for_each(|u| *u += 0.5);
-        let wo = warp::Warped::new(&f2, &off);
-        let (mut err, mut k) = (0.0f64, 0);
-        let (mut err0, mut k0) = (0.0f64, 0);
-        for i in 0..w * h {
-            // Skip pixels within 2 px of a surface boundary in frame 1, or whose target in frame
-            // 2 is within 2 px of one: anti-aliasing mixes surfaces there and no warp can match.
-            let (x, y) = (i % w, i / w);
-            if s.occluded[i] || x < 2 || y < 2 || x + 2 >= w || y + 2 >= h {
-                continue;
-            }
-            let own = s.surfaces[i];
-            let near_edge = |map: &[u16], cx: i64, cy: i64| {
-                (-2i64..=3).any(|dy| {
-                    (-2i64..=3).any(|dx| {
-                        let (xx, yy) = ((cx + dx).clamp(0, w as i64 - 1), (cy + dy).clamp(0, h as i64 - 1));
-                        map[yy as usize * w + xx as usize] != own
-                    })
-                })
-            };
-            let (tx, ty) = ((x as f32 + s.forward[i]).floor() as i64, (y as f32 + s.forward[w * h + i]).floor() as i64);
-            if near_edge(&s.surfaces, x as i64, y as i64) || near_edge(&s.surfaces_backward, tx, ty) {
-                continue;
-            }
-            err += (wp.value[i] - s.frame1[i]).abs() as f64;
-            k += 1;
-            err0 += (wo.value[i] - s.frame1[i]).abs() as f64;
-            k0 += 1;
-        }
-        let (err, err0) = (err / k as f64, err0 / k0 as f64);
-        println!("pair {index}: mean |I2(x+V) - I1| = {err:.4} (V off by 0.5 px: {err0:.4}) over {k} px");
+    // A noise "photograph" for the --textures path.
+    let mut rng = data_synth::rng::Rng::new(77);
+    let noise = Plane::from_vec(96, 80, (0..96 * 80).map(|_| rng.uniform() as f32).collect());
+    let photo = data_synth::photo::Photo::new(96, 80, epiflow::pyramid::gaussian_blur(&noise, 1.5).data).unwrap();
+    let photos = [std::sync::Arc::new(photo)];
+    for index in 0..4 {
+        let with = if index == 3 { &photos[..] } else { &[] };
+        let s = data_synth::generate_with_photos(&cfg, 8, index, with);
+        let (err, err_off, k) = gt_warp_error(&s, 128, 96);
+        println!("pair {index} (photos: {}): mean |I2(x+V) - I1| = {err:.4} (V off by 0.5 px: {err_off:.4}) over {k} px", !with.is_empty());
         assert!(err < 0.01, "photometric error {err}");
-        assert!(err < 0.25 * err0);
+        assert!(err < err_off, "the exact flow warps worse than a flow off by 0.5 px");
     }
 }

@@ -8,6 +8,7 @@
 
 pub mod camera;
 pub mod nuisance;
+pub mod photo;
 pub mod render;
 pub mod rng;
 pub mod scene;
@@ -97,9 +98,15 @@ impl Default for Config {
 
 /// Generates the `index`-th pair of the stream `seed`.
 pub fn generate(cfg: &Config, seed: u64, index: u64) -> Sample {
+    generate_with_photos(cfg, seed, index, &[])
+}
+
+/// Generates the `index`-th pair of the stream `seed`, texturing about half of the surfaces with
+/// `photos` (deterministic for the same photos in the same order).
+pub fn generate_with_photos(cfg: &Config, seed: u64, index: u64, photos: &[std::sync::Arc<photo::Photo>]) -> Sample {
     let mut rng = Rng::for_item(seed, index);
     let p = &cfg.scene;
-    let scene = Scene::random(p, &mut rng);
+    let scene = Scene::random_with_photos(p, &mut rng, photos);
     let (w, h) = (p.width, p.height);
     let (v1, v2) = (render::View::new(&scene, 0), render::View::new(&scene, 1));
     let (h1, h2) = (render::hit_map(&v1, w, h), render::hit_map(&v2, w, h));

@@ -199,6 +199,11 @@ fn shade(scene: &Scene, h: Option<Hit>) -> f32 {
     h.map_or(0.0, |h| scene.textures[scene.surfaces[h.surface].texture].sample(h.st.0, h.st.1, h.footprint))
 }
 
+/// The exact (un-supersampled) intensity the renderer gives at sub-pixel position (x, y).
+pub fn shade_at(scene: &Scene, view: &View, x: f64, y: f64) -> f32 {
+    shade(scene, view.cast(x, y))
+}
+
 /// Renders a frame (intensities in [0, 1]) from its hit map, supersampling `ss × ss` where a
 /// 3×3 neighbourhood sees more than one surface.
 pub fn render(scene: &Scene, view: &View, hits: &[Option<Hit>], width: usize, height: usize, ss: usize) -> Vec<f32> {
@@ -217,7 +222,7 @@ pub fn render(scene: &Scene, view: &View, hits: &[Option<Hit>], width: usize, he
                 for j in 0..ss {
                     for k in 0..ss {
                         let (px, py) = (x as f64 + (k as f64 + 0.5) / ss as f64 - 0.5, y as f64 + (j as f64 + 0.5) / ss as f64 - 0.5);
-                        acc += shade(scene, view.cast(px, py));
+                        acc += shade_at(scene, view, px, py);
                     }
                 }
                 acc / (ss * ss) as f32

@@ -3,7 +3,9 @@
 //! motion between the two frames. Drawing one is `Scene::random`.
 
 use crate::camera::{Intrinsics, Rigid};
+use crate::photo::Photo;
 use crate::rng::Rng;
+use std::sync::Arc;
 use crate::texture::Texture;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -50,6 +52,9 @@ pub struct SceneParams {
     pub object_rotation: f64,
     /// Static cards and boxes besides the wall.
     pub static_items: (usize, usize),
+    /// Distance range of the background wall (world units); static items sit in front of it,
+    /// moving objects nearer still.
+    pub depth: (f64, f64),
 }
 
 impl Default for SceneParams {
@@ -63,6 +68,7 @@ impl Default for SceneParams {
             object_translation: 0.5,
             object_rotation: 0.08,
             static_items: (1, 4),
+            depth: (8.0, 14.0),
         }
     }
 }
@@ -129,16 +135,21 @@ fn cuboid(rng: &mut Rng, c: Vector3<f64>, h: Vector3<f64>, texture: usize, objec
 impl Scene {
     /// Draws a random scene.
     pub fn random(p: &SceneParams, rng: &mut Rng) -> Scene {
+        Self::random_with_photos(p, rng, &[])
+    }
+
+    /// Draws a random scene whose textures may be taken from `photos`.
+    pub fn random_with_photos(p: &SceneParams, rng: &mut Rng, photos: &[Arc<Photo>]) -> Scene {
         let f = (p.width as f64) * rng.uniform_in(0.8, 1.2);
         let k = Intrinsics { f, cx: (p.width as f64 - 1.0) / 2.0, cy: (p.height as f64 - 1.0) / 2.0 };
         let mut textures = Vec::new();
         let mut tex = |rng: &mut Rng| {
-            textures.push(Texture::random(rng));
+            textures.push(Texture::random(rng, photos));
             textures.len() - 1
         };
         let mut surfaces = Vec::new();
         // Background wall, slightly tilted, 8–14 units away, and a floor below the camera.
-        let wall_depth = rng.uniform_in(8.0, 14.0);
+        let wall_depth = rng.uniform_in(p.depth.0, p.depth.1.max(p.depth.0));
         let t0 = tex(rng);
         let mut wall = card(rng, Vector3::new(0.0, 0.0, wall_depth), (f64::INFINITY, f64::INFINITY), t0, 0);
         wall.texel_density = rng.uniform_in(15.0, 30.0);
@@ -165,7 +176,7 @@ impl Scene {
         };
         let n_static = p.static_items.0 + rng.below((p.static_items.1 - p.static_items.0 + 1) as u64) as usize;
         for _ in 0..n_static {
-            let c = place(rng, 4.0, wall_depth - 1.5);
+            let c = place(rng, (0.5 * wall_depth).min(4.0), wall_depth - 1.0);
             let t = tex(rng);
             if rng.uniform() < 0.5 {
                 let half = (rng.uniform_in(0.4, 1.5), rng.uniform_in(0.4, 1.5));
@@ -178,7 +189,7 @@ impl Scene {
         let n_obj = p.objects.0 + rng.below((p.objects.1.saturating_sub(p.objects.0) + 1) as u64) as usize;
         let mut motions = vec![Rigid::identity()];
         for id in 1..=n_obj {
-            let c = place(rng, 2.5, 6.0);
+            let c = place(rng, (0.3 * wall_depth).min(2.5), (0.6 * wall_depth).max(3.0).min(wall_depth - 1.0));
             let t = tex(rng);
             if rng.uniform() < 0.5 {
                 let half = (rng.uniform_in(0.3, 0.9), rng.uniform_in(0.3, 0.9));

@@ -1,9 +1,12 @@
 //! Procedural textures, band-limited so that point sampling does not alias: value noise summed
 //! over octaves with amplitude ∝ 1/frequency (a natural 1/f spectrum), stripes, checkers and
-//! blobs (all smoothed at the edges), evaluated at texture coordinates in texels.
+//! blobs (all smoothed at the edges), evaluated at texture coordinates in texels; or a
+//! photograph ([`crate::photo`]).
 
+use crate::photo::Photo;
 use crate::rng::Rng;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// Kinds of texture.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -16,6 +19,8 @@ pub enum Kind {
     Checkers,
     /// Soft blobs over noise.
     Blobs,
+    /// A photograph (`--textures DIR`).
+    Photo,
 }
 
 /// Lattice side: the noise repeats every LATTICE cells (≥ 1500 texels at the shortest base period).
@@ -33,14 +38,17 @@ pub struct Texture {
     blobs: Vec<(f64, f64, f64, f64)>,
     contrast: f64,
     mean: f64,
+    photo: Option<Arc<Photo>>,
 }
 
 /// Weight of a component of period `period` texels at `footprint` texels per pixel: 1 above
-/// 4 pixels per period, 0 below 2, smooth in between.
+/// 6 pixels per period, 0 below 3, smooth in between. (Below about 6 px per period, bilinear
+/// warping of the rendered frame — what every flow method does — is itself off by several
+/// percent of the component's amplitude.)
 #[inline]
 fn band_limit(period: f64, footprint: f64) -> f64 {
     let px = period / footprint.max(1e-9);
-    let t = ((px - 2.0) / 2.0).clamp(0.0, 1.0);
+    let t = ((px - 3.0) / 3.0).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
 }
 
@@ -52,12 +60,19 @@ fn fast_floor(x: f64) -> i64 {
 }
 
 impl Texture {
-    /// A random texture of a random kind.
-    pub fn random(rng: &mut Rng) -> Self {
-        let kind = match rng.below(4) {
+    /// A random texture of a random kind; with `photos`, half of them are photographs.
+    pub fn random(rng: &mut Rng, photos: &[Arc<Photo>]) -> Self {
+        if !photos.is_empty() && rng.uniform() < 0.5 {
+            let p = photos[rng.below(photos.len() as u64) as usize].clone();
+            let mut t = Self::new(Kind::Photo, rng);
+            t.photo = Some(p);
+            return t;
+        }
+        let kind = match rng.below(5) {
             0 | 1 => Kind::Noise,
             2 => Kind::Stripes,
-            _ => Kind::Checkers,
+            3 => Kind::Checkers,
+            _ => Kind::Blobs,
         };
         Self::new(kind, rng)
     }
@@ -77,6 +92,7 @@ impl Texture {
             blobs,
             contrast: rng.uniform_in(0.5, 0.9),
             mean: rng.uniform_in(0.35, 0.65),
+            photo: None,
         }
     }
 
@@ -112,13 +128,16 @@ impl Texture {
     }
 
     /// Intensity in [0, 1] at texture coordinates (s, t), for a pixel that covers `footprint`
-    /// texels: components whose period is under 4 pixels fade out (gone under 2), the
+    /// texels: components whose period is under 6 pixels fade out (gone under 3), the
     /// frequency clamping that keeps grazing and distant surfaces from aliasing.
     pub fn sample(&self, s: f64, t: f64, footprint: f64) -> f32 {
+        if let Some(p) = &self.photo {
+            return p.sample(s, t, footprint);
+        }
         let n = self.fractal(s, t, footprint);
         let keep = band_limit(self.period, footprint);
         let pattern = match self.kind {
-            Kind::Noise => n,
+            Kind::Noise | Kind::Photo => n,
             Kind::Stripes => {
                 let p = (s * self.angle.0 + t * self.angle.1) / self.period;
                 0.35 * keep * (2.0 * std::f64::consts::PI * p).sin() + 0.6 * n
@@ -131,9 +150,15 @@ impl Texture {
             }
             Kind::Blobs => {
                 let mut v = 0.5 * n;
+                let (sw, tw) = (s.rem_euclid(512.0), t.rem_euclid(512.0));
                 for &(bx, by, r, a) in &self.blobs {
-                    let d2 = ((s.rem_euclid(512.0) - bx).powi(2) + (t.rem_euclid(512.0) - by).powi(2)) / (r * r);
-                    v += 0.4 * a * (-d2).exp();
+                    let d2 = ((sw - bx).powi(2) + (tw - by).powi(2)) / (r * r);
+                    // A smooth bump of compact support, (1 − d²/4r²)⁴ (no exp); a blob smaller than
+                    // 2 pixels fades out.
+                    if d2 < 4.0 {
+                        let q = 1.0 - 0.25 * d2;
+                        v += 0.5 * a * band_limit(2.0 * r, footprint) * (q * q) * (q * q);
+                    }
                 }
                 v
             }

@@ -107,3 +107,38 @@ fn scene_ranges_are_respected() {
     let s = Scene::random(&p, &mut rng);
     assert_eq!(s.motions.len(), 3);
 }
+
+#[test]
+fn frame2_rendered_at_x_plus_flow_reproduces_frame1_exactly() {
+    // The renderer itself sampled at x + V(x) in frame 2 (no bilinear warp) must give frame 1's
+    // intensity wherever x is visible and was not supersampled (away from surface edges).
+    let cfg = small((1, 2));
+    for index in 0..3 {
+        let s = generate(&cfg, 12, index);
+        let mut rng = Rng::for_item(12, index);
+        let scene = Scene::random(&cfg.scene, &mut rng);
+        let view2 = render::View::new(&scene, 1);
+        let (w, h) = (cfg.scene.width, cfg.scene.height);
+        let n = w * h;
+        let (mut worst, mut shifted, mut k) = (0.0f32, 0.0f64, 0);
+        for i in 0..n {
+            let (x, y) = (i % w, i / w);
+            if s.occluded[i] || x == 0 || y == 0 || x + 1 == w || y + 1 == h {
+                continue;
+            }
+            let edge = (-1i64..=1).any(|dy| (-1i64..=1).any(|dx| s.surfaces[(y as i64 + dy) as usize * w + (x as i64 + dx) as usize] != s.surfaces[i]));
+            if edge {
+                continue;
+            }
+            let (x2, y2) = (x as f64 + s.forward[i] as f64, y as f64 + s.forward[n + i] as f64);
+            worst = worst.max((render::shade_at(&scene, &view2, x2, y2) - s.frame1[i]).abs());
+            shifted += (render::shade_at(&scene, &view2, x2 + 0.5, y2) - s.frame1[i]).abs() as f64;
+            k += 1;
+        }
+        let shifted = shifted / k as f64;
+        println!("pair {index}: max |I2(x+V) - I1| = {worst:.2e} over {k} px; with V off by 0.5 px the mean is {shifted:.2e}");
+        assert!(k > n / 3);
+        assert!(worst < 1e-4, "{worst}");
+        assert!(shifted > 1e-3, "the check would not see a 0.5 px error");
+    }
+}

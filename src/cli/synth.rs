@@ -5,7 +5,9 @@
 
 use anyhow::{bail, Result};
 use clap::Args;
-use data_synth::{generate, Config};
+use data_synth::photo::Photo;
+use data_synth::{generate_with_photos, Config};
+use std::sync::Arc;
 use epiflow::flow::Flow;
 use epiflow::io::{self, atomic, flo};
 use epiflow::plane::Plane;
@@ -44,6 +46,44 @@ pub struct SynthArgs {
     /// Index of the first pair.
     #[arg(long, default_value_t = 0)]
     pub start: u64,
+    /// Folder of photographs (PNG, JPEG, PPM) to texture about half of the surfaces with.
+    #[arg(long)]
+    pub textures: Option<PathBuf>,
+    /// Distance range of the background wall, "MIN-MAX" in world units (the camera moves up to
+    /// 0.4 units, so nearer walls mean larger flow).
+    #[arg(long, default_value = "8-14")]
+    pub depth: String,
+}
+
+fn depth_range(s: &str) -> Result<(f64, f64)> {
+    let bad = || anyhow::anyhow!("--depth: '{s}' is not MIN-MAX with 3 <= MIN <= MAX <= 1000");
+    let (a, b) = s.split_once('-').ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+    if !(3.0..=1000.0).contains(&a) || !(a..=1000.0).contains(&b) {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+/// Loads every image in `dir` (sorted by name, so the stream is deterministic) as a photo texture.
+fn load_photos(dir: &Path) -> Result<Vec<Arc<Photo>>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| anyhow::anyhow!("--textures {}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| matches!(p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(), Some("png" | "jpg" | "jpeg" | "ppm" | "pgm")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("--textures {}: no PNG, JPEG or PPM/PGM images in the folder", dir.display());
+    }
+    files
+        .iter()
+        .map(|f| {
+            let p = io::image::load_gray(f)?;
+            Photo::new(p.width, p.height, p.data).ok_or_else(|| anyhow::anyhow!("{}: too small or non-finite to be a texture", f.display()))
+        })
+        .map(|r| r.map(Arc::new))
+        .collect()
 }
 
 fn range(s: &str) -> Result<(usize, usize)> {
@@ -74,13 +114,18 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     cfg.scene.width = a.width;
     cfg.scene.height = a.height;
     cfg.scene.objects = range(&a.objects)?;
+    cfg.scene.depth = depth_range(&a.depth)?;
+    let photos = match &a.textures {
+        Some(d) => load_photos(d)?,
+        None => Vec::new(),
+    };
     for m in [&mut cfg.scene.camera_translation, &mut cfg.scene.camera_rotation, &mut cfg.scene.object_translation, &mut cfg.scene.object_rotation] {
         *m *= a.motion;
     }
     std::fs::create_dir_all(&a.out)?;
     let bar = ProgressBar::new(a.count);
     (a.start..a.start + a.count).into_par_iter().try_for_each(|i| -> Result<()> {
-        let s = generate(&cfg, a.seed, i);
+        let s = generate_with_photos(&cfg, a.seed, i, &photos);
         let dir = a.out.join(format!("{i:06}"));
         std::fs::create_dir_all(dir.join("extra"))?;
         let (w, h) = (a.width, a.height);
