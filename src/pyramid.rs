@@ -1,14 +1,17 @@
 //! Gaussian image pyramid and image derivatives — the only pyramid in the project.
 //!
-//! Level l+1 is level l blurred by a Gaussian (σ = `DOWNSAMPLE_SIGMA`, the anti-alias filter for a
-//! factor 2) and sampled at the centres of 2×2 blocks: I_{l+1}(x, y) = (G_σ * I_l)(2x + ½, 2y + ½).
+//! Level l+1 is level l scaled by a factor η ∈ [0.5, 1): blurred by a Gaussian of
+//! σ = `ANTI_ALIAS`·√(1/η² − 1) (0.8 px for η = ½, the anti-alias filter of a halving) and
+//! resampled with aligned pixel centres, so a factor η = ½ samples the centres of 2×2 blocks.
+//! Factors nearer 1 give more, closer levels (Sun, Roth & Black 2010 found η ≈ 0.8 better than ½
+//! for warping methods).
 
 use crate::plane::Plane;
 use crate::warp;
 use rayon::prelude::*;
 
-/// Anti-alias blur before halving (σ ≈ √(2² − 1)/2 as a half-pixel pre-filter, a common choice).
-const DOWNSAMPLE_SIGMA: f32 = 0.8;
+/// σ of the anti-alias blur per unit of √(1/η² − 1): 0.8/√3, so that halving blurs by 0.8 px.
+const ANTI_ALIAS: f32 = 0.462;
 
 /// Separable Gaussian blur with replicate borders.
 pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
@@ -43,21 +46,28 @@ pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
     out
 }
 
-/// Halves a plane (rounding sizes up) after anti-alias blurring.
-pub fn downsample(src: &Plane) -> Plane {
-    let blurred = gaussian_blur(src, DOWNSAMPLE_SIGMA);
-    let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
+/// The size of the next level for factor η (rounded up, at least 1).
+fn scaled(side: usize, factor: f32) -> usize {
+    ((side as f32 * factor).ceil() as usize).max(1)
+}
+
+/// Scales a plane by `factor` (sizes rounded up) after anti-alias blurring.
+pub fn downsample(src: &Plane, factor: f32) -> Plane {
+    let sigma = ANTI_ALIAS * (1.0 / (factor * factor) - 1.0).max(0.0).sqrt();
+    let blurred = gaussian_blur(src, sigma);
+    let (w, h) = (scaled(src.width, factor), scaled(src.height, factor));
     let mut out = Plane::zeros(w, h);
     warp::resample(&blurred, w, h, &mut out.data);
     out
 }
 
-/// Number of levels so that the coarsest level's shorter side is at least `min_side` pixels.
-pub fn level_count(width: usize, height: usize, min_side: usize) -> usize {
+/// Number of levels at factor η so that the coarsest level's shorter side is at least
+/// `min_side` pixels.
+pub fn level_count(width: usize, height: usize, min_side: usize, factor: f32) -> usize {
     let mut side = width.min(height);
     let mut n = 1;
-    while side.div_ceil(2) >= min_side.max(2) {
-        side = side.div_ceil(2);
+    while scaled(side, factor) >= min_side.max(2) && scaled(side, factor) < side {
+        side = scaled(side, factor);
         n += 1;
     }
     n
@@ -71,11 +81,11 @@ pub struct Pyramid {
 }
 
 impl Pyramid {
-    /// Builds `count` levels (at least 1).
-    pub fn build(base: &Plane, count: usize) -> Self {
+    /// Builds `count` levels (at least 1) at scale factor `factor` between levels.
+    pub fn build(base: &Plane, count: usize, factor: f32) -> Self {
         let mut levels = vec![base.clone()];
         while levels.len() < count.max(1) {
-            let next = downsample(levels.last().expect("non-empty"));
+            let next = downsample(levels.last().expect("non-empty"), factor);
             levels.push(next);
         }
         Pyramid { levels }
@@ -105,9 +115,10 @@ mod tests {
 
     #[test]
     fn level_sizes_and_count() {
-        assert_eq!(level_count(584, 388, 16), 5); // 388 → 194 → 97 → 49 → 25
-        assert_eq!(level_count(10, 10, 16), 1);
-        let p = Pyramid::build(&Plane::zeros(37, 20), 3);
+        assert_eq!(level_count(584, 388, 16, 0.5), 5); // 388 → 194 → 97 → 49 → 25
+        assert_eq!(level_count(10, 10, 16, 0.5), 1);
+        assert_eq!(level_count(100, 100, 16, 0.8), 10); // 100 80 64 52 42 34 28 23 19 16
+        let p = Pyramid::build(&Plane::zeros(37, 20), 3, 0.5);
         let sizes: Vec<_> = p.levels.iter().map(|l| (l.width, l.height)).collect();
         assert_eq!(sizes, vec![(37, 20), (19, 10), (10, 5)]);
     }

@@ -13,7 +13,8 @@ fn translation_is_recovered() {
         // frame2(x + d) = frame1(x): frame 2 samples the texture at x − d.
         let f1 = render(&tex, w, h, |x, y| (x * 1.3, y * 1.3));
         let f2 = render(&tex, w, h, |x, y| ((x - du) * 1.3, (y - dv) * 1.3));
-        let r = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
+        let cfg = RefineConfig { backward: true, ..Default::default() };
+        let r = refine(&f1, &f2, &cfg, None).unwrap();
         let gt = Flow::constant(w, h, du as f32, dv as f32);
         let e = epe(&r.forward, &gt, 10);
         let e0 = epe(&Flow::zeros(w, h), &gt, 10);

@@ -42,13 +42,11 @@ pub struct Texture {
 }
 
 /// Weight of a component of period `period` texels at `footprint` texels per pixel: 1 above
-/// 6 pixels per period, 0 below 3, smooth in between. (Below about 6 px per period, bilinear
-/// warping of the rendered frame — what every flow method does — is itself off by several
-/// percent of the component's amplitude.)
+/// 4 pixels per period, 0 below 2 (the Nyquist limit), smooth in between.
 #[inline]
 fn band_limit(period: f64, footprint: f64) -> f64 {
     let px = period / footprint.max(1e-9);
-    let t = ((px - 3.0) / 3.0).clamp(0.0, 1.0);
+    let t = ((px - 2.0) / 2.0).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
 }
 
@@ -86,7 +84,7 @@ impl Texture {
             kind,
             lattice,
             base_period: rng.uniform_in(24.0, 64.0),
-            octaves: 4,
+            octaves: 6,
             angle: (a.cos(), a.sin()),
             period: rng.uniform_in(8.0, 24.0),
             blobs,
@@ -128,7 +126,7 @@ impl Texture {
     }
 
     /// Intensity in [0, 1] at texture coordinates (s, t), for a pixel that covers `footprint`
-    /// texels: components whose period is under 6 pixels fade out (gone under 3), the
+    /// texels: components whose period is under 4 pixels fade out (gone under 2), the
     /// frequency clamping that keeps grazing and distant surfaces from aliasing.
     pub fn sample(&self, s: f64, t: f64, footprint: f64) -> f32 {
         if let Some(p) = &self.photo {

@@ -54,6 +54,9 @@ pub struct SolverArgs {
     /// ε of the smoothness Charbonnier (px).
     #[arg(long)]
     pub smooth_eps: Option<f32>,
+    /// Size ratio between pyramid levels (0.5 … 0.95).
+    #[arg(long)]
+    pub scale_factor: Option<f32>,
     /// Pyramid levels (default: down to a 16-pixel side).
     #[arg(long)]
     pub levels: Option<usize>,
@@ -81,6 +84,12 @@ pub struct SolverArgs {
     /// Optimiser.
     #[arg(long, value_enum)]
     pub optimizer: Option<OptimizerArg>,
+    /// L-BFGS memory (correction pairs).
+    #[arg(long)]
+    pub memory: Option<usize>,
+    /// Turn off the diagonal preconditioning of the in-place L-BFGS.
+    #[arg(long)]
+    pub no_precondition: bool,
 }
 
 impl SolverArgs {
@@ -109,6 +118,8 @@ impl SolverArgs {
         set!(c.finest_iterations, self.finest_iterations);
         set!(c.skip_finest, self.skip_finest);
         set!(c.median_radius, self.median);
+        set!(c.memory, self.memory);
+        set!(c.scale_factor, self.scale_factor);
         if self.levels.is_some() {
             c.levels = self.levels;
         }
@@ -122,6 +133,9 @@ impl SolverArgs {
                     c.occlusion = OcclusionCheck::Absolute { tau: t };
                 }
             }
+        }
+        if self.no_precondition {
+            c.precondition = false;
         }
         match self.optimizer {
             Some(OptimizerArg::Inplace) => c.optimizer = Optimizer::InPlace,

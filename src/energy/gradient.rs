@@ -27,6 +27,11 @@ impl Term for GradientConstancy {
         let ch = [(&level.first.gx, &level.second.gx), (&level.first.gy, &level.second.gy)];
         photometric::eval(level, &ch, self.penalty, self.weight, flow, grad)
     }
+
+    fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
+        let ch = [(&level.first.gx, &level.second.gx), (&level.first.gy, &level.second.gy)];
+        photometric::diagonal(level, &ch, self.penalty, self.weight, flow, diag);
+    }
 }
 
 #[cfg(test)]

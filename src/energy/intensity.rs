@@ -27,6 +27,11 @@ impl Term for Intensity {
         let ch = [(&level.first.image, &level.second.image)];
         photometric::eval(level, &ch, self.penalty, self.weight, flow, grad)
     }
+
+    fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
+        let ch = [(&level.first.image, &level.second.image)];
+        photometric::diagonal(level, &ch, self.penalty, self.weight, flow, diag);
+    }
 }
 
 #[cfg(test)]

@@ -88,6 +88,10 @@ pub trait Term: Send + Sync {
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64;
     /// Between warping stages: recompute whatever depends on the flow (masks, a fitted model).
     fn restage(&mut self, _level: &Level, _flow: &Flow) {}
+    /// Adds a non-negative approximation of the diagonal of ∂²E/∂V² at `flow` (Gauss–Newton for
+    /// the data terms, the IRLS weights of the robust penalties) into `diag`. Only a
+    /// preconditioner for the solver, so a term may leave it out (the default).
+    fn diagonal(&self, _level: &Level, _flow: &Flow, _diag: &mut Flow) {}
 }
 
 /// The total energy: the sum of its terms.
@@ -140,6 +144,14 @@ impl Energy {
     pub fn eval_terms(&self, level: &Level, flow: &Flow) -> Vec<(&'static str, f64)> {
         let mut scratch = Flow::zeros(flow.width, flow.height);
         self.terms.iter().map(|t| (t.name(), t.eval(level, flow, &mut scratch))).collect()
+    }
+
+    /// The sum of the terms' Hessian-diagonal approximations; `diag` is overwritten.
+    pub fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
+        diag.clear();
+        for t in &self.terms {
+            t.diagonal(level, flow, diag);
+        }
     }
 
     /// Lets every term refit what depends on the flow.

@@ -39,7 +39,7 @@ impl Default for EnergyParams {
             census_radius: 3,
             data_penalty: Charbonnier::new(0.001, 0.5),
             census_penalty: Charbonnier::new(0.01, 0.45),
-            smooth1: 0.05,
+            smooth1: 0.03,
             smooth2: 0.0,
             alpha1: 10.0,
             alpha2: 10.0,

@@ -41,6 +41,27 @@ impl Charbonnier {
         }
     }
 
+    /// The IRLS weight ρ'(x)/x = 2q (x² + ε²)^{q−1}: the curvature of the quadratic that majorises
+    /// ρ at x, used for Gauss–Newton-style preconditioning.
+    #[inline]
+    pub fn irls_weight(&self, x: f32) -> f32 {
+        self.irls_weight_at_least(x, 0.0)
+    }
+
+    /// ρ'(x)/x evaluated at max(|x|, x0): the IRLS weight capped at that of a residual of x0, so
+    /// that a preconditioner built from it does not freeze pixels whose residual happens to be
+    /// near zero (the curvature of ρ there, ≈ 1/ε, holds only within ε of the minimum).
+    #[inline]
+    pub fn irls_weight_at_least(&self, x: f32, x0: f32) -> f32 {
+        let x = x.abs().max(x0);
+        let s = x * x + self.eps * self.eps;
+        if self.q == 0.5 {
+            1.0 / s.sqrt()
+        } else {
+            2.0 * self.q * s.powf(self.q - 1.0)
+        }
+    }
+
     /// (ρ(x), ρ'(x)) together (one power evaluation).
     #[inline]
     pub fn value_derivative(&self, x: f32) -> (f32, f32) {

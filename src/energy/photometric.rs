@@ -54,3 +54,33 @@ pub(super) fn eval(
     });
     total * scale
 }
+
+/// Residual (intensity units) below which the preconditioner's IRLS weight stops growing.
+const PRECOND_RESIDUAL: f32 = 0.02;
+
+/// Gauss–Newton diagonal of the pointwise term: w/|Ω_v| o·in Σ_c ρ'(r_c)/r_c (∂S_c/∂x)², likewise y.
+pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], penalty: Charbonnier, weight: f32, flow: &Flow, diag: &mut Flow) {
+    let w = level.width();
+    let s = (weight as f64 / level.visible_count) as f32;
+    let (u, v) = (flow.u(), flow.v());
+    sum_rows(diag, |y, du, dv| {
+        for x in 0..w {
+            let i = y * w + x;
+            let vis = level.visible[i];
+            if vis == 0.0 {
+                continue;
+            }
+            let (px, py) = (x as f32 + u[i], y as f32 + v[i]);
+            for (reference, warped) in channels {
+                let smp = warp::sample(warped, px, py);
+                if !smp.inside {
+                    break;
+                }
+                let k = s * vis * penalty.irls_weight_at_least(smp.value - reference.data[i], PRECOND_RESIDUAL);
+                du[x] += k * smp.dx * smp.dx;
+                dv[x] += k * smp.dy * smp.dy;
+            }
+        }
+        0.0
+    });
+}

@@ -10,6 +10,9 @@ use super::penalty::Charbonnier;
 use super::{sum_rows, EnergyParams, Level, Term};
 use crate::flow::Flow;
 
+/// Flow difference (px) below which the preconditioner's IRLS weight stops growing.
+const PRECOND_DIFF: f32 = 0.1;
+
 /// The edge-aware smoothness term.
 pub struct Smoothness {
     lambda1: f32,
@@ -105,6 +108,52 @@ impl Smoothness {
     }
 }
 
+impl Smoothness {
+    /// IRLS diagonal of one channel at pixel (x, y): Σ over the stencils touching it of
+    /// λ w ρ'(d)/d times the squared stencil coefficient (1 for first order; 1 or 4 for second).
+    #[inline]
+    fn pixel_diagonal(&self, c: &[f32], w: usize, h: usize, x: usize, y: usize) -> f32 {
+        let i = y * w + x;
+        let rho = &self.penalty;
+        let (l1, l2) = (self.lambda1, self.lambda2);
+        let mut d = 0.0;
+        if x + 1 < w {
+            d += l1 * self.wx1[i] * rho.irls_weight_at_least(c[i + 1] - c[i], PRECOND_DIFF);
+        }
+        if x >= 1 {
+            d += l1 * self.wx1[i - 1] * rho.irls_weight_at_least(c[i] - c[i - 1], PRECOND_DIFF);
+        }
+        if y + 1 < h {
+            d += l1 * self.wy1[i] * rho.irls_weight_at_least(c[i + w] - c[i], PRECOND_DIFF);
+        }
+        if y >= 1 {
+            d += l1 * self.wy1[i - w] * rho.irls_weight_at_least(c[i] - c[i - w], PRECOND_DIFF);
+        }
+        if l2 > 0.0 {
+            let second = |j: usize, step: usize, wt: &[f32]| wt[j] * rho.irls_weight_at_least(c[j - step] - 2.0 * c[j] + c[j + step], PRECOND_DIFF);
+            if x >= 1 && x + 1 < w {
+                d += 4.0 * l2 * second(i, 1, &self.wx2);
+            }
+            if x >= 2 {
+                d += l2 * second(i - 1, 1, &self.wx2);
+            }
+            if x + 2 < w {
+                d += l2 * second(i + 1, 1, &self.wx2);
+            }
+            if y >= 1 && y + 1 < h {
+                d += 4.0 * l2 * second(i, w, &self.wy2);
+            }
+            if y >= 2 {
+                d += l2 * second(i - w, w, &self.wy2);
+            }
+            if y + 2 < h {
+                d += l2 * second(i + w, w, &self.wy2);
+            }
+        }
+        d
+    }
+}
+
 impl Term for Smoothness {
     fn name(&self) -> &'static str {
         "smoothness"
@@ -126,6 +175,19 @@ impl Term for Smoothness {
             }
             acc
         }) * scale
+    }
+
+    fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
+        let (w, h) = (level.width(), level.height());
+        let s = 1.0 / (w * h) as f32;
+        let (u, v) = (flow.u(), flow.v());
+        sum_rows(diag, |y, du, dv| {
+            for x in 0..w {
+                du[x] += s * self.pixel_diagonal(u, w, h, x, y);
+                dv[x] += s * self.pixel_diagonal(v, w, h, x, y);
+            }
+            0.0
+        });
     }
 }
 

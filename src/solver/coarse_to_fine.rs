@@ -6,8 +6,8 @@
 use super::config::RefineConfig;
 use super::median::median_filter;
 use super::minimize::minimize;
-use super::report::{LevelReport, Report};
-use crate::energy::occlusion::visibility;
+use super::report::{LevelReport, Report, SolveReport};
+use crate::energy::occlusion::{visibility, OcclusionCheck};
 use crate::energy::{Energy, Frame, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
@@ -23,9 +23,11 @@ pub const MIN_SIDE: usize = 8;
 pub struct Refined {
     /// Flow from the first frame to the second.
     pub forward: Flow,
-    /// Flow from the second frame to the first (zero if `backward` was off).
+    /// Flow from the second frame to the first (−init, or zero, if it was not solved:
+    /// see `RefineConfig::solves_backward`).
     pub backward: Flow,
-    /// Visibility of the first frame's pixels (1 visible, 0 occluded by the forward-backward check).
+    /// Visibility of the first frame's pixels (1 visible, 0 occluded by the forward-backward check;
+    /// all 1 if the backward flow was not solved).
     pub visible: Vec<f32>,
     /// What the solve did.
     pub report: Report,
@@ -66,9 +68,9 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
     cfg.validate()?;
     check_inputs(first, second, init)?;
     let t0 = Instant::now();
-    let count = cfg.levels.unwrap_or_else(|| level_count(first.width, first.height, cfg.min_side));
-    let p1 = Pyramid::build(first, count);
-    let p2 = Pyramid::build(second, count);
+    let count = cfg.levels.unwrap_or_else(|| level_count(first.width, first.height, cfg.min_side, cfg.scale_factor));
+    let p1 = Pyramid::build(first, count, cfg.scale_factor);
+    let p2 = Pyramid::build(second, count, cfg.scale_factor);
     let coarsest = &p1.levels[count - 1];
     let (mut fwd, mut bwd) = match init {
         Some(f) => {
@@ -81,7 +83,6 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
     };
     let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), ..Default::default() };
     let finest = cfg.skip_finest.min(count - 1);
-    let mut visible = vec![1.0; fwd.pixels()];
     for l in (finest..count).rev() {
         let (w, h) = (p1.levels[l].width, p1.levels[l].height);
         if (fwd.width, fwd.height) != (w, h) {
@@ -91,58 +92,60 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
         let scale = w as f32 / first.width as f32;
         let iterations = if l == finest { cfg.finest_iterations } else { cfg.iterations };
         let lr;
-        (fwd, bwd, visible, lr) = solve_level(&p1.levels[l], &p2.levels[l], fwd, bwd, cfg, iterations, scale, l)?;
+        (fwd, bwd, lr) = solve_level(&p1.levels[l], &p2.levels[l], fwd, bwd, cfg, iterations, scale, l)?;
         report.levels.push(lr);
     }
     if finest > 0 {
         fwd = fwd.resized(first.width, first.height);
         bwd = bwd.resized(first.width, first.height);
-        visible = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
     }
+    // The reported mask uses the configured test, or the paper's when the energy used none.
+    let visible = if cfg.solves_backward() {
+        let check = if cfg.occlusion == OcclusionCheck::None { OcclusionCheck::PAPER } else { cfg.occlusion };
+        visibility(&fwd, &bwd, check, 1.0)
+    } else {
+        vec![1.0; fwd.pixels()]
+    };
     report.seconds = t0.elapsed().as_secs_f64();
     Ok(Refined { forward: fwd, backward: bwd, visible, report })
 }
 
-type LevelResult = (Flow, Flow, Vec<f32>, LevelReport);
+type LevelResult = (Flow, Flow, LevelReport);
 
-/// The warping stages of one level.
+/// One L-BFGS run of one direction: `flow` maps `from` onto `to`, `other` is the opposite flow
+/// that the occlusion mask of this stage is checked against.
+#[allow(clippy::too_many_arguments)]
+fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &RefineConfig, iterations: u64, scale: f32, stage: usize, direction: &'static str) -> Result<(Flow, SolveReport)> {
+    let mut level = Level::new(from, to);
+    level.set_visible(visibility(&flow, other, cfg.occlusion, scale));
+    let mut energy = Energy::from_params(&cfg.energy, &level);
+    energy.restage(&level, &flow);
+    let (flow, mut rep) = minimize(&energy, &level, flow, cfg, iterations)?;
+    rep.direction = direction;
+    rep.stage = stage;
+    Ok((flow, rep))
+}
+
+/// The warping stages of one level (the masks are recomputed between stages).
 #[allow(clippy::too_many_arguments)]
 fn solve_level(i1: &Plane, i2: &Plane, mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize) -> Result<LevelResult> {
     let t0 = Instant::now();
     let (f1, f2) = (Frame::new(i1.clone()), Frame::new(i2.clone()));
     let mut lr = LevelReport { level: index, width: i1.width, height: i1.height, ..Default::default() };
-    let mut vis_f = vec![1.0; fwd.pixels()];
     for stage in 0..cfg.stages {
-        // Masks from the current pair of flows, fixed for this stage.
-        vis_f = visibility(&fwd, &bwd, cfg.occlusion, scale);
-        let mut level_f = Level::new(&f1, &f2);
-        level_f.set_visible(vis_f.clone());
-        let mut energy_f = Energy::from_params(&cfg.energy, &level_f);
-        energy_f.restage(&level_f, &fwd);
-        let (nf, mut rep) = minimize(&energy_f, &level_f, fwd, cfg, iterations)?;
-        fwd = nf;
-        rep.direction = "forward";
-        rep.stage = stage;
+        let rep;
+        (fwd, rep) = solve_direction(&f1, &f2, fwd, &bwd, cfg, iterations, scale, stage, "forward")?;
         lr.solves.push(rep);
-        if cfg.backward {
-            let vis_b = visibility(&bwd, &fwd, cfg.occlusion, scale);
-            let mut level_b = Level::new(&f2, &f1);
-            level_b.set_visible(vis_b);
-            let mut energy_b = Energy::from_params(&cfg.energy, &level_b);
-            energy_b.restage(&level_b, &bwd);
-            let (nb, mut rep) = minimize(&energy_b, &level_b, bwd, cfg, iterations)?;
-            bwd = nb;
-            rep.direction = "backward";
-            rep.stage = stage;
+        if cfg.solves_backward() {
+            let rep;
+            (bwd, rep) = solve_direction(&f2, &f1, bwd, &fwd, cfg, iterations, scale, stage, "backward")?;
             lr.solves.push(rep);
         }
         median_filter(&mut fwd, cfg.median_radius);
         median_filter(&mut bwd, cfg.median_radius);
     }
-    if cfg.backward {
-        vis_f = visibility(&fwd, &bwd, cfg.occlusion, scale);
-    }
-    lr.occluded_fraction = vis_f.iter().filter(|&&v| v == 0.0).count() as f64 / vis_f.len() as f64;
+    let vis = visibility(&fwd, &bwd, cfg.occlusion, scale);
+    lr.occluded_fraction = vis.iter().filter(|&&v| v == 0.0).count() as f64 / vis.len() as f64;
     lr.seconds = t0.elapsed().as_secs_f64();
-    Ok((fwd, bwd, vis_f, lr))
+    Ok((fwd, bwd, lr))
 }

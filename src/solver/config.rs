@@ -21,6 +21,8 @@ pub struct RefineConfig {
     pub energy: EnergyParams,
     /// Shorter side of the coarsest pyramid level, in pixels.
     pub min_side: usize,
+    /// Size ratio between consecutive pyramid levels, in [0.5, 0.95].
+    pub scale_factor: f32,
     /// Pyramid levels; `None` = as many as `min_side` allows.
     pub levels: Option<usize>,
     /// Levels below full resolution at which to stop (0 = solve the finest level too). Skipped
@@ -42,7 +44,10 @@ pub struct RefineConfig {
     pub median_radius: usize,
     /// Optimiser.
     pub optimizer: Optimizer,
-    /// Solve the backward flow too (needed by the occlusion check and `--backward`).
+    /// Diagonal (Gauss–Newton/IRLS) preconditioning of the in-place L-BFGS.
+    pub precondition: bool,
+    /// Solve the backward flow even when the energy's occlusion test does not need it (for
+    /// `--backward` and `--occ` outputs).
     pub backward: bool,
 }
 
@@ -51,22 +56,30 @@ impl Default for RefineConfig {
         RefineConfig {
             energy: EnergyParams::default(),
             min_side: 16,
+            scale_factor: 0.8,
             levels: None,
             skip_finest: 0,
-            stages: 2,
-            iterations: 40,
+            stages: 1,
+            iterations: 50,
             finest_iterations: 40,
             memory: 5,
             tol_cost: 1e-6,
             occlusion: OcclusionCheck::None,
             median_radius: 1,
             optimizer: Optimizer::InPlace,
-            backward: true,
+            precondition: true,
+            backward: false,
         }
     }
 }
 
 impl RefineConfig {
+    /// Whether the backward flow is solved: it is when asked for, and whenever the occlusion
+    /// test needs it.
+    pub fn solves_backward(&self) -> bool {
+        self.backward || self.occlusion != OcclusionCheck::None
+    }
+
     /// Rejects settings that cannot work.
     pub fn validate(&self) -> Result<()> {
         let e = &self.energy;
@@ -84,6 +97,9 @@ impl RefineConfig {
             if !(p.eps > 0.0 && p.eps.is_finite() && p.q > 0.0 && p.q <= 1.0) {
                 return Err(Error::Invalid(format!("penalty needs eps > 0 and 0 < q <= 1, got {p:?}")));
             }
+        }
+        if !(0.5..=0.95).contains(&self.scale_factor) {
+            return Err(Error::Invalid(format!("scale factor {} outside [0.5, 0.95]", self.scale_factor)));
         }
         if self.min_side < 4 {
             return Err(Error::Invalid("min_side must be at least 4".into()));

@@ -32,6 +32,8 @@ pub struct Lbfgs {
     s: Vec<Vec<f32>>,
     y: Vec<Vec<f32>>,
     rho: Vec<f64>,
+    /// yᵀH₀'y of each pair.
+    ypy: Vec<f64>,
     head: usize,
     len: usize,
     alpha: Vec<f64>,
@@ -39,14 +41,57 @@ pub struct Lbfgs {
     x_new: Option<Flow>,
     g_new: Option<Flow>,
     converged: bool,
+    /// Inverse of a diagonal Hessian approximation, the initial inverse Hessian H₀ (scaled).
+    precond: Option<Vec<f32>>,
 }
 
+/// Elements per parallel task: large enough that rayon's overhead is small next to the memory
+/// traffic, small enough to split a level's field over both cores.
+const CHUNK: usize = 1 << 15;
+
+/// Σ aᵢbᵢ in f64, summed chunk by chunk in a fixed order (deterministic for any thread count).
 fn dot(a: &[f32], b: &[f32]) -> f64 {
-    a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| x.iter().zip(y).map(|(&p, &q)| p as f64 * q as f64).sum::<f64>()).collect::<Vec<f64>>().iter().sum()
+    a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)).map(|(x, y)| x.iter().zip(y).map(|(&p, &q)| p as f64 * q as f64).sum::<f64>()).collect::<Vec<f64>>().iter().sum()
 }
 
+/// y ← y + αx.
 fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
-    y.par_chunks_mut(4096).zip(x.par_chunks(4096)).for_each(|(yc, xc)| yc.iter_mut().zip(xc).for_each(|(p, &q)| *p += alpha * q));
+    y.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(yc, xc)| yc.iter_mut().zip(xc).for_each(|(p, &q)| *p += alpha * q));
+}
+
+/// y ← y + αx, returning Σ y_new·z: two steps of the two-loop recursion in one pass over memory.
+fn axpy_dot(alpha: f32, x: &[f32], y: &mut [f32], z: &[f32]) -> f64 {
+    y.par_chunks_mut(CHUNK)
+        .zip(x.par_chunks(CHUNK).zip(z.par_chunks(CHUNK)))
+        .map(|(yc, (xc, zc))| {
+            let mut acc = 0.0f64;
+            for ((p, &q), &r) in yc.iter_mut().zip(xc).zip(zc) {
+                *p += alpha * q;
+                acc += *p as f64 * r as f64;
+            }
+            acc
+        })
+        .collect::<Vec<f64>>()
+        .iter()
+        .sum()
+}
+
+/// y ← γ·d∘y (d = None: γ·y), returning Σ y_new·z.
+fn scale_dot(gamma: f32, d: Option<&[f32]>, y: &mut [f32], z: &[f32]) -> f64 {
+    y.par_chunks_mut(CHUNK)
+        .enumerate()
+        .zip(z.par_chunks(CHUNK))
+        .map(|((c, yc), zc)| {
+            let mut acc = 0.0f64;
+            for (j, (p, &r)) in yc.iter_mut().zip(zc).enumerate() {
+                *p *= gamma * d.map_or(1.0, |d| d[c * CHUNK + j]);
+                acc += *p as f64 * r as f64;
+            }
+            acc
+        })
+        .collect::<Vec<f64>>()
+        .iter()
+        .sum()
 }
 
 impl Lbfgs {
@@ -60,6 +105,7 @@ impl Lbfgs {
             s: Vec::new(),
             y: Vec::new(),
             rho: vec![0.0; memory.max(1)],
+            ypy: vec![0.0; memory.max(1)],
             head: 0,
             len: 0,
             alpha: vec![0.0; memory.max(1)],
@@ -67,7 +113,16 @@ impl Lbfgs {
             x_new: None,
             g_new: None,
             converged: false,
+            precond: None,
         }
+    }
+
+    /// Uses H₀ = γ D⁻¹ with the given inverse diagonal D⁻¹ (γ = sᵀy / yᵀD⁻¹y of the newest pair,
+    /// 1 before the first), instead of H₀ = γI: the diagonal preconditioning that makes L-BFGS
+    /// usable on the badly scaled variational energy (flat regions, strong edges).
+    pub fn with_preconditioner(mut self, inverse_diagonal: Vec<f32>) -> Self {
+        self.precond = Some(inverse_diagonal);
+        self
     }
 
     /// Sets the gradient tolerance (‖∇E‖∞).
@@ -88,26 +143,48 @@ impl Lbfgs {
         self
     }
 
-    /// d = −H g by the two-loop recursion, H₀ = γI with γ = sᵀy / yᵀy of the newest pair.
+    /// d = −H g by the two-loop recursion, H₀ = γI (γ = sᵀy / yᵀy of the newest pair) or γD⁻¹
+    /// with the preconditioner (γ = sᵀy / yᵀD⁻¹y). Each dot product is fused with the update
+    /// before it, so the recursion makes about m + 1 passes over memory per loop instead of 2m.
     fn direction(&mut self, g: &[f32]) {
+        let m = self.memory;
+        let idx: Vec<usize> = (0..self.len).map(|k| (self.head + m - 1 - k) % m).collect(); // newest first
         self.dir.clear();
         self.dir.extend(g.iter().map(|&x| -x));
-        let m = self.memory;
-        for k in 0..self.len {
-            let i = (self.head + m - 1 - k) % m;
-            let a = self.rho[i] * dot(&self.s[i], &self.dir);
+        let mut d = idx.first().map(|&i| dot(&self.s[i], &self.dir));
+        for k in 0..idx.len() {
+            let i = idx[k];
+            let a = self.rho[i] * d.expect("dot of this step");
             self.alpha[i] = a;
-            axpy(-a as f32, &self.y[i], &mut self.dir);
+            d = match idx.get(k + 1) {
+                Some(&next) => Some(axpy_dot(-a as f32, &self.y[i], &mut self.dir, &self.s[next])),
+                None => {
+                    axpy(-a as f32, &self.y[i], &mut self.dir);
+                    None
+                }
+            };
         }
-        if self.len > 0 {
-            let i = (self.head + m - 1) % m;
-            let gamma = 1.0 / (self.rho[i] * dot(&self.y[i], &self.y[i]));
-            self.dir.par_iter_mut().for_each(|x| *x *= gamma as f32);
-        }
-        for k in (0..self.len).rev() {
-            let i = (self.head + m - 1 - k) % m;
-            let b = self.rho[i] * dot(&self.y[i], &self.dir);
-            axpy((self.alpha[i] - b) as f32, &self.s[i], &mut self.dir);
+        let gamma = idx.first().map_or(1.0, |&i| 1.0 / (self.rho[i] * self.ypy[i])) as f32;
+        let oldest = idx.last().copied();
+        let p = self.precond.as_deref();
+        let mut b = match oldest {
+            Some(o) => Some(scale_dot(gamma, p, &mut self.dir, &self.y[o])),
+            None => {
+                if let Some(p) = p {
+                    self.dir.par_iter_mut().zip(p.par_iter()).for_each(|(x, &d)| *x *= d);
+                }
+                None
+            }
+        };
+        for k in (0..idx.len()).rev() {
+            let i = idx[k];
+            let c = (self.alpha[i] - self.rho[i] * b.expect("dot of this step")) as f32;
+            b = if k > 0 {
+                Some(axpy_dot(c, &self.s[i], &mut self.dir, &self.y[idx[k - 1]]))
+            } else {
+                axpy(c, &self.s[i], &mut self.dir);
+                None
+            };
         }
     }
 
@@ -122,10 +199,16 @@ impl Lbfgs {
         self.s[i].par_iter_mut().zip(x.data.par_iter().zip(&x_old.data)).for_each(|(s, (a, b))| *s = a - b);
         self.y[i].par_iter_mut().zip(g.data.par_iter().zip(&g_old.data)).for_each(|(y, (a, b))| *y = a - b);
         let sy = dot(&self.s[i], &self.y[i]);
-        if sy <= 1e-12 * dot(&self.y[i], &self.y[i]).max(1e-300) || !sy.is_finite() {
+        // yᵀH₀'y for the scaling γ of H₀ (H₀' = I or D⁻¹).
+        let ypy = match &self.precond {
+            Some(p) => self.y[i].par_chunks(CHUNK).zip(p.par_chunks(CHUNK)).map(|(a, b)| a.iter().zip(b).map(|(&y, &d)| y as f64 * y as f64 * d as f64).sum::<f64>()).collect::<Vec<f64>>().iter().sum(),
+            None => dot(&self.y[i], &self.y[i]),
+        };
+        if sy <= 1e-12 * ypy.max(1e-300) || !sy.is_finite() || !ypy.is_finite() {
             return; // curvature condition failed: keep the old pairs
         }
         self.rho[i] = 1.0 / sy;
+        self.ypy[i] = ypy;
         self.head = (self.head + 1) % m;
         self.len = (self.len + 1).min(m);
     }
@@ -159,7 +242,7 @@ impl Solver<FlowProblem<'_>, FlowState> for Lbfgs {
         if dg >= 0.0 || !dg.is_finite() {
             // Not a descent direction: restart from steepest descent.
             self.len = 0;
-            self.dir.iter_mut().zip(&g.data).for_each(|(d, &x)| *d = -x);
+            self.direction(&g.data);
             dg = dot(&g.data, &self.dir);
         }
         if dg == 0.0 {
@@ -168,7 +251,8 @@ impl Solver<FlowProblem<'_>, FlowState> for Lbfgs {
         }
         // First trial step: α = 1 for a quasi-Newton direction, else one that moves ≤ 1 px.
         let dmax = self.dir.iter().fold(0.0f32, |a, &d| a.max(d.abs()));
-        let cap = if self.len == 0 { 1.0f32.min(self.max_step_px) } else { self.max_step_px };
+        // Without a preconditioner the first direction is −∇E, whose length means nothing.
+        let cap = if self.len == 0 && self.precond.is_none() { 1.0f32.min(self.max_step_px) } else { self.max_step_px };
         let alpha0 = if dmax > cap { (cap / dmax) as f64 } else { 1.0 };
 
         let mut xn = self.x_new.take().expect("buffer");

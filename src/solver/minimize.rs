@@ -21,7 +21,10 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
     let energy_start = problem.cost_gradient(&init, &mut scratch);
     let (flow, iters, evals, reason, energy_s) = match cfg.optimizer {
         Optimizer::InPlace => {
-            let solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0);
+            let mut solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0);
+            if cfg.precondition {
+                solver = solver.with_preconditioner(inverse_diagonal(energy, level, &init));
+            }
             let res = Executor::new(problem, solver)
                 .configure(|s| s.param(init).max_iters(iterations))
                 .run()
@@ -70,4 +73,14 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
         seconds_in_energy: energy_s,
     };
     Ok((flow, report))
+}
+
+/// D⁻¹ for the preconditioner, with D floored at 1e-3 of its mean so that pixels without
+/// curvature (no texture, no smoothness pull) do not get unbounded steps.
+fn inverse_diagonal(energy: &Energy, level: &Level, flow: &Flow) -> Vec<f32> {
+    let mut d = Flow::zeros(flow.width, flow.height);
+    energy.diagonal(level, flow, &mut d);
+    let mean = d.data.iter().map(|&x| x as f64).sum::<f64>() / d.data.len() as f64;
+    let floor = (1e-3 * mean).max(1e-30) as f32;
+    d.data.iter().map(|&x| 1.0 / x.max(floor)).collect()
 }
