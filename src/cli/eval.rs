@@ -83,8 +83,34 @@ fn fmt(x: Option<f64>) -> String {
     x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into())
 }
 
+/// `--calib auto`: the rectified F for stereo pairs, the `scene.json` beside data_synth frames.
+fn auto_calib(p: &Pair) -> Result<String> {
+    if matches!(p.gt, datasets::GroundTruth::Disparity(_)) {
+        return Ok("rectified".into());
+    }
+    let scene = p.frame1.with_file_name("scene.json");
+    if scene.is_file() {
+        return Ok(scene.to_string_lossy().into_owned());
+    }
+    bail!("{}: --calib auto knows no calibration for this pair", p.id)
+}
+
+/// The configuration for one pair (differs from the shared one only with `--calib auto`).
+fn pair_config(a: &EvalArgs, p: &Pair) -> Result<epiflow::solver::RefineConfig> {
+    if a.solver.calib.as_deref() == Some("auto") {
+        let mut s = a.solver.clone();
+        s.calib = Some(auto_calib(p)?);
+        return s.config();
+    }
+    a.solver.config()
+}
+
 pub fn run(a: &EvalArgs) -> Result<()> {
-    let cfg = a.solver.config();
+    let mut probe = a.solver.clone();
+    if probe.calib.as_deref() == Some("auto") {
+        probe.calib = Some("rectified".into());
+    }
+    let cfg = probe.config()?;
     cfg.validate()?;
     let pairs = selected(datasets::discover(&a.data)?, &a.pairs);
     if pairs.is_empty() {
@@ -107,7 +133,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         bar.set_message(p.id.clone());
         let l = datasets::load(p)?;
         let t = Instant::now();
-        let r = solver::refine(&l.first, &l.second, &cfg, None)?;
+        let r = solver::refine(&l.first, &l.second, &pair_config(a, p)?, None)?;
         let seconds = t.elapsed().as_secs_f64();
         let (all, noc) = score(&r.forward, &l.gt, &l.valid, l.noc.as_deref());
         if let Some(d) = &a.out_dir {

@@ -40,7 +40,7 @@ pub struct RefineArgs {
 }
 
 pub fn run(a: &RefineArgs) -> Result<()> {
-    let mut cfg = a.solver.config();
+    let mut cfg = a.solver.config()?;
     cfg.backward = a.backward.is_some() || a.occ.is_some();
     let first = io::image::load_gray(&a.pair[0])?;
     let second = io::image::load_gray(&a.pair[1])?;

@@ -2,7 +2,20 @@
 
 use clap::{Args, ValueEnum};
 use epiflow::energy::occlusion::OcclusionCheck;
+use epiflow::energy::epipolar::{calib, EpipolarMode};
 use epiflow::solver::{Optimizer, RefineConfig};
+
+/// Weight μ₂ used when `--epipolar` is given without `--epipolar-weight` (chosen by measurement,
+/// see the README's benchmark section).
+fn default_epipolar_weight(mode: EpipolarMode) -> f32 {
+    match mode {
+        EpipolarMode::F => 0.01,
+        EpipolarMode::GtF(_) => 0.1,
+        EpipolarMode::LowRank => 0.001,
+        EpipolarMode::Subspace => 0.03,
+        EpipolarMode::None => 0.0,
+    }
+}
 
 /// Forward-backward occlusion test.
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -13,6 +26,21 @@ pub enum OccMode {
     Rel,
     /// No occlusion masking.
     None,
+}
+
+/// Epipolar term.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+pub enum EpipolarArg {
+    /// None.
+    None,
+    /// Sampson distance to F refitted from the flow every stage (robust 8-point).
+    F,
+    /// Sampson distance to the F of --calib.
+    Gtf,
+    /// Nuclear norm of H.
+    Lowrank,
+    /// Union of subspaces.
+    Subspace,
 }
 
 /// Which L-BFGS runs.
@@ -84,6 +112,19 @@ pub struct SolverArgs {
     /// Optimiser.
     #[arg(long, value_enum)]
     pub optimizer: Option<OptimizerArg>,
+    /// Epipolar term.
+    #[arg(long, value_enum)]
+    pub epipolar: Option<EpipolarArg>,
+    /// Weight μ₂ of the epipolar term.
+    #[arg(long)]
+    pub epipolar_weight: Option<f32>,
+    /// λ of the subspace loss.
+    #[arg(long)]
+    pub subspace_lambda: Option<f64>,
+    /// Calibration for --epipolar gtf: `rectified`, a JSON file (F, or K, R, t; a data_synth
+    /// scene.json) or a KITTI calibration file.
+    #[arg(long)]
+    pub calib: Option<String>,
     /// L-BFGS memory (correction pairs).
     #[arg(long)]
     pub memory: Option<usize>,
@@ -93,8 +134,8 @@ pub struct SolverArgs {
 }
 
 impl SolverArgs {
-    /// The configuration: defaults overridden by the flags given.
-    pub fn config(&self) -> RefineConfig {
+    /// The configuration: defaults overridden by the flags given; fails on a bad --calib.
+    pub fn config(&self) -> anyhow::Result<RefineConfig> {
         let mut c = RefineConfig::default();
         let e = &mut c.energy;
         macro_rules! set {
@@ -142,6 +183,30 @@ impl SolverArgs {
             Some(OptimizerArg::Stock) => c.optimizer = Optimizer::Stock,
             None => {}
         }
-        c
+        let ep = &mut c.energy.epipolar;
+        if let Some(mode) = self.epipolar {
+            ep.mode = match mode {
+                EpipolarArg::None => EpipolarMode::None,
+                EpipolarArg::F => EpipolarMode::F,
+                EpipolarArg::Lowrank => EpipolarMode::LowRank,
+                EpipolarArg::Subspace => EpipolarMode::Subspace,
+                EpipolarArg::Gtf => {
+                    let spec = self.calib.as_deref().ok_or_else(|| anyhow::anyhow!("--epipolar gtf needs --calib"))?;
+                    EpipolarMode::GtF(calib::load(spec)?)
+                }
+            };
+            if ep.weight == 0.0 && mode != EpipolarArg::None {
+                ep.weight = default_epipolar_weight(ep.mode);
+            }
+        } else if self.calib.is_some() {
+            anyhow::bail!("--calib is used only with --epipolar gtf");
+        }
+        if let Some(w) = self.epipolar_weight {
+            ep.weight = w;
+        }
+        if let Some(l) = self.subspace_lambda {
+            ep.lambda = l;
+        }
+        Ok(c)
     }
 }

@@ -5,6 +5,7 @@
 //! finite-difference tests all call the same code.
 
 pub mod census;
+pub mod epipolar;
 pub mod gradient;
 pub mod intensity;
 pub mod occlusion;
@@ -54,13 +55,17 @@ pub struct Level<'a> {
     pub visible: Vec<f32>,
     /// Σ visible, at least 1: the photometric terms are normalised by it (paper, Sec. 4).
     pub visible_count: f64,
+    /// Size of this level relative to full resolution (1 at the finest level): full-resolution
+    /// pixel p_full = (p + ½)/scale − ½. Geometry given at full resolution (a known F) is mapped
+    /// to the level with it.
+    pub scale: f64,
 }
 
 impl<'a> Level<'a> {
     /// A level with every pixel visible.
     pub fn new(first: &'a Frame, second: &'a Frame) -> Self {
         let n = first.image.len();
-        Level { first, second, visible: vec![1.0; n], visible_count: n as f64 }
+        Level { first, second, visible: vec![1.0; n], visible_count: n as f64, scale: 1.0 }
     }
 
     /// Replaces the visibility mask.
@@ -125,6 +130,9 @@ impl Energy {
         }
         if params.smooth1 > 0.0 || params.smooth2 > 0.0 {
             e.push(Box::new(smoothness::Smoothness::new(level, params)));
+        }
+        if let Some(t) = epipolar::term(&params.epipolar, level) {
+            e.push(t);
         }
         e
     }

@@ -1,5 +1,6 @@
 //! Weights and constants of the standard energy, with defaults in one place.
 
+use super::epipolar::EpipolarParams;
 use super::penalty::Charbonnier;
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +29,8 @@ pub struct EnergyParams {
     pub alpha2: f32,
     /// Penalty on flow differences (pixels).
     pub smooth_penalty: Charbonnier,
+    /// The epipolar term, if any.
+    pub epipolar: EpipolarParams,
 }
 
 impl Default for EnergyParams {
@@ -44,6 +47,7 @@ impl Default for EnergyParams {
             alpha1: 10.0,
             alpha2: 10.0,
             smooth_penalty: Charbonnier::new(0.01, 0.5),
+            epipolar: EpipolarParams::default(),
         }
     }
 }

@@ -117,6 +117,7 @@ type LevelResult = (Flow, Flow, LevelReport);
 #[allow(clippy::too_many_arguments)]
 fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &RefineConfig, iterations: u64, scale: f32, stage: usize, direction: &'static str) -> Result<(Flow, SolveReport)> {
     let mut level = Level::new(from, to);
+    level.scale = scale as f64;
     level.set_visible(visibility(&flow, other, cfg.occlusion, scale));
     let mut energy = Energy::from_params(&cfg.energy, &level);
     energy.restage(&level, &flow);

@@ -1,0 +1,135 @@
+//! The epipolar vectors h_i = vec(x'_i x_iᵀ) (paper Eq. 4, column-major, so x'ᵀFx = vec(F)ᵀh) of
+//! the normalised correspondences, their scaled Gram matrix M = Σ w_i h_i h_iᵀ / Σ w_i (9×9, built
+//! without ever forming the 9×N matrix H), and the chain rule from ∂L/∂h_i to the flow.
+
+use super::normalize::Similarity;
+use crate::energy::sum_rows;
+use crate::flow::Flow;
+use nalgebra::{SMatrix, SVector};
+use rayon::prelude::*;
+
+/// 9×9.
+pub type Matrix9 = SMatrix<f64, 9, 9>;
+/// 9-vector.
+pub type Vector9 = SVector<f64, 9>;
+
+/// The fixed part of the correspondences within a stage: normalisations and weights.
+#[derive(Clone, Debug)]
+pub struct Correspondences {
+    /// Normalisation of the first frame's pixels.
+    pub t1: Similarity,
+    /// Normalisation of the targets.
+    pub t2: Similarity,
+    /// Per-pixel weights (visible and in frame at the start of the stage).
+    pub w: Vec<f32>,
+    /// Σ w.
+    pub w_sum: f64,
+}
+
+/// h = vec(x' xᵀ) for normalised x = (a, b), x' = (c, d).
+#[inline]
+pub fn h(a: f64, b: f64, c: f64, d: f64) -> Vector9 {
+    Vector9::from_column_slice(&[c * a, d * a, a, c * b, d * b, b, c, d, 1.0])
+}
+
+impl Correspondences {
+    /// Fixes weights (`visible` × target inside the frame) and normalisations at `flow`.
+    pub fn new(flow: &Flow, visible: &[f32]) -> Self {
+        let (w, hgt) = (flow.width as f64, flow.height as f64);
+        let (u, v) = (flow.u(), flow.v());
+        let wts: Vec<f32> = (0..flow.pixels())
+            .map(|i| {
+                let (x, y) = ((i % flow.width) as f64 + u[i] as f64, (i / flow.width) as f64 + v[i] as f64);
+                let inside = x >= 0.0 && y >= 0.0 && x <= w - 1.0 && y <= hgt - 1.0;
+                if inside { visible[i] } else { 0.0 }
+            })
+            .collect();
+        let (t1, t2) = super::normalize::for_flow(flow, &wts);
+        let w_sum = wts.iter().map(|&x| x as f64).sum();
+        Correspondences { t1, t2, w: wts, w_sum }
+    }
+
+    /// Normalised (x, x') of pixel i under `flow`.
+    #[inline]
+    pub fn points(&self, flow: &Flow, i: usize) -> (f64, f64, f64, f64) {
+        let (x, y) = ((i % flow.width) as f64, (i / flow.width) as f64);
+        let (a, b) = self.t1.apply(x, y);
+        let (c, d) = self.t2.apply(x + flow.u()[i] as f64, y + flow.v()[i] as f64);
+        (a, b, c, d)
+    }
+
+    /// M = Σ w_i h_i h_iᵀ / Σ w_i (zero if no weight), summed row by row in a fixed order.
+    pub fn gram(&self, flow: &Flow) -> Matrix9 {
+        self.gram_with(flow, &self.w)
+    }
+
+    /// M with other weights `w` (e.g. robust reweighting), normalised by their sum.
+    pub fn gram_with(&self, flow: &Flow, w: &[f32]) -> Matrix9 {
+        let w_sum: f64 = w.iter().map(|&x| x as f64).sum();
+        if w_sum <= 0.0 {
+            return Matrix9::zeros();
+        }
+        let width = flow.width;
+        let parts: Vec<Matrix9> = (0..flow.height)
+            .into_par_iter()
+            .map(|y| {
+                let mut m = Matrix9::zeros();
+                for i in y * width..(y + 1) * width {
+                    let wi = w[i] as f64;
+                    if wi > 0.0 {
+                        let (a, b, c, d) = self.points(flow, i);
+                        let hv = h(a, b, c, d);
+                        m.syger(wi, &hv, &hv, 1.0);
+                    }
+                }
+                m
+            })
+            .collect();
+        let mut m = Matrix9::zeros();
+        for p in &parts {
+            m += p;
+        }
+        m.fill_upper_triangle_with_lower_triangle();
+        m / w_sum
+    }
+
+    /// Adds Σ_i coef·(w_i/Σw)·(G h_i)ᵀ ∂h_i/∂v_i into `grad`: the flow gradient of a loss whose
+    /// derivative with respect to h_i is coef·(w_i/Σw)·G h_i.
+    pub fn add_gradient(&self, flow: &Flow, g: &Matrix9, coef: f64, grad: &mut Flow) {
+        if self.w_sum <= 0.0 {
+            return;
+        }
+        let width = flow.width;
+        let k = coef / self.w_sum * self.t2.s;
+        sum_rows(grad, |y, gu, gv| {
+            for x in 0..width {
+                let i = y * width + x;
+                let wi = self.w[i] as f64;
+                if wi == 0.0 {
+                    continue;
+                }
+                let (a, b, c, d) = self.points(flow, i);
+                let gh = g * h(a, b, c, d);
+                // ∂h/∂c = (a, 0, 0, b, 0, 0, 1, 0, 0), ∂h/∂d = (0, a, 0, 0, b, 0, 0, 1, 0), ∂c/∂u = ∂d/∂v = s'.
+                gu[x] += (k * wi * (gh[0] * a + gh[3] * b + gh[6])) as f32;
+                gv[x] += (k * wi * (gh[1] * a + gh[4] * b + gh[7])) as f32;
+            }
+            0.0
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Vector3};
+
+    #[test]
+    fn h_is_vec_of_outer_product() {
+        let f = Matrix3::new(0.1, -0.4, 0.3, 0.7, 0.2, -0.5, 0.9, 0.05, -0.2);
+        let (x, xp) = (Vector3::new(0.3, -1.2, 1.0), Vector3::new(-0.7, 0.4, 1.0));
+        let hv = h(x[0], x[1], xp[0], xp[1]);
+        let fv = Vector9::from_column_slice(f.as_slice());
+        assert!(((xp.transpose() * f * x)[0] - fv.dot(&hv)).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,127 @@
+//! Epipolar energies (paper, Sec. 3): global geometric constraints on the correspondences
+//! x_i ↦ x'_i = x_i + v_i that the flow defines.
+//!
+//! Every term works on h_i = vec(x'_i x_iᵀ) (paper Eq. 4) of Hartley-normalised points, weighted by
+//! the non-occlusion and in-frame masks. The normalisation and the weights are fixed when a stage
+//! starts (`restage`), so within a stage each term is a smooth function of the flow and its
+//! gradient is exact:
+//! - [`sampson::Sampson`]: robust Sampson distance to an F refitted from the flow (mode `f`) or
+//!   given (`gtf`), Eq. 2;
+//! - [`lowrank::LowRank`]: nuclear norm of H (Eq. 6), smoothed;
+//! - [`subspace::Subspace`]: the union-of-subspaces loss (Eq. 10) in closed form over all pixels.
+
+pub mod calib;
+pub mod eight_point;
+pub mod gram;
+pub mod lowrank;
+pub mod normalize;
+pub mod sampson;
+pub mod subspace;
+
+use super::{Level, Term};
+use nalgebra::Matrix3;
+use serde::{Deserialize, Serialize};
+
+/// Which epipolar term.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum EpipolarMode {
+    /// None.
+    None,
+    /// Sampson distance to F fitted to the current flow (robust 8-point), refitted every stage.
+    F,
+    /// Sampson distance to a given F (from calibration), in full-resolution pixel coordinates.
+    GtF(Matrix3<f64>),
+    /// Nuclear norm of H.
+    LowRank,
+    /// Union of subspaces.
+    Subspace,
+}
+
+/// Settings of the epipolar term.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpipolarParams {
+    /// The term.
+    pub mode: EpipolarMode,
+    /// Its weight μ₂.
+    pub weight: f32,
+    /// λ of the subspace loss (with M = HHᵀ/Σw, so λ means the same at every level).
+    pub lambda: f64,
+    /// Charbonnier ε (px) of the robust Sampson penalty.
+    pub sampson_eps: f64,
+}
+
+impl Default for EpipolarParams {
+    fn default() -> Self {
+        EpipolarParams { mode: EpipolarMode::None, weight: 0.0, lambda: 10.0, sampson_eps: 0.5 }
+    }
+}
+
+/// The term `p` asks for at `level`, or None.
+pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
+    if p.weight <= 0.0 {
+        return None;
+    }
+    match p.mode {
+        EpipolarMode::None => None,
+        EpipolarMode::F => Some(Box::new(sampson::Sampson::fitted(p.weight as f64, p.sampson_eps))),
+        EpipolarMode::GtF(f) => Some(Box::new(sampson::Sampson::given(p.weight as f64, p.sampson_eps, calib::to_level(&f, level.scale)))),
+        EpipolarMode::LowRank => Some(Box::new(lowrank::LowRank::new(p.weight as f64))),
+        EpipolarMode::Subspace => Some(Box::new(subspace::Subspace::new(p.weight as f64, p.lambda))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::check;
+    use crate::flow::Flow;
+    use data_synth::rng::Rng;
+
+    fn modes() -> Vec<EpipolarMode> {
+        vec![EpipolarMode::F, EpipolarMode::GtF(calib::rectified()), EpipolarMode::LowRank, EpipolarMode::Subspace]
+    }
+
+    /// Zero flow (H of rank 6), a pure rotation-like field, every pixel occluded, and fewer valid
+    /// pixels than the 8-point algorithm needs: every term stays finite, value and gradient.
+    #[test]
+    fn degenerate_inputs_give_finite_values_and_gradients() {
+        let mut rng = Rng::new(4);
+        let (w, h) = (16, 12);
+        let f1 = check::random_frame(&mut rng, w, h);
+        let f2 = check::random_frame(&mut rng, w, h);
+        let n = w * h;
+        let mut rotation = Flow::zeros(w, h);
+        for i in 0..n {
+            let (x, y) = ((i % w) as f32 - 7.5, (i / w) as f32 - 5.5);
+            rotation.data[i] = -0.05 * y;
+            rotation.data[n + i] = 0.05 * x;
+        }
+        let cases: Vec<(&str, Flow, Vec<f32>)> = vec![
+            ("zero flow", Flow::zeros(w, h), vec![1.0; n]),
+            ("rotation", rotation.clone(), vec![1.0; n]),
+            ("all occluded", rotation.clone(), vec![0.0; n]),
+            ("5 valid pixels", rotation, (0..n).map(|i| if i < 5 { 1.0 } else { 0.0 }).collect()),
+        ];
+        for mode in modes() {
+            for (name, flow, vis) in &cases {
+                let mut level = Level::new(&f1, &f2);
+                level.set_visible(vis.clone());
+                let p = EpipolarParams { mode, weight: 1.0, ..Default::default() };
+                let mut t = term(&p, &level).expect("a term");
+                t.restage(&level, flow);
+                let mut g = Flow::zeros(w, h);
+                let v = t.eval(&level, flow, &mut g);
+                assert!(v.is_finite() && g.is_finite(), "{mode:?} on {name}: value {v}");
+            }
+        }
+    }
+
+    #[test]
+    fn weight_zero_or_mode_none_gives_no_term() {
+        let mut rng = Rng::new(5);
+        let f = check::random_frame(&mut rng, 8, 8);
+        let level = Level::new(&f, &f);
+        assert!(term(&EpipolarParams { mode: EpipolarMode::Subspace, weight: 0.0, ..Default::default() }, &level).is_none());
+        assert!(term(&EpipolarParams { mode: EpipolarMode::None, weight: 1.0, ..Default::default() }, &level).is_none());
+    }
+}

@@ -1,0 +1,143 @@
+//! Sampson distance to a fundamental matrix (paper Eq. 2), robustly penalised:
+//!   rᵢ = x'ᵢᵀFxᵢ / √((Fxᵢ)₁² + (Fxᵢ)₂² + (Fᵀx'ᵢ)₁² + (Fᵀx'ᵢ)₂²)      (pixels, signed),
+//!   E_F = μ/Σw Σᵢ wᵢ ρ(rᵢ),   ρ(r) = √(r² + ε²)  (Charbonnier),
+//! with F either refitted to the flow at every stage (mode `f`, [`super::eight_point`]) or given
+//! (mode `gtf`). F is in the level's pixel coordinates; x' = x + V(x).
+
+use super::eight_point;
+use super::gram::Correspondences;
+use crate::energy::{sum_rows, Level, Term};
+use crate::flow::Flow;
+use nalgebra::{Matrix3, Vector3};
+
+/// Largest |flow| component below which mode `f` does not fit F (the fit would be arbitrary).
+const MIN_FLOW_PX: f32 = 0.5;
+
+/// Keeps the denominator positive at the epipoles and for F = 0.
+const DEN_EPS: f64 = 1e-18;
+
+/// r and (∂r/∂x', ∂r/∂y') for the correspondence (x, y) ↦ (xp, yp).
+#[inline]
+pub fn residual(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f64) -> (f64, f64, f64) {
+    let p = Vector3::new(x, y, 1.0);
+    let q = Vector3::new(xp, yp, 1.0);
+    let fp = f * p;
+    let ftq = f.transpose() * q;
+    let a = q.dot(&fp);
+    let b = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1] + DEN_EPS;
+    let sb = b.sqrt();
+    let r = a / sb;
+    // ∂a/∂q_j = (Fp)_j; ∂b/∂q_j = 2[(Fᵀq)₀F_j0 + (Fᵀq)₁F_j1].
+    let d = |j: usize| fp[j] / sb - a / (2.0 * b * sb) * 2.0 * (ftq[0] * f[(j, 0)] + ftq[1] * f[(j, 1)]);
+    (r, d(0), d(1))
+}
+
+/// The Sampson term.
+pub struct Sampson {
+    weight: f64,
+    eps: f64,
+    /// Refit F at every stage (mode `f`) or keep the given one.
+    refit: bool,
+    f: Option<Matrix3<f64>>,
+    corr: Option<Correspondences>,
+}
+
+impl Sampson {
+    /// Mode `f`: F refitted to the flow at every stage.
+    pub fn fitted(weight: f64, eps: f64) -> Self {
+        Sampson { weight, eps, refit: true, f: None, corr: None }
+    }
+
+    /// Mode `gtf`: a given F (level pixel coordinates).
+    pub fn given(weight: f64, eps: f64, f: Matrix3<f64>) -> Self {
+        Sampson { weight, eps, refit: false, f: Some(f), corr: None }
+    }
+
+    /// The F in use.
+    pub fn f(&self) -> Option<&Matrix3<f64>> {
+        self.f.as_ref()
+    }
+}
+
+impl Term for Sampson {
+    fn name(&self) -> &'static str {
+        "sampson"
+    }
+
+    fn restage(&mut self, level: &Level, flow: &Flow) {
+        let corr = Correspondences::new(flow, &level.visible);
+        if self.refit {
+            // A flow of (nearly) zero fits every skew-symmetric F: nothing to constrain yet.
+            let moving = flow.data.iter().any(|x| x.abs() > MIN_FLOW_PX);
+            self.f = if moving { eight_point::fit(flow, &corr) } else { None };
+        }
+        self.corr = Some(corr);
+    }
+
+    fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
+        let (Some(f), Some(corr)) = (&self.f, &self.corr) else {
+            // Not staged yet (or nothing to fit to): the term is inactive.
+            let _ = level;
+            return 0.0;
+        };
+        if corr.w_sum <= 0.0 {
+            return 0.0;
+        }
+        let width = flow.width;
+        let k = self.weight / corr.w_sum;
+        let eps2 = self.eps * self.eps;
+        let (u, v) = (flow.u(), flow.v());
+        let total = sum_rows(grad, |y, gu, gv| {
+            let mut acc = 0.0;
+            for x in 0..width {
+                let i = y * width + x;
+                let wi = corr.w[i] as f64;
+                if wi == 0.0 {
+                    continue;
+                }
+                let (xf, yf) = (x as f64, y as f64);
+                let (r, dx, dy) = residual(f, xf, yf, xf + u[i] as f64, yf + v[i] as f64);
+                let rho = (r * r + eps2).sqrt();
+                acc += wi * rho;
+                let dr = k * wi * r / rho;
+                gu[x] += (dr * dx) as f32;
+                gv[x] += (dr * dy) as f32;
+            }
+            acc
+        });
+        k * total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::check;
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let f = Matrix3::new(0.0, -0.02, 0.3, 0.021, 0.001, -0.5, -0.25, 0.45, 0.02);
+        for (name, make) in [
+            ("gtF", Box::new(move |_: &Level| Box::new(Sampson::given(1.0, 0.5, f)) as Box<dyn Term>) as Box<dyn Fn(&Level) -> Box<dyn Term>>),
+            ("F (refitted)", Box::new(|_: &Level| Box::new(Sampson::fitted(1.0, 0.5)) as Box<dyn Term>)),
+        ] {
+            let err = check::term_gradient_error(&*make, 33);
+            println!("sampson {name}: relative gradient error {err:.2e}");
+            assert!(err < 1e-3, "relative error {err}");
+        }
+    }
+
+    #[test]
+    fn residual_is_zero_on_the_epipolar_line_and_a_distance_off_it() {
+        // Rectified stereo: F = [[0,0,0],[0,0,-1],[0,1,0]], x'ᵀFx = y − y'.
+        let f = Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+        assert!(residual(&f, 10.0, 5.0, 3.0, 5.0).0.abs() < 1e-12);
+        // Off by 2 px vertically: Sampson distance is |Δy|/√2 (the error split over both images).
+        let (r, _, dy) = residual(&f, 10.0, 5.0, 3.0, 7.0);
+        assert!((r.abs() - 2.0 / 2f64.sqrt()).abs() < 1e-12, "{r}");
+        assert!(dy.abs() > 0.0);
+        // F = 0 (degenerate): finite.
+        let (r, a, b) = residual(&Matrix3::zeros(), 1.0, 2.0, 3.0, 4.0);
+        assert!(r.is_finite() && a.is_finite() && b.is_finite());
+    }
+}
