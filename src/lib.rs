@@ -4,6 +4,7 @@ pub mod error;
 pub mod flow;
 pub mod io;
 pub mod plane;
+pub mod segment;
 pub mod pyramid;
 pub mod warp;
 pub mod solver;

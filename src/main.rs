@@ -17,6 +17,8 @@ enum Command {
     Refine(cli::refine::RefineArgs),
     /// Refine and score every pair of the benchmark layouts under a data root.
     Eval(cli::eval::EvalArgs),
+    /// Rigid-motion segmentation by epipolar subspaces.
+    Segment(cli::segment::SegmentArgs),
     /// Synthetic pairs with exact flow, occlusion and camera geometry.
     Synth(cli::synth::SynthArgs),
 }
@@ -27,6 +29,7 @@ fn main() {
         Command::Refine(a) => cli::refine::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Synth(a) => cli::synth::run(a),
+        Command::Segment(a) => cli::segment::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -2,5 +2,6 @@
 
 pub mod eval;
 pub mod refine;
+pub mod segment;
 pub mod solver_args;
 pub mod synth;

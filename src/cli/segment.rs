@@ -1,0 +1,90 @@
+//! `epiflow segment --pair a.png b.png`: rigid-motion segmentation by epipolar subspaces
+//! (paper Fig. 2): a label PNG (0 = largest motion, 255 = occluded), an overlay, and each
+//! motion's fundamental matrix as JSON.
+
+use super::solver_args::SolverArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use epiflow::io::{self, atomic};
+use epiflow::segment::{segment, SegmentParams};
+use epiflow::solver;
+use image::{DynamicImage, GrayImage, RgbImage};
+use std::path::PathBuf;
+
+/// Arguments of `segment`.
+#[derive(Args, Debug)]
+pub struct SegmentArgs {
+    /// The two frames.
+    #[arg(long, num_args = 2, value_names = ["FIRST", "SECOND"], required = true)]
+    pub pair: Vec<PathBuf>,
+    /// Use this flow instead of refining one (.flo, KITTI .png, .npy).
+    #[arg(long)]
+    pub flow: Option<PathBuf>,
+    /// Label image (PNG, one gray level per motion id; 255 = occluded).
+    #[arg(short, long, default_value = "labels.png")]
+    pub out: PathBuf,
+    /// Colour overlay of the labels on the first frame.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+    /// Each motion's F (and pixel count) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Number of motions (default: from the eigengap).
+    #[arg(long)]
+    pub motions: Option<usize>,
+    /// Sampled points for the self-expression.
+    #[arg(long, default_value_t = 800)]
+    pub samples: usize,
+    /// λ of the self-expression C* = (I + λHᵀH)⁻¹λHᵀH.
+    #[arg(long, default_value_t = 10.0)]
+    pub lambda: f64,
+    #[command(flatten)]
+    pub solver: SolverArgs,
+}
+
+const COLOURS: [[u8; 3]; 8] = [[230, 25, 75], [60, 180, 75], [0, 130, 200], [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230], [210, 245, 60]];
+
+pub fn run(a: &SegmentArgs) -> Result<()> {
+    if let Some(k) = a.motions {
+        anyhow::ensure!((1..=20).contains(&k), "--motions must be within 1..=20");
+    }
+    anyhow::ensure!(a.samples >= 16 && a.samples <= 4000, "--samples must be within 16..=4000");
+    anyhow::ensure!(a.lambda.is_finite() && a.lambda > 0.0, "--lambda must be positive");
+    let mut cfg = a.solver.config()?;
+    cfg.backward = true; // the forward-backward check decides which pixels to segment
+    let first = io::image::load_gray(&a.pair[0])?;
+    let second = io::image::load_gray(&a.pair[1])?;
+    let init = match &a.flow {
+        Some(p) => Some(io::read_flow(p).with_context(|| "reading --flow")?.0),
+        None => None,
+    };
+    let r = solver::refine(&first, &second, &cfg, init.as_ref())?;
+    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, ..Default::default() };
+    let s = segment(&r.forward, &r.visible, &params)?;
+    let (w, h) = (first.width as u32, first.height as u32);
+    let gray = GrayImage::from_raw(w, h, s.labels.clone()).context("label image size")?;
+    io::image::write_png(&a.out, &DynamicImage::ImageLuma8(gray))?;
+    if let Some(p) = &a.overlay {
+        let mut img = RgbImage::new(w, h);
+        for (i, px) in img.pixels_mut().enumerate() {
+            let g = first.data[i].clamp(0.0, 1.0) * 255.0;
+            let c = if s.labels[i] == 255 { [0, 0, 0] } else { COLOURS[s.labels[i] as usize % COLOURS.len()] };
+            *px = image::Rgb(std::array::from_fn(|k| (0.5 * g + 0.5 * c[k] as f32) as u8));
+        }
+        io::image::write_png(p, &DynamicImage::ImageRgb8(img))?;
+    }
+    let counts: Vec<usize> = (0..s.fundamentals.len()).map(|k| s.labels.iter().filter(|&&l| l as usize == k).count()).collect();
+    if let Some(p) = &a.json {
+        let motions: Vec<_> = s
+            .fundamentals
+            .iter()
+            .zip(&counts)
+            .enumerate()
+            .map(|(k, (f, c))| serde_json::json!({"label": k, "pixels": c, "F": [[f[(0,0)], f[(0,1)], f[(0,2)]], [f[(1,0)], f[(1,1)], f[(1,2)]], [f[(2,0)], f[(2,1)], f[(2,2)]]]}))
+            .collect();
+        let doc = serde_json::json!({"motions": motions, "laplacian_spectrum": &s.spectrum[..s.spectrum.len().min(8)]});
+        atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    }
+    eprintln!("{} motions; pixels per motion {:?}; wrote {}", s.fundamentals.len(), counts, a.out.display());
+    Ok(())
+}

@@ -1,0 +1,37 @@
+//! Motion segmentation on data_synth scenes with 2 and 3 rigid motions, from the exact flow:
+//! the labels must agree with the scene's object masks on ≥ 90 % of the visible pixels (best
+//! permutation) and find the right number of motions.
+
+use epiflow::flow::Flow;
+use epiflow::segment::{agreement, segment, SegmentParams};
+
+#[test]
+fn exact_flow_of_multi_motion_scenes_is_segmented() {
+    for (objects, seed) in [(1usize, 51u64), (2, 52)] {
+        let mut cfg = data_synth::Config::default();
+        cfg.scene.width = 256;
+        cfg.scene.height = 192;
+        cfg.scene.objects = (objects, objects);
+        cfg.scene.depth = (6.0, 9.0);
+        for index in 0..3 {
+            let s = data_synth::generate(&cfg, seed, index);
+            let flow = Flow::from_vec(256, 192, s.forward.clone());
+            let visible: Vec<f32> = s.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
+            let seg = segment(&flow, &visible, &SegmentParams::default()).unwrap();
+            let mask: Vec<bool> = s.occluded.iter().map(|&o| !o).collect();
+            let a = agreement(&seg.labels, &s.labels, &mask);
+            // Motions that cover a visible share of the frame.
+            let present = s.meta.objects.iter().filter(|o| o.coverage > 0.005).count();
+            println!("{} motions ({present} visible): found {}, agreement {a:.3}", objects + 1, seg.fundamentals.len());
+            assert!(a >= 0.9, "agreement {a}");
+            assert_eq!(seg.fundamentals.len(), present);
+        }
+    }
+}
+
+#[test]
+fn too_few_pixels_is_an_error_not_a_panic() {
+    let flow = Flow::zeros(8, 8);
+    let r = segment(&flow, &[0.0; 64], &SegmentParams::default());
+    assert!(r.unwrap_err().to_string().contains("too few"));
+}
