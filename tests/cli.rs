@@ -96,3 +96,34 @@ fn eval_scores_a_synth_folder() {
     assert_eq!(pairs.len(), 2);
     assert!(pairs.iter().all(|p| p["noc"]["epe"].as_f64().unwrap() < 2.0));
 }
+
+#[test]
+fn segment_writes_labels_overlay_and_fundamentals() {
+    let d = dir().join("segcase");
+    std::fs::create_dir_all(&d).unwrap();
+    let out = bin().args(["synth", "--out"]).arg(d.join("syn")).args(["--count", "1", "--width", "128", "--height", "96", "--seed", "3", "--objects", "1"]).output().unwrap();
+    assert!(out.status.success());
+    let p = d.join("syn/000000");
+    let out = bin()
+        .arg("segment")
+        .arg("--pair")
+        .arg(p.join("frame1.png"))
+        .arg(p.join("frame2.png"))
+        .arg("-o")
+        .arg(d.join("labels.png"))
+        .arg("--overlay")
+        .arg(d.join("overlay.png"))
+        .arg("--json")
+        .arg(d.join("motions.json"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let labels = image::open(d.join("labels.png")).unwrap().to_luma8();
+    assert_eq!(labels.dimensions(), (128, 96));
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("motions.json")).unwrap()).unwrap();
+    let motions = doc["motions"].as_array().unwrap();
+    assert!(!motions.is_empty());
+    assert_eq!(motions[0]["F"].as_array().unwrap().len(), 3);
+    let (f1, f2) = (p.join("frame1.png"), p.join("frame2.png"));
+    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--motions".as_ref(), "0".as_ref()], "--motions");
+}
