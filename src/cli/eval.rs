@@ -158,6 +158,10 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             r.seconds
         );
     }
+    // A root that holds only pair folders (a data_synth output) is one group, not one per pair.
+    if rows.iter().all(|r| !r.id.contains('/')) && rows.len() > 1 {
+        rows.iter_mut().for_each(|r| r.group = "(root)".into());
+    }
     let mut groups: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
     rows.iter().for_each(|r| groups.entry(r.group.clone()).or_default().push(r));
     println!("\n| group | pairs | mean EPE | mean EPE-noc | mean Fl-all % | median s |\n|---|---|---|---|---|---|");

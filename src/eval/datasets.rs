@@ -58,13 +58,9 @@ impl Pair {
         self.id.replace('/', "__")
     }
 
-    /// The data group: the first path component, and the pass for Sintel (`sintel/clean`);
-    /// `(root)` for pairs directly under the data root (a data_synth folder).
+    /// The data group: the first path component, and the pass for Sintel (`sintel/clean`).
     pub fn group(&self) -> String {
         let parts: Vec<&str> = self.id.split('/').collect();
-        if parts.len() == 1 {
-            return "(root)".into();
-        }
         if parts[0] == "sintel" && parts.len() > 2 {
             format!("sintel/{}", parts[2])
         } else {

@@ -3,7 +3,7 @@
 //! without ever forming the 9×N matrix H), and the chain rule from ∂L/∂h_i to the flow.
 
 use super::normalize::Similarity;
-use crate::energy::sum_rows;
+use crate::energy::{sum_rows, Level, Term};
 use crate::flow::Flow;
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
@@ -116,6 +116,50 @@ impl Correspondences {
             }
             0.0
         });
+    }
+}
+
+/// A loss of the Gram matrix alone, L(M): its value and the G with ∂L/∂hᵢ = (wᵢ/Σw) G hᵢ.
+pub type GramLoss = fn(&Matrix9, f64) -> (f64, Matrix9);
+
+/// A term μ·L(M) for a loss of the Gram matrix (low-rank, subspace): the correspondences are fixed
+/// at `restage`, every evaluation builds M and chains ∂L/∂hᵢ back to the flow.
+pub struct GramTerm {
+    name: &'static str,
+    weight: f64,
+    param: f64,
+    loss: GramLoss,
+    corr: Option<Correspondences>,
+}
+
+impl GramTerm {
+    /// μ·loss(M, param), reported as `name`.
+    pub fn new(name: &'static str, weight: f64, param: f64, loss: GramLoss) -> Self {
+        GramTerm { name, weight, param, loss, corr: None }
+    }
+}
+
+impl Term for GramTerm {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn restage(&mut self, level: &Level, flow: &Flow) {
+        self.corr = Some(Correspondences::new(flow, &level.visible));
+    }
+
+    fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
+        let fresh;
+        let corr = match &self.corr {
+            Some(c) => c,
+            None => {
+                fresh = Correspondences::new(flow, &level.visible);
+                &fresh
+            }
+        };
+        let (l, g) = (self.loss)(&corr.gram(flow), self.param);
+        corr.add_gradient(flow, &g, self.weight, grad);
+        self.weight * l
     }
 }
 

@@ -7,8 +7,8 @@
 //! gradient is exact:
 //! - [`sampson::Sampson`]: robust Sampson distance to an F refitted from the flow (mode `f`) or
 //!   given (`gtf`), Eq. 2;
-//! - [`lowrank::LowRank`]: nuclear norm of H (Eq. 6), smoothed;
-//! - [`subspace::Subspace`]: the union-of-subspaces loss (Eq. 10) in closed form over all pixels.
+//! - [`lowrank`]: nuclear norm of H (Eq. 6), smoothed;
+//! - [`subspace`]: the union-of-subspaces loss (Eq. 10) in closed form over all pixels.
 
 pub mod calib;
 pub mod eight_point;
@@ -65,8 +65,8 @@ pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
         EpipolarMode::None => None,
         EpipolarMode::F => Some(Box::new(sampson::Sampson::fitted(p.weight as f64, p.sampson_eps))),
         EpipolarMode::GtF(f) => Some(Box::new(sampson::Sampson::given(p.weight as f64, p.sampson_eps, calib::to_level(&f, level.scale)))),
-        EpipolarMode::LowRank => Some(Box::new(lowrank::LowRank::new(p.weight as f64))),
-        EpipolarMode::Subspace => Some(Box::new(subspace::Subspace::new(p.weight as f64, p.lambda))),
+        EpipolarMode::LowRank => Some(Box::new(lowrank::term(p.weight as f64))),
+        EpipolarMode::Subspace => Some(Box::new(subspace::term(p.weight as f64, p.lambda))),
     }
 }
 

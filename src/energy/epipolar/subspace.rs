@@ -7,22 +7,11 @@
 //! 2000×2000 matrix. Scale convention: M = Σ wᵢhᵢhᵢᵀ / Σwᵢ, so λ and the weight μ₂ mean the same
 //! at every resolution and pyramid level (the loss is per unit weight).
 
-use super::gram::{Correspondences, Matrix9};
-use crate::energy::{Level, Term};
-use crate::flow::Flow;
+use super::gram::{GramTerm, Matrix9};
 
-/// The subspace term μ·L.
-pub struct Subspace {
-    weight: f64,
-    lambda: f64,
-    corr: Option<Correspondences>,
-}
-
-impl Subspace {
-    /// A term with weight μ and λ.
-    pub fn new(weight: f64, lambda: f64) -> Self {
-        Subspace { weight, lambda, corr: None }
-    }
+/// The subspace term μ·L with the given λ.
+pub fn term(weight: f64, lambda: f64) -> GramTerm {
+    GramTerm::new("subspace", weight, lambda, loss_and_g)
 }
 
 /// L(M) and ∂L/∂M-derived G = λ(I + λM)⁻² (so ∂L/∂hᵢ = (wᵢ/Σw) G hᵢ).
@@ -37,31 +26,6 @@ pub fn loss_and_g(m: &Matrix9, lambda: f64) -> (f64, Matrix9) {
         g += (q * q.transpose()) * (lambda / (1.0 + lambda * s2).powi(2));
     }
     (l, g)
-}
-
-impl Term for Subspace {
-    fn name(&self) -> &'static str {
-        "subspace"
-    }
-
-    fn restage(&mut self, level: &Level, flow: &Flow) {
-        self.corr = Some(Correspondences::new(flow, &level.visible));
-    }
-
-    fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
-        let fresh;
-        let corr = match &self.corr {
-            Some(c) => c,
-            None => {
-                fresh = Correspondences::new(flow, &level.visible);
-                &fresh
-            }
-        };
-        let m = corr.gram(flow);
-        let (l, g) = loss_and_g(&m, self.lambda);
-        corr.add_gradient(flow, &g, self.weight, grad);
-        self.weight * l
-    }
 }
 
 #[cfg(test)]
@@ -93,7 +57,7 @@ mod tests {
 
     #[test]
     fn gradient_matches_finite_differences() {
-        let err = check::term_gradient_error(&|_| Box::new(Subspace::new(1.0, 10.0)), 31);
+        let err = check::term_gradient_error(&|_| Box::new(term(1.0, 10.0)), 31);
         println!("subspace: relative gradient error {err:.2e}");
         assert!(err < 1e-3, "relative error {err}");
     }
