@@ -109,11 +109,14 @@ pub fn generate_with_photos(cfg: &Config, seed: u64, index: u64, photos: &[std::
     let scene = Scene::random_with_photos(p, &mut rng, photos);
     let (w, h) = (p.width, p.height);
     let (v1, v2) = (render::View::new(&scene, 0), render::View::new(&scene, 1));
-    let (h1, h2) = (render::hit_map(&v1, w, h), render::hit_map(&v2, w, h));
-    let mut frame1 = render::render(&scene, &v1, &h1, w, h, cfg.supersampling);
-    let mut frame2 = render::render(&scene, &v2, &h2, w, h, cfg.supersampling);
-    let fwd = render::truth(&scene, &v1, &h1, &v2, true, w, h);
-    let bwd = render::truth(&scene, &v2, &h2, &v1, false, w, h);
+    // The two frames are independent until the truth pass: run them side by side.
+    let frame = |v: &render::View| {
+        let hits = render::hit_map(v, w, h);
+        let img = render::render(&scene, v, &hits, w, h, cfg.supersampling);
+        (hits, img)
+    };
+    let ((h1, mut frame1), (h2, mut frame2)) = rayon::join(|| frame(&v1), || frame(&v2));
+    let (fwd, bwd) = rayon::join(|| render::truth(&scene, &v1, &h1, &v2, true, w, h), || render::truth(&scene, &v2, &h2, &v1, false, w, h));
     let nuisances = cfg.nuisances.then(|| Nuisances::random(&mut rng));
     if let Some(n) = &nuisances {
         n.apply(&mut frame1, w, h, false, &mut rng);
