@@ -5,6 +5,7 @@
 use super::atomic;
 use crate::error::{Error, Result};
 use crate::plane::Plane;
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{DynamicImage, ImageReader, Limits};
 use std::io::Cursor;
 use std::path::Path;
@@ -58,10 +59,12 @@ pub fn to_gray(img: &DynamicImage) -> Plane {
 }
 
 /// Encodes an 8-bit image buffer as PNG and writes it atomically.
+/// Fast deflate: outputs (flow pictures, masks, synthetic frames) are written far more often than
+/// they are archived, and the best compression costs several times the encoding time.
 pub fn write_png(path: &Path, img: &DynamicImage) -> Result<()> {
     let mut buf = Vec::new();
-    img.write_to(&mut Cursor::new(&mut buf), image::ImageFormat::Png)
-        .map_err(|e| Error::format(path, format!("cannot encode PNG: {e}")))?;
+    let encoder = PngEncoder::new_with_quality(Cursor::new(&mut buf), CompressionType::Fast, FilterType::Adaptive);
+    img.write_with_encoder(encoder).map_err(|e| Error::format(path, format!("cannot encode PNG: {e}")))?;
     atomic::write_bytes(path, &buf)
 }
 
