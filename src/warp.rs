@@ -50,6 +50,45 @@ pub fn sample(img: &Plane, x: f32, y: f32) -> Sample {
     Sample { value, dx, dy, inside: inside_x && inside_y }
 }
 
+/// The bilinear stencil of an in-frame point, shared by every plane of the same size: the
+/// photometric terms locate x + V(x) once and sample several channels with it.
+#[derive(Clone, Copy, Debug)]
+pub struct Stencil {
+    /// Index of the top-left sample.
+    pub index: usize,
+    /// Row stride.
+    pub stride: usize,
+    /// Fractional offsets.
+    pub fx: f32,
+    /// Fractional offsets.
+    pub fy: f32,
+}
+
+impl Stencil {
+    /// The stencil of (x, y) in a `w × h` plane, or None when the point is outside
+    /// [0, w−1] × [0, h−1] (NaN included).
+    #[inline]
+    pub fn locate(w: usize, h: usize, x: f32, y: f32) -> Option<Stencil> {
+        if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32) {
+            return None;
+        }
+        let x0 = (x as usize).min(w - 2);
+        let y0 = (y as usize).min(h - 2);
+        Some(Stencil { index: y0 * w + x0, stride: w, fx: x - x0 as f32, fy: y - y0 as f32 })
+    }
+
+    /// (value, ∂/∂x, ∂/∂y) of `data` (a plane of the stencil's size) — the same formulas as
+    /// [`sample`] for in-frame points.
+    #[inline]
+    pub fn sample(&self, data: &[f32]) -> (f32, f32, f32) {
+        let (r0, r1) = (self.index, self.index + self.stride);
+        let (i00, i10, i01, i11) = (data[r0], data[r0 + 1], data[r1], data[r1 + 1]);
+        let top = i00 + self.fx * (i10 - i00);
+        let bot = i01 + self.fx * (i11 - i01);
+        (top + self.fy * (bot - top), (1.0 - self.fy) * (i10 - i00) + self.fy * (i11 - i01), bot - top)
+    }
+}
+
 /// A plane warped by a flow: `value[p] = img(p + flow(p))` with the derivatives with respect
 /// to the flow at p, and the in-frame mask.
 #[derive(Clone, Debug, Default)]
@@ -146,6 +185,18 @@ mod tests {
             assert!((s.dy - (3.0 + x)).abs() < 1e-4);
             assert!(s.inside);
         }
+    }
+
+    #[test]
+    fn stencil_agrees_with_sample_inside_and_rejects_outside() {
+        let img = ramp();
+        for &(x, y) in &[(0.0, 0.0), (1.25, 2.5), (4.9, 3.99), (5.0, 4.0)] {
+            let s = sample(&img, x, y);
+            let (v, dx, dy) = Stencil::locate(6, 5, x, y).unwrap().sample(&img.data);
+            assert_eq!((v, dx, dy), (s.value, s.dx, s.dy));
+        }
+        assert!(Stencil::locate(6, 5, -0.1, 1.0).is_none());
+        assert!(Stencil::locate(6, 5, 1.0, f32::NAN).is_none());
     }
 
     #[test]

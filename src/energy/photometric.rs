@@ -7,7 +7,7 @@ use super::penalty::Charbonnier;
 use super::{sum_rows, Level};
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::warp;
+use crate::warp::Stencil;
 
 /// Evaluates the pointwise term over the channel pairs `(reference, warped)`.
 pub(super) fn eval(
@@ -18,7 +18,7 @@ pub(super) fn eval(
     flow: &Flow,
     grad: &mut Flow,
 ) -> f64 {
-    let w = level.width();
+    let (w, h) = (level.width(), level.height());
     let scale = weight as f64 / level.visible_count;
     let (u, v) = (flow.u(), flow.v());
     let s = scale as f32;
@@ -30,21 +30,16 @@ pub(super) fn eval(
             if vis == 0.0 {
                 continue;
             }
-            let (px, py) = (x as f32 + u[i], y as f32 + v[i]);
+            // Pixels whose target leaves the frame are masked (they contribute nothing).
+            let Some(st) = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i]) else { continue };
             let mut row_val = 0.0f32;
             let (mut du, mut dv) = (0.0f32, 0.0f32);
             for (reference, warped) in channels {
-                let smp = warp::sample(warped, px, py);
-                if !smp.inside {
-                    row_val = 0.0;
-                    du = 0.0;
-                    dv = 0.0;
-                    break;
-                }
-                let (r, d) = penalty.value_derivative(smp.value - reference.data[i]);
+                let (value, sx, sy) = st.sample(&warped.data);
+                let (r, d) = penalty.value_derivative(value - reference.data[i]);
                 row_val += r;
-                du += d * smp.dx;
-                dv += d * smp.dy;
+                du += d * sx;
+                dv += d * sy;
             }
             acc += (vis * row_val) as f64;
             gu[x] += s * vis * du;
@@ -60,7 +55,7 @@ const PRECOND_RESIDUAL: f32 = 0.02;
 
 /// Gauss–Newton diagonal of the pointwise term: w/|Ω_v| o·in Σ_c ρ'(r_c)/r_c (∂S_c/∂x)², likewise y.
 pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], penalty: Charbonnier, weight: f32, flow: &Flow, diag: &mut Flow) {
-    let w = level.width();
+    let (w, h) = (level.width(), level.height());
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
     sum_rows(diag, |y, du, dv| {
@@ -70,15 +65,12 @@ pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], penalty: Ch
             if vis == 0.0 {
                 continue;
             }
-            let (px, py) = (x as f32 + u[i], y as f32 + v[i]);
+            let Some(st) = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i]) else { continue };
             for (reference, warped) in channels {
-                let smp = warp::sample(warped, px, py);
-                if !smp.inside {
-                    break;
-                }
-                let k = s * vis * penalty.irls_weight_at_least(smp.value - reference.data[i], PRECOND_RESIDUAL);
-                du[x] += k * smp.dx * smp.dx;
-                dv[x] += k * smp.dy * smp.dy;
+                let (value, sx, sy) = st.sample(&warped.data);
+                let k = s * vis * penalty.irls_weight_at_least(value - reference.data[i], PRECOND_RESIDUAL);
+                du[x] += k * sx * sx;
+                dv[x] += k * sy * sy;
             }
         }
         0.0

@@ -196,14 +196,27 @@ impl Lbfgs {
             self.y.push(vec![0.0; n]);
         }
         let i = self.head;
-        self.s[i].par_iter_mut().zip(x.data.par_iter().zip(&x_old.data)).for_each(|(s, (a, b))| *s = a - b);
-        self.y[i].par_iter_mut().zip(g.data.par_iter().zip(&g_old.data)).for_each(|(y, (a, b))| *y = a - b);
-        let sy = dot(&self.s[i], &self.y[i]);
-        // yᵀH₀'y for the scaling γ of H₀ (H₀' = I or D⁻¹).
-        let ypy = match &self.precond {
-            Some(p) => self.y[i].par_chunks(CHUNK).zip(p.par_chunks(CHUNK)).map(|(a, b)| a.iter().zip(b).map(|(&y, &d)| y as f64 * y as f64 * d as f64).sum::<f64>()).collect::<Vec<f64>>().iter().sum(),
-            None => dot(&self.y[i], &self.y[i]),
-        };
+        // One pass: s = x − x_old, y = g − g_old, and the sums sᵀy and yᵀH₀'y.
+        let p = self.precond.as_deref();
+        let parts: Vec<(f64, f64)> = self.s[i]
+            .par_chunks_mut(CHUNK)
+            .zip(self.y[i].par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (sc, yc))| {
+                let base = c * CHUNK;
+                let (mut sy, mut ypy) = (0.0f64, 0.0f64);
+                for j in 0..sc.len() {
+                    let k = base + j;
+                    let (sv, yv) = (x.data[k] - x_old.data[k], g.data[k] - g_old.data[k]);
+                    sc[j] = sv;
+                    yc[j] = yv;
+                    sy += sv as f64 * yv as f64;
+                    ypy += yv as f64 * yv as f64 * p.map_or(1.0, |p| p[k] as f64);
+                }
+                (sy, ypy)
+            })
+            .collect();
+        let (sy, ypy) = parts.iter().fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
         if sy <= 1e-12 * ypy.max(1e-300) || !sy.is_finite() || !ypy.is_finite() {
             return; // curvature condition failed: keep the old pairs
         }
@@ -275,7 +288,7 @@ impl Solver<FlowProblem<'_>, FlowState> for Lbfgs {
         if self.converged {
             return TerminationStatus::Terminated(TerminationReason::SolverConverged);
         }
-        if let Some(g) = state.get_gradient() {
+        if let Some(g) = state.get_gradient().filter(|_| self.tol_grad > 0.0) {
             let gmax = g.data.iter().fold(0.0f32, |a, &x| a.max(x.abs())) as f64;
             if gmax <= self.tol_grad {
                 return TerminationStatus::Terminated(TerminationReason::SolverConverged);
