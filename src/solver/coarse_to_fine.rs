@@ -118,7 +118,10 @@ type LevelResult = (Flow, Flow, LevelReport);
 fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &RefineConfig, iterations: u64, scale: f32, stage: usize, direction: &'static str) -> Result<(Flow, SolveReport)> {
     let mut level = Level::new(from, to);
     level.scale = scale as f64;
-    level.set_visible(visibility(&flow, other, cfg.occlusion, scale));
+    // Thresholds in this level's pixels: scaled to full resolution (τ·scale) they fall to a
+    // tenth of a pixel at the coarse levels, below what those levels' flow can be trusted to,
+    // and mask most of the data there (measured: data_synth EPE-noc 0.71 against 0.34).
+    level.set_visible(visibility(&flow, other, cfg.occlusion, 1.0));
     let mut energy = Energy::from_params(&cfg.energy, &level);
     energy.restage(&level, &flow);
     let (flow, mut rep) = minimize(&energy, &level, flow, cfg, iterations)?;
@@ -145,7 +148,7 @@ fn solve_level(i1: &Plane, i2: &Plane, mut fwd: Flow, mut bwd: Flow, cfg: &Refin
         median_filter(&mut fwd, cfg.median_radius);
         median_filter(&mut bwd, cfg.median_radius);
     }
-    let vis = visibility(&fwd, &bwd, cfg.occlusion, scale);
+    let vis = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
     lr.occluded_fraction = vis.iter().filter(|&&v| v == 0.0).count() as f64 / vis.len() as f64;
     lr.seconds = t0.elapsed().as_secs_f64();
     Ok((fwd, bwd, lr))
