@@ -16,6 +16,7 @@ impl Photo {
         }
         let mut levels = vec![(width, height, data)];
         while let Some((w, h, d)) = levels.last().filter(|(w, h, _)| *w >= 4 && *h >= 4) {
+            let (w, h) = (*w, *h);
             let (nw, nh) = (w / 2, h / 2);
             let mut next = vec![0.0f32; nw * nh];
             for y in 0..nh {
@@ -24,7 +25,6 @@ impl Photo {
                     next[y * nw + x] = 0.25 * (at(2 * x, 2 * y) + at(2 * x + 1, 2 * y) + at(2 * x, 2 * y + 1) + at(2 * x + 1, 2 * y + 1));
                 }
             }
-            let _ = h;
             levels.push((nw, nh, next));
         }
         Some(Photo { levels })

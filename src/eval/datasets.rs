@@ -283,17 +283,6 @@ fn flat(root: &Path, dir: &Path, out: &mut Vec<Pair>) {
     });
 }
 
-#[cfg(test)]
-mod tests {
-    use super::natural_key;
-
-    #[test]
-    fn natural_order() {
-        assert!(natural_key("yos9.png") < natural_key("yos10.png"));
-        assert!(natural_key("frame_0002.png") < natural_key("frame_0003.png"));
-    }
-}
-
 /// First channel of an 8/16-bit mask image as it would be read by OpenCV (B of BGR for colour).
 fn mask_channel(path: &Path) -> Result<(Vec<u16>, usize, usize)> {
     let img = image::ImageReader::open(path)
@@ -358,4 +347,15 @@ pub fn load(pair: &Pair) -> Result<Loaded> {
         NonOcclusion::FromDisparity => disp.as_ref().map(|d| stereo_noc(d, &valid, gt.width, gt.height)),
     };
     Ok(Loaded { first, second, gt, valid, noc })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::natural_key;
+
+    #[test]
+    fn natural_order() {
+        assert!(natural_key("yos9.png") < natural_key("yos10.png"));
+        assert!(natural_key("frame_0002.png") < natural_key("frame_0003.png"));
+    }
 }

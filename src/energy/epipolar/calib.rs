@@ -6,6 +6,7 @@
 //! - a data_synth `scene.json`: the static world's F (object 0);
 //! - a KITTI calibration text file: F between the projection matrices `P2`/`P3` (or
 //!   `P_rect_02`/`P_rect_03`, or `P0`/`P1`), F = [e']ₓ P' P⁺ with e' = P'C, PC = 0.
+//!
 //! F is in full-resolution pixel coordinates; [`to_level`] maps it to a pyramid level.
 
 use crate::error::{Error, Result};

@@ -74,10 +74,9 @@ impl Term for Sampson {
         self.corr = Some(corr);
     }
 
-    fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
+    fn eval(&self, _level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
         let (Some(f), Some(corr)) = (&self.f, &self.corr) else {
             // Not staged yet (or nothing to fit to): the term is inactive.
-            let _ = level;
             return 0.0;
         };
         if corr.w_sum <= 0.0 {
