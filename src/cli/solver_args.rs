@@ -67,6 +67,9 @@ pub struct SolverArgs {
     /// Census window radius (3 = 7×7).
     #[arg(long)]
     pub census_radius: Option<usize>,
+    /// ζ of the data normalisation ζ/√(|∇I|² + ζ²) (0 = off).
+    #[arg(long)]
+    pub zeta: Option<f32>,
     /// Weight of first-order smoothness.
     #[arg(long)]
     pub smooth1: Option<f32>,
@@ -150,6 +153,7 @@ impl SolverArgs {
         set!(e.census, self.census);
         set!(e.census_radius, self.census_radius);
         set!(e.smooth1, self.smooth1);
+        set!(e.zeta, self.zeta);
         set!(e.smooth2, self.smooth2);
         set!(e.alpha1, self.alpha1);
         set!(e.alpha2, self.alpha2);

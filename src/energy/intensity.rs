@@ -7,14 +7,18 @@ use crate::flow::Flow;
 
 /// The brightness-constancy term.
 pub struct Intensity {
-    weight: f32,
-    penalty: Charbonnier,
+    data: photometric::Data,
 }
 
 impl Intensity {
-    /// A term with the given weight and penalty.
+    /// A term with the given weight and penalty, without data normalisation.
     pub fn new(weight: f32, penalty: Charbonnier) -> Self {
-        Intensity { weight, penalty }
+        Self::normalised(weight, penalty, 0.0)
+    }
+
+    /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see `photometric`).
+    pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32) -> Self {
+        Intensity { data: photometric::Data { penalty, weight, zeta } }
     }
 }
 
@@ -25,12 +29,12 @@ impl Term for Intensity {
 
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
         let ch = [(&level.first.image, &level.second.image)];
-        photometric::eval(level, &ch, self.penalty, self.weight, flow, grad)
+        photometric::eval(level, &ch, self.data, flow, grad)
     }
 
     fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
         let ch = [(&level.first.image, &level.second.image)];
-        photometric::diagonal(level, &ch, self.penalty, self.weight, flow, diag);
+        photometric::diagonal(level, &ch, self.data, flow, diag);
     }
 }
 
@@ -41,8 +45,10 @@ mod tests {
 
     #[test]
     fn gradient_matches_finite_differences() {
-        let err = check::term_gradient_error(&|_| Box::new(Intensity::new(0.5, Charbonnier::new(0.01, 0.45))), 11);
-        println!("intensity: relative gradient error {err:.2e}");
-        assert!(err < 1e-3, "relative error {err}");
+        for zeta in [0.0, 0.05] {
+            let err = check::term_gradient_error(&|_| Box::new(Intensity::normalised(0.5, Charbonnier::new(0.01, 0.45), zeta)), 11);
+            println!("intensity (ζ = {zeta}): relative gradient error {err:.2e}");
+            assert!(err < 1e-3, "relative error {err}");
+        }
     }
 }

@@ -120,10 +120,10 @@ impl Energy {
     pub fn from_params(params: &EnergyParams, level: &Level) -> Self {
         let mut e = Energy::new();
         if params.intensity > 0.0 {
-            e.push(Box::new(intensity::Intensity::new(params.intensity, params.data_penalty)));
+            e.push(Box::new(intensity::Intensity::normalised(params.intensity, params.data_penalty, params.zeta)));
         }
         if params.gradient > 0.0 {
-            e.push(Box::new(gradient::GradientConstancy::new(params.gradient, params.data_penalty)));
+            e.push(Box::new(gradient::GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta)));
         }
         if params.census > 0.0 {
             e.push(Box::new(census::Census::new(params.census, params.census_radius, params.census_penalty)));

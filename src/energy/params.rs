@@ -17,6 +17,9 @@ pub struct EnergyParams {
     pub census_radius: usize,
     /// Penalty on intensity and gradient residuals (intensities in [0, 1]).
     pub data_penalty: Charbonnier,
+    /// ζ of the data normalisation ζ/√(|∇I₁|² + ζ²) of the intensity and gradient residuals
+    /// (0 = off).
+    pub zeta: f32,
     /// Penalty on the soft Hamming distance of the census term.
     pub census_penalty: Charbonnier,
     /// Weight of first-order smoothness.
@@ -41,8 +44,9 @@ impl Default for EnergyParams {
             census: 0.0,
             census_radius: 3,
             data_penalty: Charbonnier::new(0.001, 0.5),
+            zeta: 0.01,
             census_penalty: Charbonnier::new(0.01, 0.45),
-            smooth1: 0.03,
+            smooth1: 0.01,
             smooth2: 0.0,
             alpha1: 10.0,
             alpha2: 10.0,

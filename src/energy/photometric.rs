@@ -1,5 +1,8 @@
 //! The shared body of the pointwise constancy terms (intensity, gradient):
-//!   E = w/|Ω_v| Σ_x o(x)·in(x) Σ_c ρ(S_c(x + V(x)) − R_c(x)),
+//!   E = w/|Ω_v| Σ_x o(x)·in(x) Σ_c ρ(n(x)·(S_c(x + V(x)) − R_c(x))),
+//! with the data normalisation n(x) = ζ/√(|∇I₁(x)|² + ζ²) (Zimmer et al. 2011; DeepFlow uses
+//! the same): without it, textured pixels dominate the data term and flat ones are left to the
+//! smoothness; ζ = 0 turns it off (n = 1).
 //! with o the non-occlusion mask, in the in-frame mask, R_c a channel of the first frame and S_c
 //! the same channel of the second. ∂E/∂V(x) = w/|Ω_v| o·in Σ_c ρ'(r_c) ∇S_c(x + V(x)).
 
@@ -9,15 +12,31 @@ use crate::flow::Flow;
 use crate::plane::Plane;
 use crate::warp::Stencil;
 
+/// n(x) of the data normalisation at pixel i (1 when ζ = 0).
+#[inline]
+fn normalisation(level: &Level, zeta: f32, i: usize) -> f32 {
+    if zeta > 0.0 {
+        let (gx, gy) = (level.first.gx.data[i], level.first.gy.data[i]);
+        zeta / (gx * gx + gy * gy + zeta * zeta).sqrt()
+    } else {
+        1.0
+    }
+}
+
+/// How a constancy term compares the frames.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Data {
+    /// Robust penalty.
+    pub penalty: Charbonnier,
+    /// Term weight.
+    pub weight: f32,
+    /// ζ of the data normalisation (0 = off).
+    pub zeta: f32,
+}
+
 /// Evaluates the pointwise term over the channel pairs `(reference, warped)`.
-pub(super) fn eval(
-    level: &Level,
-    channels: &[(&Plane, &Plane)],
-    penalty: Charbonnier,
-    weight: f32,
-    flow: &Flow,
-    grad: &mut Flow,
-) -> f64 {
+pub(super) fn eval(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
+    let Data { penalty, weight, zeta } = data;
     let (w, h) = (level.width(), level.height());
     let scale = weight as f64 / level.visible_count;
     let (u, v) = (flow.u(), flow.v());
@@ -32,14 +51,15 @@ pub(super) fn eval(
             }
             // Pixels whose target leaves the frame are masked (they contribute nothing).
             let Some(st) = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i]) else { continue };
+            let nrm = normalisation(level, zeta, i);
             let mut row_val = 0.0f32;
             let (mut du, mut dv) = (0.0f32, 0.0f32);
             for (reference, warped) in channels {
                 let (value, sx, sy) = st.sample(&warped.data);
-                let (r, d) = penalty.value_derivative(value - reference.data[i]);
+                let (r, d) = penalty.value_derivative(nrm * (value - reference.data[i]));
                 row_val += r;
-                du += d * sx;
-                dv += d * sy;
+                du += nrm * d * sx;
+                dv += nrm * d * sy;
             }
             acc += (vis * row_val) as f64;
             gu[x] += s * vis * du;
@@ -53,8 +73,9 @@ pub(super) fn eval(
 /// Residual (intensity units) below which the preconditioner's IRLS weight stops growing.
 const PRECOND_RESIDUAL: f32 = 0.02;
 
-/// Gauss–Newton diagonal of the pointwise term: w/|Ω_v| o·in Σ_c ρ'(r_c)/r_c (∂S_c/∂x)², likewise y.
-pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], penalty: Charbonnier, weight: f32, flow: &Flow, diag: &mut Flow) {
+/// Gauss–Newton diagonal of the pointwise term: w/|Ω_v| o·in Σ_c n² ρ'(n r_c)/(n r_c) (∂S_c/∂x)², likewise y.
+pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, diag: &mut Flow) {
+    let Data { penalty, weight, zeta } = data;
     let (w, h) = (level.width(), level.height());
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
@@ -66,9 +87,10 @@ pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], penalty: Ch
                 continue;
             }
             let Some(st) = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i]) else { continue };
+            let nrm = normalisation(level, zeta, i);
             for (reference, warped) in channels {
                 let (value, sx, sy) = st.sample(&warped.data);
-                let k = s * vis * penalty.irls_weight_at_least(value - reference.data[i], PRECOND_RESIDUAL);
+                let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - reference.data[i]), PRECOND_RESIDUAL);
                 du[x] += k * sx * sx;
                 dv[x] += k * sy * sy;
             }

@@ -83,7 +83,7 @@ impl RefineConfig {
     /// Rejects settings that cannot work.
     pub fn validate(&self) -> Result<()> {
         let e = &self.energy;
-        let weights = [e.intensity, e.gradient, e.census, e.smooth1, e.smooth2, e.alpha1, e.alpha2];
+        let weights = [e.intensity, e.gradient, e.census, e.smooth1, e.smooth2, e.alpha1, e.alpha2, e.zeta];
         if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
             return Err(Error::Invalid("energy weights must be finite and non-negative".into()));
         }
