@@ -9,7 +9,7 @@ use epiflow::solver::{Optimizer, RefineConfig};
 /// see the README's benchmark section).
 fn default_epipolar_weight(mode: EpipolarMode) -> f32 {
     match mode {
-        EpipolarMode::F => 0.01,
+        EpipolarMode::F => 0.003,
         EpipolarMode::GtF(_) => 0.1,
         EpipolarMode::LowRank => 0.001,
         EpipolarMode::Subspace => 0.03,
