@@ -23,6 +23,20 @@ fn normalisation(level: &Level, zeta: f32, i: usize) -> f32 {
     }
 }
 
+/// A pixel that contributes — visible, with its target x + V(x) inside the second frame (pixels
+/// that leave the frame are masked) — as (visibility, stencil at the target, n(x)).
+#[inline]
+fn contributing(level: &Level, zeta: f32, u: &[f32], v: &[f32], x: usize, y: usize) -> Option<(f32, Stencil, f32)> {
+    let (w, h) = (level.width(), level.height());
+    let i = y * w + x;
+    let vis = level.visible[i];
+    if vis == 0.0 {
+        return None;
+    }
+    let st = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i])?;
+    Some((vis, st, normalisation(level, zeta, i)))
+}
+
 /// How a constancy term compares the frames.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Data {
@@ -37,7 +51,7 @@ pub(super) struct Data {
 /// Evaluates the pointwise term over the channel pairs `(reference, warped)`.
 pub(super) fn eval(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
     let Data { penalty, weight, zeta } = data;
-    let (w, h) = (level.width(), level.height());
+    let w = level.width();
     let scale = weight as f64 / level.visible_count;
     let (u, v) = (flow.u(), flow.v());
     let s = scale as f32;
@@ -45,13 +59,7 @@ pub(super) fn eval(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flo
         let mut acc = 0.0f64;
         for x in 0..w {
             let i = y * w + x;
-            let vis = level.visible[i];
-            if vis == 0.0 {
-                continue;
-            }
-            // Pixels whose target leaves the frame are masked (they contribute nothing).
-            let Some(st) = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i]) else { continue };
-            let nrm = normalisation(level, zeta, i);
+            let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
             let mut row_val = 0.0f32;
             let (mut du, mut dv) = (0.0f32, 0.0f32);
             for (reference, warped) in channels {
@@ -76,18 +84,13 @@ const PRECOND_RESIDUAL: f32 = 0.02;
 /// Gauss–Newton diagonal of the pointwise term: w/|Ω_v| o·in Σ_c n² ρ'(n r_c)/(n r_c) (∂S_c/∂x)², likewise y.
 pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, diag: &mut Flow) {
     let Data { penalty, weight, zeta } = data;
-    let (w, h) = (level.width(), level.height());
+    let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
     sum_rows(diag, |y, du, dv| {
         for x in 0..w {
             let i = y * w + x;
-            let vis = level.visible[i];
-            if vis == 0.0 {
-                continue;
-            }
-            let Some(st) = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i]) else { continue };
-            let nrm = normalisation(level, zeta, i);
+            let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
             for (reference, warped) in channels {
                 let (value, sx, sy) = st.sample(&warped.data);
                 let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - reference.data[i]), PRECOND_RESIDUAL);
