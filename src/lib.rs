@@ -10,3 +10,4 @@ pub mod warp;
 pub mod solver;
 pub mod eval;
 pub mod viz;
+pub mod net;
