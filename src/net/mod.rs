@@ -8,6 +8,8 @@
 pub mod gemm;
 pub mod layers;
 
+pub mod pwc;
+pub mod weights;
 pub mod tensor;
 
 
@@ -16,3 +18,4 @@ pub(crate) mod gradcheck;
 
 
 pub use tensor::Tensor;
+pub use pwc::{Pwc, PwcConfig};

@@ -1,26 +1,23 @@
-//! Leaky ReLU, y = max(x, a·x) with a = 0.1 (as PWC-Net), in place; its derivative is read off
-//! the output's sign, so the backward pass needs no copy of the input.
+//! Leaky ReLU, y = max(x, a·x) with 0 < a ≤ 1 (PWC-Net uses a = 0.1), in place; its derivative is
+//! read off the output's sign, so the backward pass needs no copy of the input.
 
 use crate::net::tensor::{data, data_mut, Tensor};
 use rayon::prelude::*;
 
-/// Slope of the negative half.
-pub const SLOPE: f32 = 0.1;
-
-/// y = max(x, 0.1·x), in place.
-pub fn leaky_relu(x: &mut Tensor) {
+/// y = max(x, a·x), in place.
+pub fn leaky_relu(x: &mut Tensor, slope: f32) {
     data_mut(x).par_iter_mut().for_each(|v| {
         if *v < 0.0 {
-            *v *= SLOPE
+            *v *= slope
         }
     });
 }
 
 /// ∂L/∂x from ∂L/∂y (in place in `g`) and the layer's output `y`.
-pub fn leaky_relu_backward(y: &Tensor, g: &mut Tensor) {
+pub fn leaky_relu_backward(y: &Tensor, g: &mut Tensor, slope: f32) {
     data_mut(g).par_iter_mut().zip(data(y).par_iter()).for_each(|(g, &y)| {
         if y < 0.0 {
-            *g *= SLOPE
+            *g *= slope
         }
     });
 }
@@ -41,14 +38,14 @@ mod tests {
             &away,
             &|_, xs| {
                 let mut y = xs[0].clone();
-                leaky_relu(&mut y);
+                leaky_relu(&mut y, 0.1);
                 y
             },
             &|_, xs, gy, _| {
                 let mut y = xs[0].clone();
-                leaky_relu(&mut y);
+                leaky_relu(&mut y, 0.1);
                 let mut g = gy.clone();
-                leaky_relu_backward(&y, &mut g);
+                leaky_relu_backward(&y, &mut g, 0.1);
                 vec![g]
             },
         );

@@ -1,0 +1,121 @@
+//! Model files in the safetensors format: one f32 tensor per convolution weight
+//! (`<name>.weight`, cout × cin × k × k) and bias (`<name>.bias`), the architecture as JSON in
+//! the metadata (`config`), and free-form provenance (the training command, data, steps).
+//! Written whole or not at all.
+
+use crate::error::{Error, Result};
+use crate::io::atomic;
+use crate::net::pwc::{Pwc, PwcConfig};
+use safetensors::tensor::TensorView;
+use safetensors::{Dtype, SafeTensors};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// A model and its parameters, as stored.
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// The layers.
+    pub net: Pwc,
+    /// The flat parameter vector.
+    pub params: Vec<f32>,
+    /// Provenance (metadata other than `config`).
+    pub info: HashMap<String, String>,
+}
+
+fn bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Serialises `model`, with `extra` named f32 vectors (an optimiser's state) beside the weights.
+pub fn encode(model: &Model, extra: &[(&str, &[f32])]) -> Result<Vec<u8>> {
+    let bad = |e: safetensors::SafeTensorError| Error::Invalid(format!("cannot encode the model: {e}"));
+    let mut blobs: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, c) in model.net.named_convs() {
+        blobs.push((format!("{name}.weight"), vec![c.cout, c.cin, c.k, c.k], bytes(&model.params[c.weights()])));
+        blobs.push((format!("{name}.bias"), vec![c.cout], bytes(&model.params[c.biases()])));
+    }
+    for (name, v) in extra {
+        blobs.push((name.to_string(), vec![v.len()], bytes(v)));
+    }
+    let views = blobs.iter().map(|(n, s, b)| Ok((n.clone(), TensorView::new(Dtype::F32, s.clone(), b).map_err(bad)?))).collect::<Result<Vec<_>>>()?;
+    let mut meta = model.info.clone();
+    meta.insert("config".into(), serde_json::to_string(&model.net.cfg).map_err(|e| Error::Invalid(e.to_string()))?);
+    meta.insert("format".into(), "epiflow-pwc".into());
+    safetensors::serialize(views, Some(meta)).map_err(bad)
+}
+
+/// Writes `model` to `path` (temporary file + rename).
+pub fn save(path: &Path, model: &Model, extra: &[(&str, &[f32])]) -> Result<()> {
+    atomic::write_bytes(path, &encode(model, extra)?)
+}
+
+fn floats(view: &TensorView, name: &str) -> std::result::Result<Vec<f32>, String> {
+    if view.dtype() != Dtype::F32 {
+        return Err(format!("tensor {name} is {:?}, expected F32", view.dtype()));
+    }
+    Ok(view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+}
+
+/// Parses a model file's bytes; `extra` names optimiser tensors to return too (missing ones are None).
+pub fn decode(buf: &[u8], extra: &[&str]) -> std::result::Result<(Model, Vec<Option<Vec<f32>>>), String> {
+    let (_, meta) = SafeTensors::read_metadata(buf).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let mut info = meta.metadata().clone().unwrap_or_default().into_iter().collect::<HashMap<String, String>>();
+    let config = info.remove("config").ok_or("the file has no `config` metadata: not an epiflow model")?;
+    let cfg: PwcConfig = serde_json::from_str(&config).map_err(|e| format!("bad `config` metadata: {e}"))?;
+    let net = Pwc::new(cfg).map_err(|e| e.to_string())?;
+    let st = SafeTensors::deserialize(buf).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let mut params = vec![0.0f32; net.len];
+    for (name, c) in net.named_convs() {
+        for (suffix, range, shape) in [("weight", c.weights(), vec![c.cout, c.cin, c.k, c.k]), ("bias", c.biases(), vec![c.cout])] {
+            let key = format!("{name}.{suffix}");
+            let view = st.tensor(&key).map_err(|_| format!("tensor {key} is missing"))?;
+            if view.shape() != shape.as_slice() {
+                return Err(format!("tensor {key} has shape {:?}, the architecture needs {shape:?}", view.shape()));
+            }
+            params[range].copy_from_slice(&floats(&view, &key)?);
+        }
+    }
+    if params.iter().any(|x| !x.is_finite()) {
+        return Err("the weights contain non-finite values".into());
+    }
+    let extras = extra.iter().map(|n| st.tensor(n).ok().map(|v| floats(&v, n)).transpose()).collect::<std::result::Result<Vec<_>, _>>()?;
+    info.remove("format");
+    Ok((Model { net, params, info }, extras))
+}
+
+/// Reads a model file.
+pub fn load(path: &Path) -> Result<Model> {
+    Ok(load_with(path, &[])?.0)
+}
+
+/// Reads a model file and the named optimiser tensors.
+pub fn load_with(path: &Path, extra: &[&str]) -> Result<(Model, Vec<Option<Vec<f32>>>)> {
+    let buf = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode(&buf, extra).map_err(|m| Error::format(path, m))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trips_bit_exactly_and_rejects_corruption() {
+        let net = Pwc::new(PwcConfig::default()).unwrap();
+        let params = net.init(5);
+        let mut info = HashMap::new();
+        info.insert("command".to_string(), "epiflow distill --synth".to_string());
+        let model = Model { net, params, info };
+        let m = vec![1.5f32, -2.0];
+        let buf = encode(&model, &[("adam.m", &m)]).unwrap();
+        let (back, extras) = decode(&buf, &["adam.m", "adam.v"]).unwrap();
+        assert_eq!(back.net.cfg, model.net.cfg);
+        assert_eq!(back.params.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), model.params.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+        assert_eq!(back.info.get("command").map(String::as_str), Some("epiflow distill --synth"));
+        assert_eq!(extras[0].as_deref(), Some(&m[..]));
+        assert!(extras[1].is_none());
+        assert!(decode(&buf[..buf.len() / 2], &[]).is_err(), "truncated");
+        assert!(decode(b"not a model", &[]).is_err());
+        let bytes = (model.net.len * 4) as f64 / 1e6;
+        assert!(bytes < 5.0, "weights are {bytes} MB");
+    }
+}
