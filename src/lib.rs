@@ -11,3 +11,4 @@ pub mod solver;
 pub mod eval;
 pub mod viz;
 pub mod net;
+pub mod train;

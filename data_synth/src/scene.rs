@@ -57,6 +57,15 @@ pub struct SceneParams {
     pub depth: (f64, f64),
 }
 
+impl SceneParams {
+    /// Multiplies every motion range (camera and objects, translation and rotation) by `k`.
+    pub fn scale_motion(&mut self, k: f64) {
+        for m in [&mut self.camera_translation, &mut self.camera_rotation, &mut self.object_translation, &mut self.object_rotation] {
+            *m *= k;
+        }
+    }
+}
+
 impl Default for SceneParams {
     fn default() -> Self {
         SceneParams {

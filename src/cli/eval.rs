@@ -2,6 +2,7 @@
 //! (EPE, EPE-noc, Fl-all, AE, seconds), as a table and as JSON; `--out-dir` keeps the `.flo`
 //! outputs (`<stem>.flo` and `times.json`) so `peers.py --flo-dir` can score the same files.
 
+use super::init_args::{Init, InitArgs};
 use super::solver_args::SolverArgs;
 use anyhow::{bail, Result};
 use clap::Args;
@@ -9,6 +10,7 @@ use epiflow::eval::datasets::{self, Pair};
 use epiflow::eval::metrics::{score, Scores};
 use epiflow::io::{atomic, flo};
 use epiflow::solver;
+use epiflow::train::adapt::{adapt, AdaptConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -33,6 +35,18 @@ pub struct EvalArgs {
     /// Only list the pairs found.
     #[arg(long)]
     pub list: bool,
+    #[command(flatten)]
+    pub init: InitArgs,
+    /// Score the initial flow itself (the network alone with --init net), without the solver.
+    #[arg(long)]
+    pub no_refine: bool,
+    /// Test-time adaptation: fine-tune a copy of the network on each pair for this many steps
+    /// before predicting (with --init net).
+    #[arg(long, default_value_t = 0)]
+    pub adapt_steps: u64,
+    /// Learning rate of the adaptation.
+    #[arg(long, default_value_t = 1e-4)]
+    pub adapt_lr: f64,
     #[command(flatten)]
     pub solver: SolverArgs,
 }
@@ -125,6 +139,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if let Some(d) = &a.out_dir {
         std::fs::create_dir_all(d)?;
     }
+    let init = a.init.resolve()?;
     let bar = ProgressBar::new(pairs.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed} < {eta}]").expect("template"));
     let mut rows = Vec::new();
@@ -133,11 +148,24 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         bar.set_message(p.id.clone());
         let l = datasets::load(p)?;
         let t = Instant::now();
-        let r = solver::refine(&l.first, &l.second, &pair_config(a, p)?, None)?;
+        let cfg = pair_config(a, p)?;
+        let start = match (&init, a.adapt_steps) {
+            (Init::Net(m), k) if k > 0 => {
+                let ac = AdaptConfig { steps: k, lr: a.adapt_lr, energy: cfg.energy.clone() };
+                let (adapted, _) = adapt(m, &l.first, &l.second, &ac)?;
+                Init::Net(Box::new(adapted)).flow(&l.first, &l.second)?.0
+            }
+            _ => init.flow(&l.first, &l.second)?.0,
+        };
+        let flow = match (a.no_refine, start) {
+            (true, Some(f)) => f,
+            (true, None) => epiflow::flow::Flow::zeros(l.first.width, l.first.height),
+            (false, s) => solver::refine(&l.first, &l.second, &cfg, s.as_ref())?.forward,
+        };
         let seconds = t.elapsed().as_secs_f64();
-        let (all, noc) = score(&r.forward, &l.gt, &l.valid, l.noc.as_deref());
+        let (all, noc) = score(&flow, &l.gt, &l.valid, l.noc.as_deref());
         if let Some(d) = &a.out_dir {
-            flo::write(&d.join(format!("{}.flo", p.stem())), &r.forward)?;
+            flo::write(&d.join(format!("{}.flo", p.stem())), &flow)?;
         }
         times.insert(p.stem(), seconds);
         rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds });
@@ -184,7 +212,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         atomic::write_bytes(&d.join("times.json"), serde_json::to_string_pretty(&times)?.as_bytes())?;
     }
     if let Some(j) = &a.json {
-        let doc = serde_json::json!({"config": cfg, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
+        let doc = serde_json::json!({"config": cfg, "init": a.init.init, "no_refine": a.no_refine, "adapt_steps": a.adapt_steps, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
         atomic::write_bytes(j, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     Ok(())

@@ -1,7 +1,8 @@
 //! `epiflow refine --pair a.png b.png`: flow between two frames, written whole or not at all.
 
+use super::init_args::InitArgs;
 use super::solver_args::SolverArgs;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use epiflow::io::{self, atomic};
 use epiflow::plane::Plane;
@@ -32,9 +33,8 @@ pub struct RefineArgs {
     /// JSON report: per level, energy per term, iterations, evaluations, seconds.
     #[arg(long)]
     pub report: Option<PathBuf>,
-    /// Initial flow (.flo, KITTI .png or .npy), instead of zero.
-    #[arg(long)]
-    pub init: Option<PathBuf>,
+    #[command(flatten)]
+    pub init: InitArgs,
     #[command(flatten)]
     pub solver: SolverArgs,
 }
@@ -44,11 +44,9 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     cfg.backward = a.backward.is_some() || a.occ.is_some();
     let first = io::image::load_gray(&a.pair[0])?;
     let second = io::image::load_gray(&a.pair[1])?;
-    let init = match &a.init {
-        Some(p) => Some(io::read_flow(p).with_context(|| "reading --init")?.0),
-        None => None,
-    };
-    let r = solver::refine(&first, &second, &cfg, init.as_ref())?;
+    let (init, init_seconds) = a.init.resolve()?.flow(&first, &second)?;
+    let mut r = solver::refine(&first, &second, &cfg, init.as_ref())?;
+    r.report.seconds += init_seconds;
     io::write_flow(&a.out, &r.forward)?;
     if let Some(p) = &a.backward {
         io::write_flow(p, &r.backward)?;
@@ -61,7 +59,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         io::image::write_gray_png(p, &occ)?;
     }
     if let Some(p) = &a.report {
-        let doc = serde_json::json!({ "config": cfg, "report": r.report });
+        let doc = serde_json::json!({ "config": cfg, "init": a.init.init, "init_seconds": init_seconds, "report": r.report });
         atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     eprintln!(

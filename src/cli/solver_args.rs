@@ -134,6 +134,9 @@ pub struct SolverArgs {
     /// Turn off the diagonal preconditioning of the in-place L-BFGS.
     #[arg(long)]
     pub no_precondition: bool,
+    /// With an initial flow (--init): solve only the finest N pyramid levels (0 = all).
+    #[arg(long)]
+    pub init_levels: Option<usize>,
 }
 
 impl SolverArgs {
@@ -165,6 +168,7 @@ impl SolverArgs {
         set!(c.median_radius, self.median);
         set!(c.memory, self.memory);
         set!(c.scale_factor, self.scale_factor);
+        set!(c.init_levels, self.init_levels);
         if self.levels.is_some() {
             c.levels = self.levels;
         }

@@ -119,9 +119,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         Some(d) => load_photos(d)?,
         None => Vec::new(),
     };
-    for m in [&mut cfg.scene.camera_translation, &mut cfg.scene.camera_rotation, &mut cfg.scene.object_translation, &mut cfg.scene.object_rotation] {
-        *m *= a.motion;
-    }
+    cfg.scene.scale_motion(a.motion);
     std::fs::create_dir_all(&a.out)?;
     let bar = ProgressBar::new(a.count);
     (a.start..a.start + a.count).into_par_iter().try_for_each(|i| -> Result<()> {

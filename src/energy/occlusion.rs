@@ -36,37 +36,48 @@ impl OcclusionCheck {
     pub const RELATIVE: OcclusionCheck = OcclusionCheck::Relative { alpha1: 0.01, alpha2: 0.5 };
 }
 
-/// Visibility of each pixel of `fwd`'s first frame (1 visible, 0 occluded). `scale` is the
-/// level's size relative to full resolution (0.5 one level up), so that τ and α₂ keep their
-/// full-resolution meaning at every level.
-pub fn visibility(fwd: &Flow, bwd: &Flow, check: OcclusionCheck, scale: f32) -> Vec<f32> {
+/// Per pixel of `fwd`'s first frame: (|δ|², |V_f|² + |V_b(x+V_f)|²), the two quantities every
+/// forward-backward test compares.
+pub fn consistency(fwd: &Flow, bwd: &Flow) -> Vec<(f32, f32)> {
     let (w, h) = (fwd.width, fwd.height);
-    let n = w * h;
-    if check == OcclusionCheck::None {
-        return vec![1.0; n];
-    }
     let bu = Plane::from_vec(w, h, bwd.u().to_vec());
     let bv = Plane::from_vec(w, h, bwd.v().to_vec());
     let (fu, fv) = (fwd.u(), fwd.v());
-    let mut out = vec![0.0f32; n];
+    let mut out = vec![(0.0f32, 0.0f32); w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, o) in row.iter_mut().enumerate() {
             let i = y * w + x;
             let (px, py) = (x as f32 + fu[i], y as f32 + fv[i]);
             let (ub, vb) = (warp::sample(&bu, px, py).value, warp::sample(&bv, px, py).value);
             let (du, dv) = (fu[i] + ub, fv[i] + vb);
-            let d2 = du * du + dv * dv;
-            let occluded = match check {
-                OcclusionCheck::None => false,
-                OcclusionCheck::Absolute { tau } => d2 > (tau * scale) * (tau * scale),
-                OcclusionCheck::Relative { alpha1, alpha2 } => {
-                    d2 > alpha1 * (fu[i] * fu[i] + fv[i] * fv[i] + ub * ub + vb * vb) + alpha2 * scale * scale
-                }
-            };
-            *o = if occluded { 0.0 } else { 1.0 };
+            *o = (du * du + dv * dv, fu[i] * fu[i] + fv[i] * fv[i] + ub * ub + vb * vb);
         }
     });
     out
+}
+
+/// Visibility of each pixel of `fwd`'s first frame (1 visible, 0 occluded). `scale` is the
+/// level's size relative to full resolution (0.5 one level up), so that τ and α₂ keep their
+/// full-resolution meaning at every level.
+pub fn visibility(fwd: &Flow, bwd: &Flow, check: OcclusionCheck, scale: f32) -> Vec<f32> {
+    if check == OcclusionCheck::None {
+        return vec![1.0; fwd.pixels()];
+    }
+    consistency(fwd, bwd)
+        .into_par_iter()
+        .map(|(d2, m2)| {
+            let occluded = match check {
+                OcclusionCheck::None => false,
+                OcclusionCheck::Absolute { tau } => d2 > (tau * scale) * (tau * scale),
+                OcclusionCheck::Relative { alpha1, alpha2 } => d2 > alpha1 * m2 + alpha2 * scale * scale,
+            };
+            if occluded {
+                0.0
+            } else {
+                1.0
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -94,7 +94,7 @@ fn name(p: &Path) -> String {
 }
 
 /// Sort key that compares runs of digits by value ("yos9" < "yos10").
-fn natural_key(s: &str) -> Vec<(u64, String)> {
+pub(crate) fn natural_key(s: &str) -> Vec<(u64, String)> {
     let mut out = Vec::new();
     let mut chars = s.chars().peekable();
     while chars.peek().is_some() {
@@ -116,7 +116,7 @@ fn natural_key(s: &str) -> Vec<(u64, String)> {
     out
 }
 
-fn is_image(p: &Path) -> bool {
+pub(crate) fn is_image(p: &Path) -> bool {
     matches!(p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(), Some("png" | "ppm" | "pgm" | "jpg" | "jpeg"))
 }
 

@@ -5,6 +5,7 @@
 //! Parameters live in one flat `Vec<f32>`; every layer knows its slice of it. That keeps Adam,
 //! gradient sums over a batch and the safetensors file each a single loop.
 
+pub mod default_model;
 pub mod gemm;
 pub mod layers;
 

@@ -77,7 +77,6 @@ pub struct Pwc {
 pub struct Tape {
     frames: [FeatureTape; 2],
     levels: Vec<DecoderTape>,
-    size: (usize, usize),
 }
 
 #[derive(Debug, Default)]
@@ -213,17 +212,29 @@ impl Pwc {
         Ok(())
     }
 
-    fn features(&self, params: &[f32], img: &Plane, tape: &mut FeatureTape) {
-        let mut x = standardise(img);
+    /// One convolution (and activation). When `record` is off the patch matrix goes back into
+    /// `scratch` for the next layer instead of into the tape: inference then allocates no patch
+    /// matrices after the first (measured: page faults on fresh 30 MB buffers were 12 % of the
+    /// forward pass).
+    fn conv(&self, c: &Conv, params: &[f32], x: &Tensor, activate: bool, record: bool, scratch: &mut ConvCache) -> (ConvCache, Tensor) {
+        let mut y = c.forward(params, x, scratch);
+        if activate {
+            leaky_relu(&mut y, self.cfg.slope);
+        }
+        let cache = if record { std::mem::take(scratch) } else { ConvCache::default() };
+        (cache, y)
+    }
+
+    fn features(&self, params: &[f32], img: &Plane, tape: &mut FeatureTape, record: bool) {
+        let input = standardise(img);
+        let mut scratch = ConvCache::default();
         tape.convs.clear();
         for level in &self.features {
-            let mut recs = Vec::with_capacity(level.len());
+            let mut recs: Vec<(ConvCache, Tensor)> = Vec::with_capacity(level.len());
             for c in level {
-                let mut cache = ConvCache::default();
-                let mut y = c.forward(params, &x, &mut cache);
-                leaky_relu(&mut y, self.cfg.slope);
-                recs.push((cache, y.clone()));
-                x = y;
+                let x = recs.last().map(|r| &r.1).or_else(|| tape.convs.last().map(|l: &Vec<(ConvCache, Tensor)>| &l.last().unwrap().1)).unwrap_or(&input);
+                let rec = self.conv(c, params, x, true, record, &mut scratch);
+                recs.push(rec);
             }
             tape.convs.push(recs);
         }
@@ -231,10 +242,15 @@ impl Pwc {
 
     /// The forward pass, keeping what the backward pass needs.
     pub fn forward(&self, params: &[f32], first: &Plane, second: &Plane) -> Result<(Prediction, Tape)> {
+        self.run(params, first, second, true)
+    }
+
+    fn run(&self, params: &[f32], first: &Plane, second: &Plane, record: bool) -> Result<(Prediction, Tape)> {
         self.check_frames(params, first, second)?;
-        let mut tape = Tape { size: (first.height, first.width), ..Default::default() };
+        let mut scratch = ConvCache::default();
+        let mut tape = Tape::default();
         let [t1, t2] = &mut tape.frames;
-        rayon::join(|| self.features(params, first, t1), || self.features(params, second, t2));
+        rayon::join(|| self.features(params, first, t1, record), || self.features(params, second, t2, record));
         let top = |t: &FeatureTape, i: usize| t.convs[i - 1].last().expect("levels have convolutions").1.clone();
         let mut levels = Vec::new();
         let mut flow: Option<Tensor> = None;
@@ -249,18 +265,14 @@ impl Pwc {
             rec.warped = warp(&f2, &rec.up, &mut rec.warp);
             rec.corr = correlation(&f1, &rec.warped, self.cfg.radius);
             leaky_relu(&mut rec.corr, self.cfg.slope);
-            let mut x = concat(&[&rec.corr, &f1, &rec.up]);
+            let input = concat(&[&rec.corr, &f1, &rec.up]);
             let convs = &self.decoders[i - 1];
             for (j, c) in convs.iter().enumerate() {
-                let mut cache = ConvCache::default();
-                let mut y = c.forward(params, &x, &mut cache);
-                if j + 1 < convs.len() {
-                    leaky_relu(&mut y, self.cfg.slope);
-                }
-                rec.convs.push((cache, y.clone()));
-                x = y;
+                let x = rec.convs.last().map(|r| &r.1).unwrap_or(&input);
+                let r = self.conv(c, params, x, j + 1 < convs.len(), record, &mut scratch);
+                rec.convs.push(r);
             }
-            let out = &rec.up + &x;
+            let out = &rec.up + &rec.convs.last().expect("decoders have convolutions").1;
             levels.push((i, out.clone()));
             flow = Some(out);
             tape.levels.push(rec);
@@ -273,7 +285,7 @@ impl Pwc {
 
     /// Full-resolution flow from `first` to `second`.
     pub fn infer(&self, params: &[f32], first: &Plane, second: &Plane) -> Result<Flow> {
-        Ok(self.forward(params, first, second)?.0.flow)
+        Ok(self.run(params, first, second, false)?.0.flow)
     }
 
     /// Backpropagates `grad` through the pass recorded in `tape`, adding ∂L/∂θ into `grads`.

@@ -68,7 +68,10 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
     cfg.validate()?;
     check_inputs(first, second, init)?;
     let t0 = Instant::now();
-    let count = cfg.levels.unwrap_or_else(|| level_count(first.width, first.height, cfg.min_side, cfg.scale_factor));
+    let mut count = cfg.levels.unwrap_or_else(|| level_count(first.width, first.height, cfg.min_side, cfg.scale_factor));
+    if init.is_some() && cfg.init_levels > 0 {
+        count = count.min(cfg.init_levels);
+    }
     let p1 = Pyramid::build(first, count, cfg.scale_factor);
     let p2 = Pyramid::build(second, count, cfg.scale_factor);
     let coarsest = &p1.levels[count - 1];

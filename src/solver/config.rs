@@ -49,6 +49,11 @@ pub struct RefineConfig {
     /// Solve the backward flow even when the energy's occlusion test does not need it (for
     /// `--backward` and `--occ` outputs).
     pub backward: bool,
+    /// With an initial flow (the network's, or a file): solve only the finest this many pyramid
+    /// levels (0 = all). The coarse levels exist to find large motions, which the initial flow
+    /// already has.
+    #[serde(default)]
+    pub init_levels: usize,
 }
 
 impl Default for RefineConfig {
@@ -69,6 +74,7 @@ impl Default for RefineConfig {
             optimizer: Optimizer::InPlace,
             precondition: true,
             backward: false,
+            init_levels: 0,
         }
     }
 }

@@ -1,0 +1,71 @@
+//! Where the solver's initial flow comes from: `--init net|zero|FILE` and `--model`.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use epiflow::flow::Flow;
+use epiflow::io;
+use epiflow::net::default_model::default_model;
+use epiflow::net::weights::{self, Model};
+use epiflow::plane::Plane;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Initial-flow flags.
+#[derive(Args, Debug, Clone)]
+pub struct InitArgs {
+    /// Initial flow: `net` (the network's prediction), `zero`, or a flow file (.flo, KITTI .png, .npy).
+    #[arg(long, default_value = "net")]
+    pub init: String,
+    /// Network weights for --init net (default: the built-in model).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+}
+
+/// A resolved initialiser.
+pub enum Init {
+    /// Start from zero.
+    Zero,
+    /// Start from the network's prediction.
+    Net(Box<Model>),
+    /// Start from a given flow.
+    File(Flow),
+}
+
+impl InitArgs {
+    /// Loads the model or the flow file once.
+    pub fn resolve(&self) -> Result<Init> {
+        match self.init.as_str() {
+            "zero" => Ok(Init::Zero),
+            "net" => Ok(Init::Net(Box::new(self.model()?))),
+            path => Ok(Init::File(io::read_flow(std::path::Path::new(path)).with_context(|| format!("reading --init {path}"))?.0)),
+        }
+    }
+
+    /// The model of --model, or the built-in one.
+    pub fn model(&self) -> Result<Model> {
+        Ok(match &self.model {
+            Some(p) => weights::load(p)?,
+            None => default_model()?,
+        })
+    }
+}
+
+impl Init {
+    /// The initial flow for a pair and the seconds it took (None: start from zero; also for
+    /// frames too small for the network).
+    pub fn flow(&self, first: &Plane, second: &Plane) -> Result<(Option<Flow>, f64)> {
+        let t0 = Instant::now();
+        let f = match self {
+            Init::Zero => None,
+            Init::File(f) => Some(f.clone()),
+            Init::Net(m) => {
+                if first.width < m.net.min_side() || first.height < m.net.min_side() {
+                    None
+                } else {
+                    Some(m.net.infer(&m.params, first, second)?)
+                }
+            }
+        };
+        Ok((f, t0.elapsed().as_secs_f64()))
+    }
+}

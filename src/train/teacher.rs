@@ -1,0 +1,160 @@
+//! The solver as a pseudo-label factory (`epiflow distill-data`): pairs found under a folder,
+//! split into shards without coordination, each pair's forward and backward flow, occlusion and
+//! confidence written whole, and one manifest line per finished pair.
+//!
+//! Pairs: in every folder (recursively), the images in natural order, consecutive frames paired
+//! (a folder of two images is one pair, a sequence of n frames gives n − 1). Images whose names
+//! say they are not frames (occ, mask, flow, conf, label, disp, viz) are skipped. Shard i of n
+//! takes the pairs whose position in the sorted list is ≡ i (mod n): any scheduler's array index
+//! can be the shard, and the union of all shards is every pair exactly once.
+//!
+//! Confidence, per pixel of the first frame: c = exp(−|δ|²/2σ²) · exp(−r/ρ) · inside, with δ the
+//! forward-backward residual (σ = 1 px), r the final photometric residual |I₂(x + V) − I₁(x)|
+//! (ρ = 0.05) and inside = 0 where x + V leaves the frame.
+
+use super::source::ManifestEntry;
+use crate::energy::occlusion::{consistency, visibility, OcclusionCheck};
+use crate::error::{Error, Result};
+use crate::eval::datasets::{is_image, natural_key};
+use crate::flow::Flow;
+use crate::io;
+use crate::plane::Plane;
+use crate::solver::{refine, RefineConfig};
+use crate::warp::Warped;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// One unlabeled pair.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PairPaths {
+    /// Stable id: the folder relative to the root, and the two frames' stems.
+    pub id: String,
+    /// Output folder, relative to the output root.
+    pub dir: PathBuf,
+    /// First frame.
+    pub first: PathBuf,
+    /// Second frame.
+    pub second: PathBuf,
+}
+
+fn not_a_frame(p: &Path) -> bool {
+    let stem = p.file_stem().map(|s| s.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    ["occ", "mask", "flow", "conf", "label", "disp", "viz"].iter().any(|k| stem.contains(k))
+}
+
+fn walk(root: &Path, dir: &Path, out: &mut Vec<PairPaths>) -> Result<()> {
+    let mut files = Vec::new();
+    let mut dirs = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        let p = e.map_err(|e| Error::io(dir, e))?.path();
+        if p.is_dir() {
+            dirs.push(p);
+        } else if is_image(&p) && !not_a_frame(&p) {
+            files.push(p);
+        }
+    }
+    let key = |p: &PathBuf| natural_key(&p.file_name().unwrap_or_default().to_string_lossy());
+    files.sort_by_key(key);
+    dirs.sort_by_key(key);
+    let rel = dir.strip_prefix(root).unwrap_or(dir).to_path_buf();
+    for w in files.windows(2) {
+        let stem = |p: &Path| p.file_stem().unwrap_or_default().to_string_lossy().into_owned();
+        let (a, b) = (stem(&w[0]), stem(&w[1]));
+        let reldir = rel.to_string_lossy().replace('\\', "/");
+        let id = if reldir.is_empty() { format!("{a}__{b}") } else { format!("{reldir}/{a}__{b}") };
+        out.push(PairPaths { id, dir: rel.join(&a), first: w[0].clone(), second: w[1].clone() });
+    }
+    for d in dirs {
+        walk(root, &d, out)?;
+    }
+    Ok(())
+}
+
+/// Every pair under `root`, sorted by id.
+pub fn discover(root: &Path) -> Result<Vec<PairPaths>> {
+    if !root.is_dir() {
+        return Err(Error::Invalid(format!("{}: not a folder", root.display())));
+    }
+    let mut out = Vec::new();
+    walk(root, root, &mut out)?;
+    out.sort_by(|a, b| natural_key(&a.id).cmp(&natural_key(&b.id)));
+    Ok(out)
+}
+
+/// The pairs of shard `index` of `count`.
+pub fn shard(pairs: Vec<PairPaths>, index: usize, count: usize) -> Vec<PairPaths> {
+    pairs.into_iter().enumerate().filter(|(k, _)| k % count == index).map(|(_, p)| p).collect()
+}
+
+/// Per-pixel confidence of a forward flow (see the module notes).
+pub fn confidence(first: &Plane, second: &Plane, fwd: &Flow, bwd: &Flow) -> Vec<f32> {
+    let warped = Warped::new(second, fwd);
+    consistency(fwd, bwd)
+        .iter()
+        .enumerate()
+        .map(|(i, &(d2, _))| {
+            let r = (warped.value[i] - first.data[i]).abs();
+            warped.inside[i] * (-d2 / 2.0).exp() * (-r / 0.05).exp()
+        })
+        .collect()
+}
+
+/// Runs the teacher on one pair and writes its outputs under `out` (each file whole).
+pub fn label(pair: &PairPaths, cfg: &RefineConfig, out: &Path) -> Result<ManifestEntry> {
+    let t0 = Instant::now();
+    let first = io::image::load_gray(&pair.first)?;
+    let second = io::image::load_gray(&pair.second)?;
+    let mut cfg = cfg.clone();
+    cfg.backward = true;
+    let r = refine(&first, &second, &cfg, None)?;
+    let conf = confidence(&first, &second, &r.forward, &r.backward);
+    let occ: Vec<f32> = visibility(&r.forward, &r.backward, OcclusionCheck::PAPER, 1.0).iter().map(|v| 1.0 - v).collect();
+    let dir = out.join(&pair.dir);
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    let rel = |name: &str| pair.dir.join(name);
+    io::write_flow(&out.join(rel("forward.flo")), &r.forward)?;
+    io::write_flow(&out.join(rel("backward.flo")), &r.backward)?;
+    io::image::write_gray_png(&out.join(rel("occ.png")), &Plane::from_vec(first.width, first.height, occ))?;
+    io::image::write_gray_png(&out.join(rel("confidence.png")), &Plane::from_vec(first.width, first.height, conf.clone()))?;
+    let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    Ok(ManifestEntry {
+        id: pair.id.clone(),
+        frame1: abs(&pair.first),
+        frame2: abs(&pair.second),
+        forward: rel("forward.flo"),
+        backward: rel("backward.flo"),
+        occlusion: rel("occ.png"),
+        confidence: rel("confidence.png"),
+        width: first.width,
+        height: first.height,
+        mean_confidence: conf.iter().map(|&c| c as f64).sum::<f64>() / conf.len() as f64,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_pairs() {
+        let pairs: Vec<PairPaths> = (0..10).map(|i| PairPaths { id: format!("{i}"), dir: PathBuf::from(format!("{i}")), first: PathBuf::new(), second: PathBuf::new() }).collect();
+        let mut all: Vec<String> = (0..3).flat_map(|s| shard(pairs.clone(), s, 3)).map(|p| p.id).collect();
+        all.sort();
+        let mut want: Vec<String> = pairs.iter().map(|p| p.id.clone()).collect();
+        want.sort();
+        assert_eq!(all, want);
+    }
+
+    #[test]
+    fn confidence_is_high_for_a_consistent_exact_flow_and_low_for_a_wrong_one() {
+        let (w, h) = (24, 20);
+        let img = |dx: f32| Plane::from_vec(w, h, (0..w * h).map(|i| (((i % w) as f32 - dx) * 0.4).sin() * 0.4 + 0.5 + ((i / w) as f32 * 0.3).cos() * 0.05).collect());
+        let (a, b) = (img(0.0), img(1.0));
+        let good = confidence(&a, &b, &Flow::constant(w, h, 1.0, 0.0), &Flow::constant(w, h, -1.0, 0.0));
+        let bad = confidence(&a, &b, &Flow::constant(w, h, 1.0, 0.0), &Flow::constant(w, h, 3.0, 0.0));
+        let inner = |c: &[f32]| (2..h - 2).flat_map(|y| (2..w - 2).map(move |x| y * w + x)).map(|i| c[i]).fold(f32::MAX, f32::min);
+        assert!(inner(&good) > 0.95, "{}", inner(&good));
+        assert!(bad.iter().all(|&c| c < 0.01));
+    }
+}
