@@ -4,8 +4,11 @@
 //! followed by more 3×3 convolutions, all with leaky ReLU. Decoding, from the coarsest level
 //! down to level `finest` (1/8 by default): the coarser flow is upsampled (×2, vectors ×2), the
 //! second frame's features are warped by it, a cost volume of radius r correlates them with the
-//! first frame's, and a small convolutional decoder maps [cost volume, first features, upsampled
-//! flow] to a residual added to the upsampled flow. The finest decoded flow is upsampled
+//! first frame's, its soft-argmax (expected displacement at a learned inverse temperature β)
+//! gives a first residual, and a small convolutional decoder maps [cost volume, first features,
+//! upsampled flow, soft-argmax] to a correction: flow = up + softargmax + decoder. The
+//! soft-argmax makes the untrained model already follow the cost volume's peak; measured: with
+//! the decoder alone, 150 steps did not learn random translations at all (EPE 4.80 -> 4.78). The finest decoded flow is upsampled
 //! bilinearly to full resolution; the solver adds the detail.
 
 use crate::error::{Error, Result};
@@ -13,6 +16,7 @@ use crate::flow::Flow;
 use crate::net::layers::activation::{leaky_relu, leaky_relu_backward};
 use crate::net::layers::conv::{Conv, ConvCache};
 use crate::net::layers::correlation::{correlation, correlation_backward};
+use crate::net::layers::softargmax::{softargmax, softargmax_backward};
 use crate::net::layers::upsample::{upsample_flow, upsample_flow_backward};
 use crate::net::layers::warp::{warp, warp_backward, WarpCache};
 use crate::net::tensor::{concat, data, split, Tensor};
@@ -66,8 +70,10 @@ pub struct Pwc {
     pub cfg: PwcConfig,
     /// Convolutions of feature level i (index i − 1): stride 2 first.
     pub features: Vec<Vec<Conv>>,
-    /// Decoder convolutions of level i (index i − 1; empty above `finest`… below it).
+    /// Decoder convolutions of level i (index i − 1; empty for levels finer than `finest`).
     pub decoders: Vec<Vec<Conv>>,
+    /// Offset of level i's soft-argmax β in the parameters (index i − 1).
+    pub betas: Vec<Option<usize>>,
     /// Number of parameters.
     pub len: usize,
 }
@@ -91,7 +97,9 @@ struct DecoderTape {
     up: Tensor,
     warp: WarpCache,
     warped: Tensor,
+    corr_raw: Tensor,
     corr: Tensor,
+    soft: Tensor,
     convs: Vec<(ConvCache, Tensor)>,
 }
 
@@ -145,15 +153,20 @@ impl Pwc {
         }
         let side = 2 * cfg.radius + 1;
         let mut decoders = vec![Vec::new(); cfg.channels.len()];
+        let mut betas = vec![None; cfg.channels.len()];
         for i in cfg.finest..=cfg.channels.len() {
-            let mut cin = side * side + cfg.channels[i - 1] + 2;
+            let mut cin = side * side + cfg.channels[i - 1] + 4;
             for &h in &cfg.decoder {
                 decoders[i - 1].push(take(cin, h, 1));
                 cin = h;
             }
             decoders[i - 1].push(take(cin, 2, 1));
         }
-        Ok(Pwc { cfg, features, decoders, len: offset })
+        for b in betas.iter_mut().skip(cfg.finest - 1) {
+            *b = Some(offset);
+            offset += 1;
+        }
+        Ok(Pwc { cfg, features, decoders, betas, len: offset })
     }
 
     /// Number of levels L.
@@ -182,6 +195,25 @@ impl Pwc {
         out
     }
 
+    /// Every parameter block with its name and stored shape, in parameter order: the
+    /// convolutions' weights (cout × cin × k × k) and biases, then the soft-argmax βs.
+    pub fn named_params(&self) -> Vec<(String, std::ops::Range<usize>, Vec<usize>)> {
+        let mut out = Vec::new();
+        for (name, c) in self.named_convs() {
+            out.push((format!("{name}.weight"), c.weights(), vec![c.cout, c.cin, c.k, c.k]));
+            out.push((format!("{name}.bias"), c.biases(), vec![c.cout]));
+        }
+        for (i, b) in self.betas.iter().enumerate() {
+            if let Some(o) = b {
+                out.push((format!("decoder.{}.beta", i + 1), *o..*o + 1, vec![1]));
+            }
+        }
+        out
+    }
+
+    /// Initial inverse temperature of the soft-argmax.
+    pub const BETA0: f32 = 10.0;
+
     /// He-initialised parameters (deterministic in `seed`); each decoder's last layer starts
     /// near zero so that an untrained model predicts the upsampled coarser flow.
     pub fn init(&self, seed: u64) -> Vec<f32> {
@@ -195,6 +227,9 @@ impl Pwc {
             for w in &mut p[c.weights()] {
                 *w = (rng.normal() * std) as f32;
             }
+        }
+        for o in self.betas.iter().flatten() {
+            p[*o] = Self::BETA0;
         }
         p
     }
@@ -263,16 +298,18 @@ impl Pwc {
             };
             let mut rec = DecoderTape { level: i, up, ..Default::default() };
             rec.warped = warp(&f2, &rec.up, &mut rec.warp);
-            rec.corr = correlation(&f1, &rec.warped, self.cfg.radius);
+            rec.corr_raw = correlation(&f1, &rec.warped, self.cfg.radius);
+            rec.soft = softargmax(&rec.corr_raw, self.cfg.radius, params[self.betas[i - 1].expect("decoded level")]);
+            rec.corr = rec.corr_raw.clone();
             leaky_relu(&mut rec.corr, self.cfg.slope);
-            let input = concat(&[&rec.corr, &f1, &rec.up]);
+            let input = concat(&[&rec.corr, &f1, &rec.up, &rec.soft]);
             let convs = &self.decoders[i - 1];
             for (j, c) in convs.iter().enumerate() {
                 let x = rec.convs.last().map(|r| &r.1).unwrap_or(&input);
                 let r = self.conv(c, params, x, j + 1 < convs.len(), record, &mut scratch);
                 rec.convs.push(r);
             }
-            let out = &rec.up + &rec.convs.last().expect("decoders have convolutions").1;
+            let out = &(&rec.up + &rec.soft) + &rec.convs.last().expect("decoders have convolutions").1;
             levels.push((i, out.clone()));
             flow = Some(out);
             tape.levels.push(rec);
@@ -322,11 +359,16 @@ impl Pwc {
                 }
                 g = convs[j].backward(params, &rec.convs[j].0, &g, grads);
             }
-            let parts = split(&g, &[side * side, f1.dim().0, 2]);
-            let [mut g_corr, g_f1, g_up_direct]: [Tensor; 3] = parts.try_into().expect("three parts");
+            let parts = split(&g, &[side * side, f1.dim().0, 2, 2]);
+            let [mut g_corr, g_f1, g_up_direct, g_soft_direct]: [Tensor; 4] = parts.try_into().expect("four parts");
             g_feat[0][i - 1] += &g_f1;
             g_up += &g_up_direct;
+            let g_soft = &g_flow[k] + &g_soft_direct;
+            let beta = self.betas[i - 1].expect("decoded level");
+            let (g_corr_soft, g_beta) = softargmax_backward(&rec.corr_raw, self.cfg.radius, params[beta], &g_soft);
+            grads[beta] += g_beta as f32;
             leaky_relu_backward(&rec.corr, &mut g_corr, self.cfg.slope);
+            g_corr += &g_corr_soft;
             let (g_f1c, g_warped) = correlation_backward(f1, &rec.warped, self.cfg.radius, &g_corr);
             g_feat[0][i - 1] += &g_f1c;
             let (g_f2, g_up_warp) = warp_backward(f2, &rec.warp, &g_warped);

@@ -1,5 +1,5 @@
 //! Model files in the safetensors format: one f32 tensor per convolution weight
-//! (`<name>.weight`, cout × cin × k × k) and bias (`<name>.bias`), the architecture as JSON in
+//! (`<name>.weight`, cout × cin × k × k) and bias (`<name>.bias`) and per soft-argmax β, the architecture as JSON in
 //! the metadata (`config`), and free-form provenance (the training command, data, steps).
 //! Written whole or not at all.
 
@@ -30,9 +30,8 @@ fn bytes(v: &[f32]) -> Vec<u8> {
 pub fn encode(model: &Model, extra: &[(&str, &[f32])]) -> Result<Vec<u8>> {
     let bad = |e: safetensors::SafeTensorError| Error::Invalid(format!("cannot encode the model: {e}"));
     let mut blobs: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (name, c) in model.net.named_convs() {
-        blobs.push((format!("{name}.weight"), vec![c.cout, c.cin, c.k, c.k], bytes(&model.params[c.weights()])));
-        blobs.push((format!("{name}.bias"), vec![c.cout], bytes(&model.params[c.biases()])));
+    for (name, range, shape) in model.net.named_params() {
+        blobs.push((name, shape, bytes(&model.params[range])));
     }
     for (name, v) in extra {
         blobs.push((name.to_string(), vec![v.len()], bytes(v)));
@@ -65,15 +64,12 @@ pub fn decode(buf: &[u8], extra: &[&str]) -> std::result::Result<(Model, Vec<Opt
     let net = Pwc::new(cfg).map_err(|e| e.to_string())?;
     let st = SafeTensors::deserialize(buf).map_err(|e| format!("not a safetensors file: {e}"))?;
     let mut params = vec![0.0f32; net.len];
-    for (name, c) in net.named_convs() {
-        for (suffix, range, shape) in [("weight", c.weights(), vec![c.cout, c.cin, c.k, c.k]), ("bias", c.biases(), vec![c.cout])] {
-            let key = format!("{name}.{suffix}");
-            let view = st.tensor(&key).map_err(|_| format!("tensor {key} is missing"))?;
-            if view.shape() != shape.as_slice() {
-                return Err(format!("tensor {key} has shape {:?}, the architecture needs {shape:?}", view.shape()));
-            }
-            params[range].copy_from_slice(&floats(&view, &key)?);
+    for (key, range, shape) in net.named_params() {
+        let view = st.tensor(&key).map_err(|_| format!("tensor {key} is missing"))?;
+        if view.shape() != shape.as_slice() {
+            return Err(format!("tensor {key} has shape {:?}, the architecture needs {shape:?}", view.shape()));
         }
+        params[range].copy_from_slice(&floats(&view, &key)?);
     }
     if params.iter().any(|x| !x.is_finite()) {
         return Err("the weights contain non-finite values".into());

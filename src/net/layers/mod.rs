@@ -5,5 +5,6 @@
 pub mod activation;
 pub mod conv;
 pub mod correlation;
+pub mod softargmax;
 pub mod upsample;
 pub mod warp;
