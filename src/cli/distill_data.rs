@@ -6,6 +6,7 @@
 //! leaves at worst a torn last line, which readers skip and `--resume` redoes. Shards share
 //! nothing, so N array-job tasks can run at once.
 
+use super::init_args::InitArgs;
 use super::solver_args::SolverArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -44,6 +45,8 @@ pub struct DistillDataArgs {
     #[arg(long)]
     pub resume: bool,
     #[command(flatten)]
+    pub init: InitArgs,
+    #[command(flatten)]
     pub solver: SolverArgs,
 }
 
@@ -62,6 +65,8 @@ fn finished(manifest: &Path, out: &Path) -> Result<Vec<ManifestEntry>> {
 
 pub fn run(a: &DistillDataArgs) -> Result<()> {
     let cfg = a.solver.config()?;
+    let init = a.init.resolve()?;
+    let initialiser = |f: &epiflow::plane::Plane, s: &epiflow::plane::Plane| init.flow(f, s).map(|r| r.0).map_err(|e| epiflow::error::Error::Invalid(format!("{e:#}")));
     let (index, count) = a.shard;
     let all = discover(&a.pairs)?;
     if all.is_empty() {
@@ -87,7 +92,7 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
     let mut failed: Vec<(String, String)> = Vec::new();
     for p in &todo {
         bar.set_message(p.id.clone());
-        match label(p, &cfg, &a.out) {
+        match label(p, &cfg, &initialiser, &a.out) {
             Ok(entry) => {
                 writeln!(file, "{}", serde_json::to_string(&entry)?)?;
                 file.flush()?;

@@ -99,14 +99,18 @@ pub fn confidence(first: &Plane, second: &Plane, fwd: &Flow, bwd: &Flow) -> Vec<
         .collect()
 }
 
+/// The solver's initial flow for a pair (None: zero).
+pub type Initialiser<'a> = &'a (dyn Fn(&Plane, &Plane) -> Result<Option<Flow>> + Sync);
+
 /// Runs the teacher on one pair and writes its outputs under `out` (each file whole).
-pub fn label(pair: &PairPaths, cfg: &RefineConfig, out: &Path) -> Result<ManifestEntry> {
+pub fn label(pair: &PairPaths, cfg: &RefineConfig, init: Initialiser, out: &Path) -> Result<ManifestEntry> {
     let t0 = Instant::now();
     let first = io::image::load_gray(&pair.first)?;
     let second = io::image::load_gray(&pair.second)?;
     let mut cfg = cfg.clone();
     cfg.backward = true;
-    let r = refine(&first, &second, &cfg, None)?;
+    let start = init(&first, &second)?;
+    let r = refine(&first, &second, &cfg, start.as_ref())?;
     let conf = confidence(&first, &second, &r.forward, &r.backward);
     let occ: Vec<f32> = visibility(&r.forward, &r.backward, OcclusionCheck::PAPER, 1.0).iter().map(|v| 1.0 - v).collect();
     let dir = out.join(&pair.dir);
