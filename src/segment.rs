@@ -119,7 +119,7 @@ pub fn segment(flow: &Flow, visible: &[f32], p: &SegmentParams) -> Result<Segmen
     });
     let cstar = self_expression(&hm, p.lambda);
     let affinity = DMatrix::from_fn(n, n, |i, j| if i == j { 0.0 } else { cstar[(i, j)].abs() + cstar[(j, i)].abs() });
-    let (spectrum, vectors) = laplacian_spectrum(&affinity);
+    let (spectrum, vectors) = laplacian_spectrum(&affinity)?;
     let k = p.motions.unwrap_or(p.max_motions).clamp(1, n.min(20));
     let clusters = kmeans_rows(&vectors.columns(0, k).into_owned(), k, &mut rng);
     // One F per cluster from its samples, then label/refit over the whole image.
@@ -224,17 +224,16 @@ pub fn self_expression(hm: &DMatrix<f64>, lambda: f64) -> DMatrix<f64> {
     c
 }
 
-/// Eigenvalues (ascending) and eigenvectors of I − D^{−½}AD^{−½}.
-fn laplacian_spectrum(a: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
+/// Eigenvalues (ascending) and eigenvectors of I − D^{−½}AD^{−½}: the one large dense problem
+/// (N × N for N samples), solved by faer's self-adjoint eigendecomposition.
+fn laplacian_spectrum(a: &DMatrix<f64>) -> Result<(Vec<f64>, DMatrix<f64>)> {
     let n = a.nrows();
     let d: Vec<f64> = (0..n).map(|i| a.row(i).sum().max(1e-12).powf(-0.5)).collect();
-    let l = DMatrix::from_fn(n, n, |i, j| (if i == j { 1.0 } else { 0.0 }) - d[i] * a[(i, j)] * d[j]);
-    let eig = l.symmetric_eigen();
-    let mut idx: Vec<usize> = (0..n).collect();
-    idx.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
-    let vals = idx.iter().map(|&i| eig.eigenvalues[i]).collect();
-    let vecs = DMatrix::from_fn(n, n, |r, c| eig.eigenvectors[(r, idx[c])]);
-    (vals, vecs)
+    let l = faer::Mat::<f64>::from_fn(n, n, |i, j| (if i == j { 1.0 } else { 0.0 }) - d[i] * a[(i, j)] * d[j]);
+    let eig = l.self_adjoint_eigen(faer::Side::Lower).map_err(|e| Error::Solver(format!("Laplacian eigendecomposition: {e:?}")))?;
+    let (vals, vecs) = (eig.S().column_vector(), eig.U());
+    // faer returns the eigenvalues in nondecreasing order.
+    Ok(((0..n).map(|i| vals[i]).collect(), DMatrix::from_fn(n, n, |r, c| vecs[(r, c)])))
 }
 
 /// The k ≤ max maximising the gap λ_{k+1} − λ_k of the ascending Laplacian spectrum.
