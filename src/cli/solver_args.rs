@@ -137,6 +137,9 @@ pub struct SolverArgs {
     /// With an initial flow (--init): solve only the finest N pyramid levels (0 = all).
     #[arg(long)]
     pub init_levels: Option<usize>,
+    /// With an initial flow: do not also solve the coarsest level from zero (see the README).
+    #[arg(long)]
+    pub no_init_fallback: bool,
 }
 
 impl SolverArgs {
@@ -182,6 +185,9 @@ impl SolverArgs {
                     c.occlusion = OcclusionCheck::Absolute { tau: t };
                 }
             }
+        }
+        if self.no_init_fallback {
+            c.init_fallback = false;
         }
         if self.no_precondition {
             c.precondition = false;

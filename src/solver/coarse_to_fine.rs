@@ -84,7 +84,8 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
         }
         None => (Flow::zeros(coarsest.width, coarsest.height), Flow::zeros(coarsest.width, coarsest.height)),
     };
-    let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), ..Default::default() };
+    let start = if init.is_some() { "init" } else { "zero" };
+    let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), ..Default::default() };
     let finest = cfg.skip_finest.min(count - 1);
     for l in (finest..count).rev() {
         let (w, h) = (p1.levels[l].width, p1.levels[l].height);
@@ -95,7 +96,18 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
         let scale = w as f32 / first.width as f32;
         let iterations = if l == finest { cfg.finest_iterations } else { cfg.iterations };
         let lr;
+        let from_zero = (l == count - 1 && init.is_some() && cfg.init_fallback).then(|| (Flow::zeros(w, h), Flow::zeros(w, h)));
         (fwd, bwd, lr) = solve_level(&p1.levels[l], &p2.levels[l], fwd, bwd, cfg, iterations, scale, l)?;
+        if let Some((zf, zb)) = from_zero {
+            let alt = solve_level(&p1.levels[l], &p2.levels[l], zf, zb, cfg, iterations, scale, l)?;
+            let end = |r: &LevelReport| r.solves.iter().map(|s| s.energy_end).sum::<f64>();
+            if end(&alt.2) < end(&lr) {
+                (fwd, bwd) = (alt.0, alt.1);
+                report.start = "zero (init rejected)".into();
+                report.levels.push(alt.2);
+                continue;
+            }
+        }
         report.levels.push(lr);
     }
     if finest > 0 {

@@ -54,6 +54,14 @@ pub struct RefineConfig {
     /// already has.
     #[serde(default)]
     pub init_levels: usize,
+    /// With an initial flow: also solve the coarsest level from zero and continue from whichever
+    /// ends at the lower energy (a wrong initial flow then costs one small solve, not the result).
+    #[serde(default = "yes")]
+    pub init_fallback: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for RefineConfig {
@@ -75,6 +83,7 @@ impl Default for RefineConfig {
             precondition: true,
             backward: false,
             init_levels: 0,
+            init_fallback: true,
         }
     }
 }

@@ -54,4 +54,8 @@ pub struct Report {
     pub seconds: f64,
     /// Optimiser used.
     pub optimizer: String,
+    /// Where the solve started: "zero", "init", or "zero (init rejected)" when the fallback
+    /// solve from zero ended at the lower energy.
+    #[serde(default)]
+    pub start: String,
 }
