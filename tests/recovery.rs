@@ -94,3 +94,30 @@ fn data_synth_static_scene_is_recovered() {
         assert!(e < plain, "gtF did not help: {e} vs {plain}");
     }
 }
+
+#[test]
+fn initial_flow_is_used_when_right_and_rejected_when_wrong() {
+    // A 24 px translation: beyond what coarse-to-fine finds from zero on 128×96 frames, found
+    // from a rough initial flow (3 px off); a wildly wrong initial flow is rejected by the
+    // fallback solve from zero.
+    let tex = texture(2);
+    let (w, h) = (128, 96);
+    let (du, dv) = (24.0f64, -6.0f64);
+    let f1 = render(&tex, w, h, |x, y| (x * 1.3, y * 1.3));
+    let f2 = render(&tex, w, h, |x, y| ((x - du) * 1.3, (y - dv) * 1.3));
+    let gt = Flow::constant(w, h, du as f32, dv as f32);
+    let cfg = RefineConfig::default();
+    let zero = refine(&f1, &f2, &cfg, None).unwrap();
+    let rough = refine(&f1, &f2, &cfg, Some(&Flow::constant(w, h, 21.5, -4.0))).unwrap();
+    let (ez, er) = (epe(&zero.forward, &gt, 30), epe(&rough.forward, &gt, 30));
+    println!("24 px translation: EPE {ez:.3} from zero, {er:.4} from a rough initial flow ({})", rough.report.start);
+    assert!(er < 0.05, "{er}");
+    assert_eq!(rough.report.start, "init");
+    let small = Flow::constant(w, h, 1.5, 0.5);
+    let g2 = render(&tex, w, h, |x, y| ((x - 1.5) * 1.3, (y - 0.5) * 1.3));
+    let wrong = refine(&f1, &g2, &cfg, Some(&Flow::constant(w, h, -40.0, 30.0))).unwrap();
+    let ew = epe(&wrong.forward, &small, 10);
+    println!("wrong initial flow: EPE {ew:.4} ({})", wrong.report.start);
+    assert!(ew < 0.05, "{ew}");
+    assert_eq!(wrong.report.start, "zero (init rejected)");
+}
