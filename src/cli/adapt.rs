@@ -29,7 +29,7 @@ pub struct AdaptArgs {
     #[arg(long, default_value_t = 50)]
     pub steps: u64,
     /// Learning rate of the adaptation.
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
     /// Network weights to start from (default: the built-in model).
     #[arg(long)]

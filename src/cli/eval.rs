@@ -45,7 +45,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     pub adapt_steps: u64,
     /// Learning rate of the adaptation.
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = 1e-3)]
     pub adapt_lr: f64,
     #[command(flatten)]
     pub solver: SolverArgs,

@@ -16,7 +16,9 @@ use crate::plane::Plane;
 pub struct AdaptConfig {
     /// Adam steps.
     pub steps: u64,
-    /// Learning rate (constant: the schedule is too short to decay).
+    /// Learning rate (constant: the schedule is too short to decay). 1e-3 by measurement: on 9
+    /// Chairs pairs, 50 steps from an early checkpoint took the network from 8.31 to 3.83 px
+    /// mean EPE at 1e-3 and to 4.95 px at 1e-4.
     pub lr: f64,
     /// The energy.
     pub energy: EnergyParams,
@@ -24,7 +26,7 @@ pub struct AdaptConfig {
 
 impl Default for AdaptConfig {
     fn default() -> Self {
-        AdaptConfig { steps: 50, lr: 1e-4, energy: EnergyParams::default() }
+        AdaptConfig { steps: 50, lr: 1e-3, energy: EnergyParams::default() }
     }
 }
 
