@@ -61,6 +61,10 @@ struct Row {
     all: Option<Scores>,
     noc: Option<Scores>,
     seconds: f64,
+    /// Scores of the solver's starting flow (the network's, after adaptation if any).
+    init: Option<Scores>,
+    /// Seconds spent on the starting flow (network and adaptation).
+    init_seconds: f64,
 }
 
 /// `*`/`?` wildcard match.
@@ -157,6 +161,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             }
             _ => init.flow(&l.first, &l.second)?.0,
         };
+        let init_seconds = t.elapsed().as_secs_f64();
+        let init_scores = start.as_ref().and_then(|f| score(f, &l.gt, &l.valid, l.noc.as_deref()).0);
         let flow = match (a.no_refine, start) {
             (true, Some(f)) => f,
             (true, None) => epiflow::flow::Flow::zeros(l.first.width, l.first.height),
@@ -168,14 +174,14 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             flo::write(&d.join(format!("{}.flo", p.stem())), &flow)?;
         }
         times.insert(p.stem(), seconds);
-        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds });
+        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds, init: init_scores, init_seconds });
         bar.inc(1);
     }
     bar.finish_and_clear();
-    println!("| pair | size | EPE | EPE-noc | Fl-all % | AE ° | s |\n|---|---|---|---|---|---|---|");
+    println!("| pair | size | EPE | EPE-noc | Fl-all % | AE ° | s | start EPE | start s |\n|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(
-            "| {} | {}x{} | {} | {} | {} | {} | {:.3} |",
+            "| {} | {}x{} | {} | {} | {} | {} | {:.3} | {} | {:.3} |",
             r.id,
             r.width,
             r.height,
@@ -183,7 +189,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             fmt(r.noc.map(|s| s.epe)),
             fmt(r.all.map(|s| s.fl)),
             fmt(r.all.map(|s| s.ae)),
-            r.seconds
+            r.seconds,
+            fmt(r.init.map(|s| s.epe)),
+            r.init_seconds
         );
     }
     // A root that holds only pair folders (a data_synth output) is one group, not one per pair.
@@ -192,7 +200,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     }
     let mut groups: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
     rows.iter().for_each(|r| groups.entry(r.group.clone()).or_default().push(r));
-    println!("\n| group | pairs | mean EPE | mean EPE-noc | mean Fl-all % | median s |\n|---|---|---|---|---|---|");
+    println!("\n| group | pairs | mean EPE | mean EPE-noc | mean Fl-all % | median s | start: mean EPE | start: median s |\n|---|---|---|---|---|---|---|---|");
     let mut summary = BTreeMap::new();
     for (g, rs) in &groups {
         let mean = |f: &dyn Fn(&Row) -> Option<f64>| -> Option<f64> {
@@ -205,8 +213,12 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let mut secs: Vec<f64> = rs.iter().map(|r| r.seconds).collect();
         secs.sort_by(f64::total_cmp);
         let med = secs[secs.len() / 2];
-        println!("| {g} | {} | {} | {} | {} | {med:.3} |", rs.len(), fmt(epe), fmt(noc), fmt(fl));
-        summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med}));
+        let init_epe = mean(&|r| r.init.map(|s| s.epe));
+        let mut isecs: Vec<f64> = rs.iter().map(|r| r.init_seconds).collect();
+        isecs.sort_by(f64::total_cmp);
+        let imed = isecs[isecs.len() / 2];
+        println!("| {g} | {} | {} | {} | {} | {med:.3} | {} | {imed:.3} |", rs.len(), fmt(epe), fmt(noc), fmt(fl), fmt(init_epe));
+        summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med, "start_epe": init_epe, "start_median_seconds": imed}));
     }
     if let Some(d) = &a.out_dir {
         atomic::write_bytes(&d.join("times.json"), serde_json::to_string_pretty(&times)?.as_bytes())?;
