@@ -2,6 +2,7 @@
 //! (paper Fig. 2): a label PNG (0 = largest motion, 255 = occluded), an overlay, and each
 //! motion's fundamental matrix as JSON.
 
+use super::init_args::InitArgs;
 use super::solver_args::SolverArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -39,6 +40,8 @@ pub struct SegmentArgs {
     #[arg(long, default_value_t = 10.0)]
     pub lambda: f64,
     #[command(flatten)]
+    pub init: InitArgs,
+    #[command(flatten)]
     pub solver: SolverArgs,
 }
 
@@ -56,7 +59,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     let second = io::image::load_gray(&a.pair[1])?;
     let init = match &a.flow {
         Some(p) => Some(io::read_flow(p).with_context(|| "reading --flow")?.0),
-        None => None,
+        None => a.init.resolve()?.flow(&first, &second)?.0,
     };
     let r = solver::refine(&first, &second, &cfg, init.as_ref())?;
     let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, ..Default::default() };
