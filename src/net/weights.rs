@@ -55,8 +55,11 @@ fn floats(view: &TensorView, name: &str) -> std::result::Result<Vec<f32>, String
     Ok(view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
 }
 
+/// Optimiser tensors found beside the weights, in the order asked for (None: absent).
+pub type Extras = Vec<Option<Vec<f32>>>;
+
 /// Parses a model file's bytes; `extra` names optimiser tensors to return too (missing ones are None).
-pub fn decode(buf: &[u8], extra: &[&str]) -> std::result::Result<(Model, Vec<Option<Vec<f32>>>), String> {
+pub fn decode(buf: &[u8], extra: &[&str]) -> std::result::Result<(Model, Extras), String> {
     let (_, meta) = SafeTensors::read_metadata(buf).map_err(|e| format!("not a safetensors file: {e}"))?;
     let mut info = meta.metadata().clone().unwrap_or_default().into_iter().collect::<HashMap<String, String>>();
     let config = info.remove("config").ok_or("the file has no `config` metadata: not an epiflow model")?;
@@ -85,7 +88,7 @@ pub fn load(path: &Path) -> Result<Model> {
 }
 
 /// Reads a model file and the named optimiser tensors.
-pub fn load_with(path: &Path, extra: &[&str]) -> Result<(Model, Vec<Option<Vec<f32>>>)> {
+pub fn load_with(path: &Path, extra: &[&str]) -> Result<(Model, Extras)> {
     let buf = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     decode(&buf, extra).map_err(|m| Error::format(path, m))
 }

@@ -57,7 +57,7 @@ pub fn learning_rate(cfg: &TrainConfig, step: u64) -> f64 {
 /// Trains `params` from step `adam.t` up to `cfg.steps`; `checkpoint` is called every
 /// `checkpoint_every` steps and at the end.
 pub fn run(net: &Pwc, params: &mut [f32], adam: &mut Adam, source: &dyn Source, objective: &dyn Objective, cfg: &TrainConfig, checkpoint: &mut dyn FnMut(&[f32], &Adam) -> Result<()>) -> Result<TrainOutcome> {
-    if cfg.batch == 0 || !(cfg.lr > 0.0) || !cfg.lr.is_finite() {
+    if cfg.batch == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 || !cfg.lr.is_finite() {
         return Err(Error::Invalid("batch must be ≥ 1 and the learning rate positive".into()));
     }
     let t0 = Instant::now();
@@ -99,12 +99,12 @@ pub fn run(net: &Pwc, params: &mut [f32], adam: &mut Adam, source: &dyn Source, 
         window.push(loss);
         bar.inc(1);
         bar.set_message(format!("loss {loss:.4}"));
-        if cfg.log_every > 0 && adam.t % cfg.log_every == 0 {
+        if cfg.log_every > 0 && adam.t.is_multiple_of(cfg.log_every) {
             let mean = window.iter().sum::<f64>() / window.len() as f64;
             eprintln!("step {:>6}/{}  loss {mean:.4}  |g| {norm:.3}  lr {:.2e}  {:.0} s", adam.t, cfg.steps, learning_rate(cfg, step), t0.elapsed().as_secs_f64());
             window.clear();
         }
-        if cfg.checkpoint_every > 0 && adam.t % cfg.checkpoint_every == 0 && adam.t < cfg.steps {
+        if cfg.checkpoint_every > 0 && adam.t.is_multiple_of(cfg.checkpoint_every) && adam.t < cfg.steps {
             checkpoint(params, adam)?;
         }
     }

@@ -77,7 +77,7 @@ pub fn discover(root: &Path) -> Result<Vec<PairPaths>> {
     }
     let mut out = Vec::new();
     walk(root, root, &mut out)?;
-    out.sort_by(|a, b| natural_key(&a.id).cmp(&natural_key(&b.id)));
+    out.sort_by_key(|p| natural_key(&p.id));
     Ok(out)
 }
 
