@@ -140,6 +140,9 @@ pub struct SolverArgs {
     /// With an initial flow: do not also solve the coarsest level from zero (see the README).
     #[arg(long)]
     pub no_init_fallback: bool,
+    /// Size (relative to full resolution) of the level where the fallback decides (0 = coarsest).
+    #[arg(long)]
+    pub init_fallback_scale: Option<f32>,
 }
 
 impl SolverArgs {
@@ -172,6 +175,7 @@ impl SolverArgs {
         set!(c.memory, self.memory);
         set!(c.scale_factor, self.scale_factor);
         set!(c.init_levels, self.init_levels);
+        set!(c.init_fallback_scale, self.init_fallback_scale);
         if self.levels.is_some() {
             c.levels = self.levels;
         }

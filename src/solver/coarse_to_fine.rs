@@ -87,6 +87,12 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
     let start = if init.is_some() { "init" } else { "zero" };
     let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), ..Default::default() };
     let finest = cfg.skip_finest.min(count - 1);
+    // With an initial flow, a second path from zero runs beside it up to the first level of at
+    // least `init_fallback_scale` (the coarsest if 0); there the lower energy wins.
+    let mut alt: Option<(Flow, Flow)> = (init.is_some() && cfg.init_fallback).then(|| {
+        let (w, h) = (coarsest.width, coarsest.height);
+        (Flow::zeros(w, h), Flow::zeros(w, h))
+    });
     for l in (finest..count).rev() {
         let (w, h) = (p1.levels[l].width, p1.levels[l].height);
         if (fwd.width, fwd.height) != (w, h) {
@@ -96,16 +102,20 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
         let scale = w as f32 / first.width as f32;
         let iterations = if l == finest { cfg.finest_iterations } else { cfg.iterations };
         let lr;
-        let from_zero = (l == count - 1 && init.is_some() && cfg.init_fallback).then(|| (Flow::zeros(w, h), Flow::zeros(w, h)));
         (fwd, bwd, lr) = solve_level(&p1.levels[l], &p2.levels[l], fwd, bwd, cfg, iterations, scale, l)?;
-        if let Some((zf, zb)) = from_zero {
-            let alt = solve_level(&p1.levels[l], &p2.levels[l], zf, zb, cfg, iterations, scale, l)?;
-            let end = |r: &LevelReport| r.solves.iter().map(|s| s.energy_end).sum::<f64>();
-            if end(&alt.2) < end(&lr) {
-                (fwd, bwd) = (alt.0, alt.1);
-                report.start = "zero (init rejected)".into();
-                report.levels.push(alt.2);
-                continue;
+        if let Some((zf, zb)) = alt.take() {
+            let (zf, zb) = if (zf.width, zf.height) != (w, h) { (zf.resized(w, h), zb.resized(w, h)) } else { (zf, zb) };
+            let other = solve_level(&p1.levels[l], &p2.levels[l], zf, zb, cfg, iterations, scale, l)?;
+            if scale < cfg.init_fallback_scale && l > finest {
+                alt = Some((other.0, other.1));
+            } else {
+                let end = |r: &LevelReport| r.solves.iter().map(|s| s.energy_end).sum::<f64>();
+                if end(&other.2) < end(&lr) {
+                    (fwd, bwd) = (other.0, other.1);
+                    report.start = "zero (init rejected)".into();
+                    report.levels.push(other.2);
+                    continue;
+                }
             }
         }
         report.levels.push(lr);

@@ -58,6 +58,12 @@ pub struct RefineConfig {
     /// ends at the lower energy (a wrong initial flow then costs one small solve, not the result).
     #[serde(default = "yes")]
     pub init_fallback: bool,
+    /// The two paths of the fallback run side by side up to the first level at least this size
+    /// relative to full resolution (0 = decide at the coarsest level). 0.1 by measurement: at the
+    /// coarsest level Sintel market_5 kept the network's start and ended worse than from zero
+    /// (Sintel clean 6.416 against 6.191); deciding at 0.1 gives 6.180, at +6 % time on Chairs.
+    #[serde(default)]
+    pub init_fallback_scale: f32,
 }
 
 fn yes() -> bool {
@@ -84,6 +90,7 @@ impl Default for RefineConfig {
             backward: false,
             init_levels: 0,
             init_fallback: true,
+            init_fallback_scale: 0.1,
         }
     }
 }
