@@ -91,6 +91,13 @@ struct FeatureTape {
     convs: Vec<Vec<(ConvCache, Tensor)>>,
 }
 
+impl FeatureTape {
+    /// The features of level i (the output of its last convolution).
+    fn top(&self, i: usize) -> &Tensor {
+        &self.convs[i - 1].last().expect("levels have convolutions").1
+    }
+}
+
 #[derive(Debug, Default)]
 struct DecoderTape {
     level: usize,
@@ -264,10 +271,15 @@ impl Pwc {
         let input = standardise(img);
         let mut scratch = ConvCache::default();
         tape.convs.clear();
-        for level in &self.features {
+        for (l, level) in self.features.iter().enumerate() {
             let mut recs: Vec<(ConvCache, Tensor)> = Vec::with_capacity(level.len());
             for c in level {
-                let x = recs.last().map(|r| &r.1).or_else(|| tape.convs.last().map(|l: &Vec<(ConvCache, Tensor)>| &l.last().unwrap().1)).unwrap_or(&input);
+                // Input: this level's previous output, else the finer level's features (the frame at level 1).
+                let x = match recs.last() {
+                    Some((_, y)) => y,
+                    None if l == 0 => &input,
+                    None => tape.top(l),
+                };
                 let rec = self.conv(c, params, x, true, record, &mut scratch);
                 recs.push(rec);
             }
@@ -286,23 +298,22 @@ impl Pwc {
         let mut tape = Tape::default();
         let [t1, t2] = &mut tape.frames;
         rayon::join(|| self.features(params, first, t1, record), || self.features(params, second, t2, record));
-        let top = |t: &FeatureTape, i: usize| t.convs[i - 1].last().expect("levels have convolutions").1.clone();
-        let mut levels = Vec::new();
-        let mut flow: Option<Tensor> = None;
+        let mut levels: Vec<(usize, Tensor)> = Vec::new();
+        let mut decoded = Vec::new();
         for i in (self.cfg.finest..=self.depth()).rev() {
-            let (f1, f2) = (top(&tape.frames[0], i), top(&tape.frames[1], i));
+            let (f1, f2) = (tape.frames[0].top(i), tape.frames[1].top(i));
             let (_, h, w) = f1.dim();
-            let up = match &flow {
-                Some(f) => upsample_flow(f, h, w),
+            let up = match levels.last() {
+                Some((_, f)) => upsample_flow(f, h, w),
                 None => Tensor::zeros((2, h, w)),
             };
             let mut rec = DecoderTape { level: i, up, ..Default::default() };
-            rec.warped = warp(&f2, &rec.up, &mut rec.warp);
-            rec.corr_raw = correlation(&f1, &rec.warped, self.cfg.radius);
+            rec.warped = warp(f2, &rec.up, &mut rec.warp);
+            rec.corr_raw = correlation(f1, &rec.warped, self.cfg.radius);
             rec.soft = softargmax(&rec.corr_raw, self.cfg.radius, params[self.betas[i - 1].expect("decoded level")]);
             rec.corr = rec.corr_raw.clone();
             leaky_relu(&mut rec.corr, self.cfg.slope);
-            let input = concat(&[&rec.corr, &f1, &rec.up, &rec.soft]);
+            let input = concat(&[&rec.corr, f1, &rec.up, &rec.soft]);
             let convs = &self.decoders[i - 1];
             for (j, c) in convs.iter().enumerate() {
                 let x = rec.convs.last().map(|r| &r.1).unwrap_or(&input);
@@ -310,12 +321,12 @@ impl Pwc {
                 rec.convs.push(r);
             }
             let out = &(&rec.up + &rec.soft) + &rec.convs.last().expect("decoders have convolutions").1;
-            levels.push((i, out.clone()));
-            flow = Some(out);
-            tape.levels.push(rec);
+            levels.push((i, out));
+            decoded.push(rec);
         }
-        let finest = flow.expect("at least one decoded level");
-        let full = upsample_flow(&finest, first.height, first.width);
+        tape.levels = decoded;
+        let finest = &levels.last().expect("at least one decoded level").1;
+        let full = upsample_flow(finest, first.height, first.width);
         let flow = Flow::from_vec(first.width, first.height, data(&full).to_vec());
         Ok((Prediction { levels, flow }, tape))
     }
@@ -329,7 +340,7 @@ impl Pwc {
     pub fn backward(&self, params: &[f32], tape: &Tape, grad: &OutputGrad, grads: &mut [f32]) {
         assert_eq!(grads.len(), self.len);
         let depth = self.depth();
-        let zeros = |t: &FeatureTape| -> Vec<Tensor> { t.convs.iter().map(|l| Tensor::zeros(l.last().unwrap().1.dim())).collect() };
+        let zeros = |t: &FeatureTape| -> Vec<Tensor> { (1..=depth).map(|i| Tensor::zeros(t.top(i).dim())).collect() };
         let mut g_feat = [zeros(&tape.frames[0]), zeros(&tape.frames[1])];
         // Gradient arriving at each decoded level's output flow, coarsest first.
         let mut g_flow: Vec<Tensor> = tape.levels.iter().map(|r| Tensor::zeros(r.up.dim())).collect();
@@ -348,8 +359,7 @@ impl Pwc {
         for k in (0..tape.levels.len()).rev() {
             let rec = &tape.levels[k];
             let i = rec.level;
-            let f1 = &tape.frames[0].convs[i - 1].last().unwrap().1;
-            let f2 = &tape.frames[1].convs[i - 1].last().unwrap().1;
+            let (f1, f2) = (tape.frames[0].top(i), tape.frames[1].top(i));
             let mut g_up = g_flow[k].clone();
             let mut g = g_flow[k].clone();
             let convs = &self.decoders[i - 1];

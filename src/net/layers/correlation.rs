@@ -9,11 +9,19 @@
 use crate::net::tensor::{data, data_mut, Tensor};
 use rayon::prelude::*;
 
-/// Columns x for which x + dx lies in [0, w).
+/// The displacement (dx, dy) of window cell d (row-major over the (2r+1)² window), shared with
+/// the soft-argmax, which must read the cost volume in the same layout.
 #[inline]
-fn valid(dx: isize, w: usize) -> std::ops::Range<usize> {
-    let lo = (-dx).max(0) as usize;
-    let hi = (w as isize - dx).clamp(0, w as isize) as usize;
+pub fn window_offset(d: usize, r: usize) -> (isize, isize) {
+    let side = 2 * r + 1;
+    ((d % side) as isize - r as isize, (d / side) as isize - r as isize)
+}
+
+/// Indices i of [0, n) for which i + shift also lies in [0, n).
+#[inline]
+fn valid(shift: isize, n: usize) -> std::ops::Range<usize> {
+    let lo = (-shift).max(0) as usize;
+    let hi = (n as isize - shift).clamp(0, n as isize) as usize;
     lo.min(hi)..hi
 }
 
@@ -27,19 +35,20 @@ pub fn correlation(f1: &Tensor, f2: &Tensor, r: usize) -> Tensor {
     let mut out = Tensor::zeros((side * side, h, w));
     // One task per output plane d: every write of a task lands in its own plane.
     data_mut(&mut out).par_chunks_mut(h * w).enumerate().for_each(|(d, plane)| {
-        let (dy, dx) = ((d / side) as isize - r as isize, (d % side) as isize - r as isize);
+        let (dx, dy) = window_offset(d, r);
         let xs = valid(dx, w);
-        for y in 0..h {
-            let y2 = y as isize + dy;
-            if y2 < 0 || y2 >= h as isize {
-                continue;
-            }
+        if xs.is_empty() {
+            return; // the shift leaves the frame: the plane stays zero
+        }
+        let x2 = (xs.start as isize + dx) as usize;
+        for y in valid(dy, h) {
+            let y2 = (y as isize + dy) as usize;
             let row = &mut plane[y * w..(y + 1) * w];
             for ch in 0..c {
                 let r1 = &a[(ch * h + y) * w..][..w];
-                let r2 = &b[(ch * h + y2 as usize) * w..][..w];
-                for x in xs.clone() {
-                    row[x] += r1[x] * r2[(x as isize + dx) as usize];
+                let r2 = &b[(ch * h + y2) * w..][..w];
+                for ((o, &p), &q) in row[xs.clone()].iter_mut().zip(&r1[xs.clone()]).zip(&r2[x2..]) {
+                    *o += p * q;
                 }
             }
             row.iter_mut().for_each(|v| *v *= norm);
@@ -60,14 +69,10 @@ pub fn correlation_backward(f1: &Tensor, f2: &Tensor, r: usize, g: &Tensor) -> (
     data_mut(&mut g1).par_chunks_mut(h * w).zip(data_mut(&mut g2).par_chunks_mut(h * w)).enumerate().for_each(|(ch, (p1, p2))| {
         let (a, b) = (&a[ch * h * w..][..h * w], &b[ch * h * w..][..h * w]);
         for d in 0..side * side {
-            let (dy, dx) = ((d / side) as isize - r as isize, (d % side) as isize - r as isize);
+            let (dx, dy) = window_offset(d, r);
             let xs = valid(dx, w);
-            for y in 0..h {
-                let y2 = y as isize + dy;
-                if y2 < 0 || y2 >= h as isize {
-                    continue;
-                }
-                let y2 = y2 as usize;
+            for y in valid(dy, h) {
+                let y2 = (y as isize + dy) as usize;
                 let grow = &gs[(d * h + y) * w..][..w];
                 for x in xs.clone() {
                     let x2 = (x as isize + dx) as usize;

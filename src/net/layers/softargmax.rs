@@ -4,12 +4,12 @@
 //!   p_d = exp(β c_d) / Σ_e exp(β c_e),   o = Σ_d p_d δ_d   (δ_d = (dx, dy) of window cell d)
 //! Backward (per pixel): ∂o_k/∂c_d = β p_d (δ_{d,k} − o_k),  ∂o_k/∂β = Σ_d p_d c_d (δ_{d,k} − o_k).
 
+use crate::net::layers::correlation::window_offset;
 use crate::net::tensor::{data, data_mut, Tensor};
 use rayon::prelude::*;
 
 fn offsets(r: usize) -> Vec<(f32, f32)> {
-    let side = 2 * r + 1;
-    (0..side * side).map(|d| ((d % side) as f32 - r as f32, (d / side) as f32 - r as f32)).collect()
+    (0..(2 * r + 1) * (2 * r + 1)).map(|d| window_offset(d, r)).map(|(dx, dy)| (dx as f32, dy as f32)).collect()
 }
 
 /// The softmax over the window at pixel i (planes of n pixels), into `p` (max-shifted for range).
