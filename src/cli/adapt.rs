@@ -2,29 +2,23 @@
 //! is fine-tuned on this pair with the unsupervised energy for K steps, then the solver refines
 //! from its prediction.
 
+use super::init_args::load_model;
+use super::pair_args::PairArgs;
 use super::solver_args::SolverArgs;
 use anyhow::Result;
 use clap::Args;
-use epiflow::io::{self, atomic};
-use epiflow::net::default_model::default_model;
+use epiflow::io::atomic;
 use epiflow::net::weights;
+use epiflow::solver;
 use epiflow::train::adapt::{adapt, AdaptConfig};
-use epiflow::{solver, viz};
 use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `adapt`.
 #[derive(Args, Debug)]
 pub struct AdaptArgs {
-    /// The two frames.
-    #[arg(long, num_args = 2, value_names = ["FIRST", "SECOND"], required = true)]
-    pub pair: Vec<PathBuf>,
-    /// Output flow (.flo, KITTI .png or .npy).
-    #[arg(short, long, default_value = "flow.flo")]
-    pub out: PathBuf,
-    /// Colour-wheel picture of the flow.
-    #[arg(long)]
-    pub viz: Option<PathBuf>,
+    #[command(flatten)]
+    pub io: PairArgs,
     /// Adaptation steps.
     #[arg(long, default_value_t = 50)]
     pub steps: u64,
@@ -49,22 +43,15 @@ pub struct AdaptArgs {
 
 pub fn run(a: &AdaptArgs) -> Result<()> {
     let cfg = a.solver.config()?;
-    let first = io::image::load_gray(&a.pair[0])?;
-    let second = io::image::load_gray(&a.pair[1])?;
-    let model = match &a.model {
-        Some(p) => weights::load(p)?,
-        None => default_model()?,
-    };
+    let (first, second) = a.io.load()?;
+    let model = load_model(a.model.as_deref())?;
     let t0 = Instant::now();
     let ac = AdaptConfig { steps: a.steps, lr: a.lr, energy: cfg.energy.clone() };
     let (adapted, energies) = adapt(&model, &first, &second, &ac)?;
     let adapt_seconds = t0.elapsed().as_secs_f64();
     let init = adapted.net.infer(&adapted.params, &first, &second)?;
     let flow = if a.no_refine { init } else { solver::refine(&first, &second, &cfg, Some(&init))?.forward };
-    io::write_flow(&a.out, &flow)?;
-    if let Some(p) = &a.viz {
-        io::image::write_png(p, &viz::colorize(&flow, None))?;
-    }
+    a.io.write(&flow)?;
     if let Some(p) = &a.save_model {
         weights::save(p, &adapted, &[])?;
     }
@@ -73,6 +60,6 @@ pub fn run(a: &AdaptArgs) -> Result<()> {
         atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     let (e0, e1) = (energies.first().copied().unwrap_or(f64::NAN), energies.last().copied().unwrap_or(f64::NAN));
-    eprintln!("{}x{}: adapted {} steps (energy {e0:.5} -> {e1:.5}) in {adapt_seconds:.2} s, total {:.2} s, wrote {}", first.width, first.height, a.steps, t0.elapsed().as_secs_f64(), a.out.display());
+    eprintln!("{}x{}: adapted {} steps (energy {e0:.5} -> {e1:.5}) in {adapt_seconds:.2} s, total {:.2} s, wrote {}", first.width, first.height, a.steps, t0.elapsed().as_secs_f64(), a.io.out.display());
     Ok(())
 }

@@ -43,11 +43,16 @@ impl InitArgs {
 
     /// The model of --model, or the built-in one.
     pub fn model(&self) -> Result<Model> {
-        Ok(match &self.model {
-            Some(p) => weights::load(p)?,
-            None => default_model()?,
-        })
+        load_model(self.model.as_deref())
     }
+}
+
+/// The model file at `path`, or the built-in model.
+pub fn load_model(path: Option<&std::path::Path>) -> Result<Model> {
+    Ok(match path {
+        Some(p) => weights::load(p)?,
+        None => default_model()?,
+    })
 }
 
 impl Init {

@@ -11,3 +11,4 @@ pub mod distill_data;
 pub mod init_args;
 pub mod adapt;
 pub mod train;
+pub mod pair_args;

@@ -1,29 +1,20 @@
 //! `epiflow refine --pair a.png b.png`: flow between two frames, written whole or not at all.
 
 use super::init_args::InitArgs;
+use super::pair_args::PairArgs;
 use super::solver_args::SolverArgs;
 use anyhow::Result;
 use clap::Args;
 use epiflow::io::{self, atomic};
 use epiflow::plane::Plane;
-use epiflow::{solver, viz};
+use epiflow::solver;
 use std::path::PathBuf;
 
 /// Arguments of `refine`.
 #[derive(Args, Debug)]
 pub struct RefineArgs {
-    /// The two frames: the flow maps the first onto the second.
-    #[arg(long, num_args = 2, value_names = ["FIRST", "SECOND"], required = true)]
-    pub pair: Vec<PathBuf>,
-    /// Output flow: .flo (Middlebury), .png (KITTI 16-bit) or .npy (float32 H×W×2).
-    #[arg(short, long, default_value = "flow.flo")]
-    pub out: PathBuf,
-    /// Colour-wheel picture of the flow.
-    #[arg(long)]
-    pub viz: Option<PathBuf>,
-    /// Flow magnitude at full saturation in --viz (fixed scale across frames).
-    #[arg(long)]
-    pub max_flow: Option<f32>,
+    #[command(flatten)]
+    pub io: PairArgs,
     /// Occlusion mask PNG (255 = occluded).
     #[arg(long)]
     pub occ: Option<PathBuf>,
@@ -42,17 +33,13 @@ pub struct RefineArgs {
 pub fn run(a: &RefineArgs) -> Result<()> {
     let mut cfg = a.solver.config()?;
     cfg.backward = a.backward.is_some() || a.occ.is_some();
-    let first = io::image::load_gray(&a.pair[0])?;
-    let second = io::image::load_gray(&a.pair[1])?;
+    let (first, second) = a.io.load()?;
     let (init, init_seconds) = a.init.resolve()?.flow(&first, &second)?;
     let mut r = solver::refine(&first, &second, &cfg, init.as_ref())?;
     r.report.seconds += init_seconds;
-    io::write_flow(&a.out, &r.forward)?;
+    a.io.write(&r.forward)?;
     if let Some(p) = &a.backward {
         io::write_flow(p, &r.backward)?;
-    }
-    if let Some(p) = &a.viz {
-        io::image::write_png(p, &viz::colorize(&r.forward, a.max_flow))?;
     }
     if let Some(p) = &a.occ {
         let occ = Plane::from_vec(first.width, first.height, r.visible.iter().map(|&v| 1.0 - v).collect());
@@ -68,7 +55,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         first.height,
         r.report.seconds,
         r.report.levels.len(),
-        a.out.display()
+        a.io.out.display()
     );
     Ok(())
 }
