@@ -9,6 +9,7 @@
 //! argmin still owns the loop (executor, termination, observers, evaluation counts).
 
 use super::problem::FlowProblem;
+use super::vecops::{axpy, axpy_dot, difference_pair, dot, max_abs, scale_dot, step};
 use crate::flow::Flow;
 use argmin::core::{Error as ArgminError, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV};
 use rayon::prelude::*;
@@ -43,55 +44,6 @@ pub struct Lbfgs {
     converged: bool,
     /// Inverse of a diagonal Hessian approximation, the initial inverse Hessian H₀ (scaled).
     precond: Option<Vec<f32>>,
-}
-
-/// Elements per parallel task: large enough that rayon's overhead is small next to the memory
-/// traffic, small enough to split a level's field over both cores.
-const CHUNK: usize = 1 << 15;
-
-/// Σ aᵢbᵢ in f64, summed chunk by chunk in a fixed order (deterministic for any thread count).
-fn dot(a: &[f32], b: &[f32]) -> f64 {
-    a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)).map(|(x, y)| x.iter().zip(y).map(|(&p, &q)| p as f64 * q as f64).sum::<f64>()).collect::<Vec<f64>>().iter().sum()
-}
-
-/// y ← y + αx.
-fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
-    y.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(yc, xc)| yc.iter_mut().zip(xc).for_each(|(p, &q)| *p += alpha * q));
-}
-
-/// y ← y + αx, returning Σ y_new·z: two steps of the two-loop recursion in one pass over memory.
-fn axpy_dot(alpha: f32, x: &[f32], y: &mut [f32], z: &[f32]) -> f64 {
-    y.par_chunks_mut(CHUNK)
-        .zip(x.par_chunks(CHUNK).zip(z.par_chunks(CHUNK)))
-        .map(|(yc, (xc, zc))| {
-            let mut acc = 0.0f64;
-            for ((p, &q), &r) in yc.iter_mut().zip(xc).zip(zc) {
-                *p += alpha * q;
-                acc += *p as f64 * r as f64;
-            }
-            acc
-        })
-        .collect::<Vec<f64>>()
-        .iter()
-        .sum()
-}
-
-/// y ← γ·d∘y (d = None: γ·y), returning Σ y_new·z.
-fn scale_dot(gamma: f32, d: Option<&[f32]>, y: &mut [f32], z: &[f32]) -> f64 {
-    y.par_chunks_mut(CHUNK)
-        .enumerate()
-        .zip(z.par_chunks(CHUNK))
-        .map(|((c, yc), zc)| {
-            let mut acc = 0.0f64;
-            for (j, (p, &r)) in yc.iter_mut().zip(zc).enumerate() {
-                *p *= gamma * d.map_or(1.0, |d| d[c * CHUNK + j]);
-                acc += *p as f64 * r as f64;
-            }
-            acc
-        })
-        .collect::<Vec<f64>>()
-        .iter()
-        .sum()
 }
 
 impl Lbfgs {
@@ -197,26 +149,7 @@ impl Lbfgs {
         }
         let i = self.head;
         // One pass: s = x − x_old, y = g − g_old, and the sums sᵀy and yᵀH₀'y.
-        let p = self.precond.as_deref();
-        let parts: Vec<(f64, f64)> = self.s[i]
-            .par_chunks_mut(CHUNK)
-            .zip(self.y[i].par_chunks_mut(CHUNK))
-            .enumerate()
-            .map(|(c, (sc, yc))| {
-                let base = c * CHUNK;
-                let (mut sy, mut ypy) = (0.0f64, 0.0f64);
-                for j in 0..sc.len() {
-                    let k = base + j;
-                    let (sv, yv) = (x.data[k] - x_old.data[k], g.data[k] - g_old.data[k]);
-                    sc[j] = sv;
-                    yc[j] = yv;
-                    sy += sv as f64 * yv as f64;
-                    ypy += yv as f64 * yv as f64 * p.map_or(1.0, |p| p[k] as f64);
-                }
-                (sy, ypy)
-            })
-            .collect();
-        let (sy, ypy) = parts.iter().fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let (sy, ypy) = difference_pair(&x.data, &x_old.data, &g.data, &g_old.data, self.precond.as_deref(), &mut self.s[i], &mut self.y[i]);
         if sy <= 1e-12 * ypy.max(1e-300) || !sy.is_finite() || !ypy.is_finite() {
             return; // curvature condition failed: keep the old pairs
         }
@@ -263,7 +196,7 @@ impl Solver<FlowProblem<'_>, FlowState> for Lbfgs {
             return Ok((state.param(x).gradient(g).cost(f), None));
         }
         // First trial step: α = 1 for a quasi-Newton direction, else one that moves ≤ 1 px.
-        let dmax = self.dir.iter().fold(0.0f32, |a, &d| a.max(d.abs()));
+        let dmax = max_abs(&self.dir);
         // Without a preconditioner the first direction is −∇E, whose length means nothing.
         let cap = if self.len == 0 && self.precond.is_none() { 1.0f32.min(self.max_step_px) } else { self.max_step_px };
         let alpha0 = if dmax > cap { (cap / dmax) as f64 } else { 1.0 };
@@ -289,7 +222,7 @@ impl Solver<FlowProblem<'_>, FlowState> for Lbfgs {
             return TerminationStatus::Terminated(TerminationReason::SolverConverged);
         }
         if let Some(g) = state.get_gradient().filter(|_| self.tol_grad > 0.0) {
-            let gmax = g.data.iter().fold(0.0f32, |a, &x| a.max(x.abs())) as f64;
+            let gmax = max_abs(&g.data) as f64;
             if gmax <= self.tol_grad {
                 return TerminationStatus::Terminated(TerminationReason::SolverConverged);
             }
@@ -318,7 +251,7 @@ impl Lbfgs {
     ) -> Result<(f64, f64), ArgminError> {
         let trial = |a: f64, xn: &mut Flow, gn: &mut Flow, problem: &mut Problem<FlowProblem>| -> Result<(f64, f64), ArgminError> {
             let af = a as f32;
-            xn.data.par_iter_mut().zip(x.data.par_iter().zip(&self.dir)).for_each(|(o, (&xi, &di))| *o = xi + af * di);
+            step(&x.data, af, &self.dir, &mut xn.data);
             let fa = evaluate(problem, xn, gn)?;
             Ok((fa, dot(&gn.data, &self.dir)))
         };

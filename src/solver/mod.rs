@@ -8,6 +8,7 @@ pub mod median;
 pub mod minimize;
 pub mod problem;
 pub mod report;
+pub mod vecops;
 
 pub use coarse_to_fine::{refine, Refined};
 pub use config::{Optimizer, RefineConfig};
