@@ -131,9 +131,12 @@ pub struct SolverArgs {
     /// L-BFGS memory (correction pairs).
     #[arg(long)]
     pub memory: Option<usize>,
-    /// Turn off the diagonal preconditioning of the in-place L-BFGS.
+    /// Turn off the preconditioning of the in-place L-BFGS.
     #[arg(long)]
     pub no_precondition: bool,
+    /// Red-black Gauss–Seidel iterations of the preconditioner (0 = diagonal only).
+    #[arg(long)]
+    pub precondition_iterations: Option<usize>,
     /// With an initial flow (--init): solve only the finest N pyramid levels (0 = all).
     #[arg(long)]
     pub init_levels: Option<usize>,
@@ -195,6 +198,9 @@ impl SolverArgs {
         }
         if self.no_precondition {
             c.precondition = false;
+        }
+        if let Some(k) = self.precondition_iterations {
+            c.precondition_iterations = k;
         }
         match self.optimizer {
             Some(OptimizerArg::Inplace) => c.optimizer = Optimizer::InPlace,

@@ -2,7 +2,7 @@
 //! robust to additive illumination changes (Brox et al. 2004; paper weight 1).
 
 use super::penalty::Charbonnier;
-use super::{photometric, Level, Term};
+use super::{photometric, Curvature, Level, Term};
 use crate::flow::Flow;
 
 /// The gradient-constancy term.
@@ -32,9 +32,9 @@ impl Term for GradientConstancy {
         photometric::eval(level, &ch, self.data, flow, grad)
     }
 
-    fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
+    fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
         let ch = [(&level.first.gx, &level.second.gx), (&level.first.gy, &level.second.gy)];
-        photometric::diagonal(level, &ch, self.data, flow, diag);
+        photometric::curvature(level, &ch, self.data, flow, c);
     }
 }
 

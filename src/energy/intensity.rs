@@ -2,7 +2,7 @@
 //! photometric loss; weight 0.5 there), ρ the generalised Charbonnier.
 
 use super::penalty::Charbonnier;
-use super::{photometric, Level, Term};
+use super::{photometric, Curvature, Level, Term};
 use crate::flow::Flow;
 
 /// The brightness-constancy term.
@@ -32,9 +32,9 @@ impl Term for Intensity {
         photometric::eval(level, &ch, self.data, flow, grad)
     }
 
-    fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
+    fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
         let ch = [(&level.first.image, &level.second.image)];
-        photometric::diagonal(level, &ch, self.data, flow, diag);
+        photometric::curvature(level, &ch, self.data, flow, c);
     }
 }
 

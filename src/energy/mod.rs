@@ -5,6 +5,7 @@
 //! finite-difference tests all call the same code.
 
 pub mod census;
+pub mod curvature;
 pub mod epipolar;
 pub mod gradient;
 pub mod intensity;
@@ -22,6 +23,7 @@ use crate::plane::Plane;
 use crate::pyramid;
 use rayon::prelude::*;
 
+pub use curvature::Curvature;
 pub use params::EnergyParams;
 
 /// One frame at one pyramid level with the derivatives the terms need (computed once).
@@ -93,10 +95,10 @@ pub trait Term: Send + Sync {
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64;
     /// Between warping stages: recompute whatever depends on the flow (masks, a fitted model).
     fn restage(&mut self, _level: &Level, _flow: &Flow) {}
-    /// Adds a non-negative approximation of the diagonal of ∂²E/∂V² at `flow` (Gauss–Newton for
-    /// the data terms, the IRLS weights of the robust penalties) into `diag`. Only a
-    /// preconditioner for the solver, so a term may leave it out (the default).
-    fn diagonal(&self, _level: &Level, _flow: &Flow, _diag: &mut Flow) {}
+    /// Adds a positive semi-definite model of ∂²E/∂V² at `flow` into `c` (Gauss–Newton for the
+    /// data terms, the IRLS weights of the robust penalties; see `Curvature`). Only the
+    /// solver's preconditioner uses it, so a term may leave it out (the default).
+    fn curvature(&self, _level: &Level, _flow: &Flow, _c: &mut Curvature) {}
 }
 
 /// The total energy: the sum of its terms.
@@ -154,11 +156,11 @@ impl Energy {
         self.terms.iter().map(|t| (t.name(), t.eval(level, flow, &mut scratch))).collect()
     }
 
-    /// The sum of the terms' Hessian-diagonal approximations; `diag` is overwritten.
-    pub fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
-        diag.clear();
+    /// The sum of the terms' Hessian models; `c` is overwritten.
+    pub fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
+        c.clear();
         for t in &self.terms {
-            t.diagonal(level, flow, diag);
+            t.curvature(level, flow, c);
         }
     }
 

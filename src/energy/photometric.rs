@@ -7,7 +7,8 @@
 //! the same channel of the second. ∂E/∂V(x) = w/|Ω_v| o·in Σ_c ρ'(r_c) ∇S_c(x + V(x)).
 
 use super::penalty::Charbonnier;
-use super::{sum_rows, Level};
+use super::{sum_rows, Curvature, Level};
+use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
 use crate::warp::Stencil;
@@ -81,23 +82,25 @@ pub(super) fn eval(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flo
 /// Residual (intensity units) below which the preconditioner's IRLS weight stops growing.
 const PRECOND_RESIDUAL: f32 = 0.02;
 
-/// Gauss–Newton diagonal of the pointwise term: w/|Ω_v| o·in Σ_c n² ρ'(n r_c)/(n r_c) (∂S_c/∂x)², likewise y.
-pub(super) fn diagonal(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, diag: &mut Flow) {
+/// Gauss–Newton blocks of the pointwise term: w/|Ω_v| o·in Σ_c n² ρ'(n r_c)/(n r_c) ∇S_c ∇S_cᵀ
+/// (the IRLS weight floored, see `PRECOND_RESIDUAL`), added into `c.diag` (uu, vv) and `c.cross` (uv).
+pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, c: &mut Curvature) {
     let Data { penalty, weight, zeta } = data;
     let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
-    sum_rows(diag, |y, du, dv| {
+    let (duu, dvv) = c.diag.planes_mut();
+    duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)).enumerate().for_each(|(y, ((duu, dvv), duv))| {
         for x in 0..w {
             let i = y * w + x;
             let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
             for (reference, warped) in channels {
                 let (value, sx, sy) = st.sample(&warped.data);
                 let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - reference.data[i]), PRECOND_RESIDUAL);
-                du[x] += k * sx * sx;
-                dv[x] += k * sy * sy;
+                duu[x] += k * sx * sx;
+                duv[x] += k * sx * sy;
+                dvv[x] += k * sy * sy;
             }
         }
-        0.0
     });
 }

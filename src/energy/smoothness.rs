@@ -7,7 +7,8 @@
 //! weights depend on the first frame only and are computed once per level.
 
 use super::penalty::Charbonnier;
-use super::{sum_rows, EnergyParams, Level, Term};
+use super::{sum_rows, Curvature, EnergyParams, Level, Term};
+use rayon::prelude::*;
 use crate::flow::Flow;
 
 /// Flow difference (px) below which the preconditioner's IRLS weight stops growing.
@@ -109,46 +110,33 @@ impl Smoothness {
 }
 
 impl Smoothness {
-    /// IRLS diagonal of one channel at pixel (x, y): Σ over the stencils touching it of
-    /// λ w ρ'(d)/d times the squared stencil coefficient (1 for first order; 1 or 4 for second).
+    /// IRLS diagonal of the second-order stencils of one channel at pixel (x, y): Σ over the
+    /// stencils touching it of λ₂ w ρ'(d)/d times the squared stencil coefficient (4 at the
+    /// centre, 1 at either end). The first-order part is exact as a Laplacian (`Curvature`).
     #[inline]
-    fn pixel_diagonal(&self, c: &[f32], w: usize, h: usize, x: usize, y: usize) -> f32 {
+    fn second_order_diagonal(&self, c: &[f32], w: usize, h: usize, x: usize, y: usize) -> f32 {
         let i = y * w + x;
         let rho = &self.penalty;
-        let (l1, l2) = (self.lambda1, self.lambda2);
+        let l2 = self.lambda2;
         let mut d = 0.0;
-        if x + 1 < w {
-            d += l1 * self.wx1[i] * rho.irls_weight_at_least(c[i + 1] - c[i], PRECOND_DIFF);
+        let second = |j: usize, step: usize, wt: &[f32]| wt[j] * rho.irls_weight_at_least(c[j - step] - 2.0 * c[j] + c[j + step], PRECOND_DIFF);
+        if x >= 1 && x + 1 < w {
+            d += 4.0 * l2 * second(i, 1, &self.wx2);
         }
-        if x >= 1 {
-            d += l1 * self.wx1[i - 1] * rho.irls_weight_at_least(c[i] - c[i - 1], PRECOND_DIFF);
+        if x >= 2 {
+            d += l2 * second(i - 1, 1, &self.wx2);
         }
-        if y + 1 < h {
-            d += l1 * self.wy1[i] * rho.irls_weight_at_least(c[i + w] - c[i], PRECOND_DIFF);
+        if x + 2 < w {
+            d += l2 * second(i + 1, 1, &self.wx2);
         }
-        if y >= 1 {
-            d += l1 * self.wy1[i - w] * rho.irls_weight_at_least(c[i] - c[i - w], PRECOND_DIFF);
+        if y >= 1 && y + 1 < h {
+            d += 4.0 * l2 * second(i, w, &self.wy2);
         }
-        if l2 > 0.0 {
-            let second = |j: usize, step: usize, wt: &[f32]| wt[j] * rho.irls_weight_at_least(c[j - step] - 2.0 * c[j] + c[j + step], PRECOND_DIFF);
-            if x >= 1 && x + 1 < w {
-                d += 4.0 * l2 * second(i, 1, &self.wx2);
-            }
-            if x >= 2 {
-                d += l2 * second(i - 1, 1, &self.wx2);
-            }
-            if x + 2 < w {
-                d += l2 * second(i + 1, 1, &self.wx2);
-            }
-            if y >= 1 && y + 1 < h {
-                d += 4.0 * l2 * second(i, w, &self.wy2);
-            }
-            if y >= 2 {
-                d += l2 * second(i - w, w, &self.wy2);
-            }
-            if y + 2 < h {
-                d += l2 * second(i + w, w, &self.wy2);
-            }
+        if y >= 2 {
+            d += l2 * second(i - w, w, &self.wy2);
+        }
+        if y + 2 < h {
+            d += l2 * second(i + w, w, &self.wy2);
         }
         d
     }
@@ -177,17 +165,31 @@ impl Term for Smoothness {
         }) * scale
     }
 
-    fn diagonal(&self, level: &Level, flow: &Flow, diag: &mut Flow) {
+    /// First order: edge weights s λ₁ w₁ ρ'(d)/d of the differences d (IRLS, floored at
+    /// `PRECOND_DIFF`); second order: its diagonal.
+    fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
         let (w, h) = (level.width(), level.height());
-        let s = 1.0 / (w * h) as f32;
-        let (u, v) = (flow.u(), flow.v());
-        sum_rows(diag, |y, du, dv| {
-            for x in 0..w {
-                du[x] += s * self.pixel_diagonal(u, w, h, x, y);
-                dv[x] += s * self.pixel_diagonal(v, w, h, x, y);
-            }
-            0.0
-        });
+        let n = w * h;
+        let s = 1.0 / n as f32;
+        let (rho, l1) = (&self.penalty, self.lambda1);
+        for (p, ch) in [flow.u(), flow.v()].into_iter().enumerate() {
+            let o = p * n;
+            let (ex, ey, dg) = (&mut c.wx.data[o..o + n], &mut c.wy.data[o..o + n], &mut c.diag.data[o..o + n]);
+            ex.par_chunks_mut(w).zip(ey.par_chunks_mut(w)).zip(dg.par_chunks_mut(w)).enumerate().for_each(|(y, ((ex, ey), dg))| {
+                for x in 0..w {
+                    let i = y * w + x;
+                    if x + 1 < w {
+                        ex[x] += s * l1 * self.wx1[i] * rho.irls_weight_at_least(ch[i + 1] - ch[i], PRECOND_DIFF);
+                    }
+                    if y + 1 < h {
+                        ey[x] += s * l1 * self.wy1[i] * rho.irls_weight_at_least(ch[i + w] - ch[i], PRECOND_DIFF);
+                    }
+                    if self.lambda2 > 0.0 {
+                        dg[x] += s * self.second_order_diagonal(ch, w, h, x, y);
+                    }
+                }
+            });
+        }
     }
 }
 

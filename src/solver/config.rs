@@ -46,6 +46,10 @@ pub struct RefineConfig {
     pub optimizer: Optimizer,
     /// Diagonal (Gauss–Newton/IRLS) preconditioning of the in-place L-BFGS.
     pub precondition: bool,
+    /// Symmetric red-black Gauss–Seidel iterations of the preconditioner on the energy's
+    /// Hessian model (0 = its diagonal only, Jacobi).
+    #[serde(default)]
+    pub precondition_iterations: usize,
     /// Solve the backward flow even when the energy's occlusion test does not need it (for
     /// `--backward` and `--occ` outputs).
     pub backward: bool,
@@ -87,6 +91,7 @@ impl Default for RefineConfig {
             median_radius: 1,
             optimizer: Optimizer::InPlace,
             precondition: true,
+            precondition_iterations: 0,
             backward: false,
             init_levels: 0,
             init_fallback: true,

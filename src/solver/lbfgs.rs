@@ -9,10 +9,10 @@
 //! argmin still owns the loop (executor, termination, observers, evaluation counts).
 
 use super::problem::FlowProblem;
+use super::precondition::Preconditioner;
 use super::vecops::{axpy, axpy_dot, difference_pair, dot, max_abs, scale_dot, step};
 use crate::flow::Flow;
 use argmin::core::{Error as ArgminError, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV};
-use rayon::prelude::*;
 
 /// The state type the solver runs on: parameter and gradient are flow fields, cost f64.
 pub type FlowState = IterState<Flow, Flow, (), (), (), f64>;
@@ -42,8 +42,10 @@ pub struct Lbfgs {
     x_new: Option<Flow>,
     g_new: Option<Flow>,
     converged: bool,
-    /// Inverse of a diagonal Hessian approximation, the initial inverse Hessian H₀ (scaled).
-    precond: Option<Vec<f32>>,
+    /// The initial inverse Hessian H₀ (scaled by γ), when not the identity.
+    precond: Option<Preconditioner>,
+    /// The held scaling γ of a Gauss–Seidel H₀ (set by the first correction pair).
+    gamma: Option<f64>,
 }
 
 impl Lbfgs {
@@ -66,14 +68,15 @@ impl Lbfgs {
             g_new: None,
             converged: false,
             precond: None,
+            gamma: None,
         }
     }
 
-    /// Uses H₀ = γ D⁻¹ with the given inverse diagonal D⁻¹ (γ = sᵀy / yᵀD⁻¹y of the newest pair,
-    /// 1 before the first), instead of H₀ = γI: the diagonal preconditioning that makes L-BFGS
-    /// usable on the badly scaled variational energy (flat regions, strong edges).
-    pub fn with_preconditioner(mut self, inverse_diagonal: Vec<f32>) -> Self {
-        self.precond = Some(inverse_diagonal);
+    /// Uses H₀ = γP with the given preconditioner P (γ = sᵀy / yᵀPy of the newest pair, 1
+    /// before the first), instead of H₀ = γI: the preconditioning that makes L-BFGS usable on
+    /// the badly scaled variational energy (flat regions, strong edges).
+    pub fn with_preconditioner(mut self, p: Preconditioner) -> Self {
+        self.precond = Some(p);
         self
     }
 
@@ -95,8 +98,8 @@ impl Lbfgs {
         self
     }
 
-    /// d = −H g by the two-loop recursion, H₀ = γI (γ = sᵀy / yᵀy of the newest pair) or γD⁻¹
-    /// with the preconditioner (γ = sᵀy / yᵀD⁻¹y). Each dot product is fused with the update
+    /// d = −H g by the two-loop recursion, H₀ = γI (γ = sᵀy / yᵀy of the newest pair) or γP
+    /// with the preconditioner (γ = sᵀy / yᵀPy). Each dot product is fused with the update
     /// before it, so the recursion makes about m + 1 passes over memory per loop instead of 2m.
     fn direction(&mut self, g: &[f32]) {
         let m = self.memory;
@@ -118,16 +121,10 @@ impl Lbfgs {
         }
         let gamma = idx.first().map_or(1.0, |&i| 1.0 / (self.rho[i] * self.ypy[i])) as f32;
         let oldest = idx.last().copied();
-        let p = self.precond.as_deref();
-        let mut b = match oldest {
-            Some(o) => Some(scale_dot(gamma, p, &mut self.dir, &self.y[o])),
-            None => {
-                if let Some(p) = p {
-                    self.dir.par_iter_mut().zip(p.par_iter()).for_each(|(x, &d)| *x *= d);
-                }
-                None
-            }
-        };
+        if let Some(p) = self.precond.as_mut() {
+            p.apply(&mut self.dir);
+        }
+        let mut b = oldest.map(|o| scale_dot(gamma, None, &mut self.dir, &self.y[o]));
         for k in (0..idx.len()).rev() {
             let i = idx[k];
             let c = (self.alpha[i] - self.rho[i] * b.expect("dot of this step")) as f32;
@@ -149,7 +146,19 @@ impl Lbfgs {
         }
         let i = self.head;
         // One pass: s = x − x_old, y = g − g_old, and the sums sᵀy and yᵀH₀'y.
-        let (sy, ypy) = difference_pair(&x.data, &x_old.data, &g.data, &g_old.data, self.precond.as_deref(), &mut self.s[i], &mut self.y[i]);
+        let diagonal = match &self.precond {
+            Some(Preconditioner::Diagonal(d)) => Some(d.as_slice()),
+            _ => None,
+        };
+        let (sy, mut ypy) = difference_pair(&x.data, &x_old.data, &g.data, &g_old.data, diagonal, &mut self.s[i], &mut self.y[i]);
+        if let Some(p @ Preconditioner::RedBlack(_)) = self.precond.as_mut() {
+            // γ = sᵀy/yᵀPy from the first pair of the solve, then held: yᵀPy costs a whole
+            // application of the preconditioner, and the scale the Hessian model misses (its
+            // IRLS weights are floored, so it underestimates the curvature of small residuals;
+            // steps of 0.13–0.2 were accepted with γ = 1) varies little within a level.
+            let gamma = *self.gamma.get_or_insert_with(|| Some(sy / p.quadratic(&self.y[i])).filter(|g| g.is_finite() && *g > 0.0).unwrap_or(1.0));
+            ypy = sy / gamma;
+        }
         if sy <= 1e-12 * ypy.max(1e-300) || !sy.is_finite() || !ypy.is_finite() {
             return; // curvature condition failed: keep the old pairs
         }

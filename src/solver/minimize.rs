@@ -4,7 +4,8 @@ use super::config::{Optimizer, RefineConfig};
 use super::lbfgs::Lbfgs;
 use super::problem::{FlowProblem, StockProblem};
 use super::report::SolveReport;
-use crate::energy::{Energy, Level};
+use super::precondition::Preconditioner;
+use crate::energy::{Curvature, Energy, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use argmin::core::{Executor, State};
@@ -23,7 +24,7 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
         Optimizer::InPlace => {
             let mut solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0);
             if cfg.precondition {
-                solver = solver.with_preconditioner(inverse_diagonal(energy, level, &init));
+                solver = solver.with_preconditioner(preconditioner(energy, level, &init, cfg.precondition_iterations));
             }
             let res = Executor::new(problem, solver)
                 .configure(|s| s.param(init).max_iters(iterations))
@@ -75,12 +76,14 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
     Ok((flow, report))
 }
 
-/// D⁻¹ for the preconditioner, with D floored at 1e-3 of its mean so that pixels without
-/// curvature (no texture, no smoothness pull) do not get unbounded steps.
-fn inverse_diagonal(energy: &Energy, level: &Level, flow: &Flow) -> Vec<f32> {
-    let mut d = Flow::zeros(flow.width, flow.height);
-    energy.diagonal(level, flow, &mut d);
-    let mean = d.data.iter().map(|&x| x as f64).sum::<f64>() / d.data.len() as f64;
-    let floor = (1e-3 * mean).max(1e-30) as f32;
-    d.data.iter().map(|&x| 1.0 / x.max(floor)).collect()
+/// H₀ from the energy's Hessian model at the level's starting flow: Jacobi, or `iterations`
+/// red-black Gauss–Seidel iterations (see `precondition`).
+fn preconditioner(energy: &Energy, level: &Level, flow: &Flow, iterations: usize) -> Preconditioner {
+    let mut c = Curvature::zeros(flow.width, flow.height);
+    energy.curvature(level, flow, &mut c);
+    if iterations == 0 {
+        Preconditioner::diagonal(&c)
+    } else {
+        Preconditioner::red_black(&c, iterations)
+    }
 }

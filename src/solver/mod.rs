@@ -6,6 +6,7 @@ pub mod config;
 pub mod lbfgs;
 pub mod median;
 pub mod minimize;
+pub mod precondition;
 pub mod problem;
 pub mod report;
 pub mod vecops;

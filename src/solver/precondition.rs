@@ -1,0 +1,277 @@
+//! The L-BFGS solver's initial inverse Hessian H₀ ≈ A⁻¹, from the energy's Hessian model A
+//! (`energy::Curvature`: 2×2 data blocks per pixel plus a smoothness Laplacian per channel).
+//!
+//! - `Diagonal`: H₀ = diag(A)⁻¹ (Jacobi). Cheap, but a flat region gets no help: information
+//!   crosses it one pixel per iteration.
+//! - `RedBlack`: H₀ = k symmetric red-black block Gauss–Seidel iterations on A z = r from z = 0.
+//!   Pixels are coloured like a chequerboard; a pixel's neighbours all have the other colour, so
+//!   each half-sweep solves every pixel of one colour exactly (its 2×2 block, u and v coupled)
+//!   given the other colour, in parallel. The sequence R, B, R, …, R is a palindrome, which
+//!   makes the operator symmetric, and it is positive definite because Gauss–Seidel converges
+//!   on a symmetric positive definite A — so it is a valid H₀ for L-BFGS (Nocedal & Wright
+//!   §7.2), and a far better one where the smoothness couples the unknowns.
+//!
+//! Diagonals are floored at 1e-3 of their mean so that pixels without curvature (no texture,
+//! no smoothness pull) do not get unbounded steps.
+
+use crate::energy::Curvature;
+use rayon::prelude::*;
+
+/// H₀, applied in place.
+pub enum Preconditioner {
+    /// diag(A)⁻¹, planar.
+    Diagonal(Vec<f32>),
+    /// Red-black symmetric Gauss–Seidel.
+    RedBlack(Box<RedBlack>),
+}
+
+impl Preconditioner {
+    /// Jacobi: the inverse of A's diagonal.
+    pub fn diagonal(c: &Curvature) -> Self {
+        let d = c.full_diagonal();
+        let floor = floor_of(&d);
+        Preconditioner::Diagonal(d.iter().map(|&x| 1.0 / x.max(floor)).collect())
+    }
+
+    /// `iterations` symmetric red-black Gauss–Seidel iterations (at least 1).
+    pub fn red_black(c: &Curvature, iterations: usize) -> Self {
+        Preconditioner::RedBlack(Box::new(RedBlack::new(c, iterations.max(1))))
+    }
+
+    /// v ← H₀ v.
+    pub fn apply(&mut self, v: &mut [f32]) {
+        match self {
+            Preconditioner::Diagonal(d) => v.par_iter_mut().zip(d.par_iter()).for_each(|(x, &di)| *x *= di),
+            Preconditioner::RedBlack(rb) => rb.apply(v),
+        }
+    }
+
+    /// yᵀH₀y, by one application to a copy of y.
+    pub fn quadratic(&mut self, y: &[f32]) -> f64 {
+        let mut z = y.to_vec();
+        self.apply(&mut z);
+        super::vecops::dot(y, &z)
+    }
+}
+
+fn floor_of(d: &[f32]) -> f32 {
+    let mean = d.iter().map(|&x| x as f64).sum::<f64>() / d.len().max(1) as f64;
+    (1e-3 * mean).max(1e-30) as f32
+}
+
+/// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows).
+#[derive(Default)]
+struct Colour {
+    /// Inverse of the pixel's 2×2 block of A: (uu, uv, vv).
+    inv: Vec<[f32; 3]>,
+    /// Edge weights to the left, right, upper and lower neighbour, u then v (0 = none).
+    edges: Vec<[f32; 8]>,
+    r: Vec<[f32; 2]>,
+    z: Vec<[f32; 2]>,
+}
+
+/// The red-black Gauss–Seidel preconditioner; buffers are allocated once per level.
+pub struct RedBlack {
+    width: usize,
+    height: usize,
+    half: usize,
+    iterations: usize,
+    colours: [Colour; 2],
+}
+
+impl RedBlack {
+    fn new(c: &Curvature, iterations: usize) -> Self {
+        let (w, h) = (c.width, c.height);
+        let n = w * h;
+        let half = w.div_ceil(2);
+        let diag = c.full_diagonal();
+        let floor = floor_of(&diag);
+        let mut colours: [Colour; 2] = Default::default();
+        for (col, cc) in colours.iter_mut().enumerate() {
+            cc.inv = vec![[0.0; 3]; h * half];
+            cc.edges = vec![[0.0; 8]; h * half];
+            cc.r = vec![[0.0; 2]; h * half];
+            cc.z = vec![[0.0; 2]; h * half];
+            cc.inv.par_chunks_mut(half).zip(cc.edges.par_chunks_mut(half)).enumerate().for_each(|(y, (inv, edges))| {
+                for (k, (inv, e)) in inv.iter_mut().zip(edges.iter_mut()).enumerate() {
+                    let x = 2 * k + ((col + y) & 1);
+                    if x >= w {
+                        continue;
+                    }
+                    let i = y * w + x;
+                    for p in 0..2 {
+                        let (wx, wy) = (&c.wx.data[p * n..], &c.wy.data[p * n..]);
+                        e[4 * p] = if x >= 1 { wx[i - 1] } else { 0.0 };
+                        e[4 * p + 1] = if x + 1 < w { wx[i] } else { 0.0 };
+                        e[4 * p + 2] = if y >= 1 { wy[i - w] } else { 0.0 };
+                        e[4 * p + 3] = if y + 1 < h { wy[i] } else { 0.0 };
+                    }
+                    let (a, b, d) = (diag[i].max(floor), c.cross[i], diag[n + i].max(floor));
+                    let det = a * d - b * b;
+                    // The data block is a sum of k∇S∇Sᵀ, k ≥ 0, so det ≥ 0 before the edges are
+                    // added; drop the coupling if rounding says otherwise.
+                    *inv = if det > 1e-6 * a * d { [d / det, -b / det, a / det] } else { [1.0 / a, 0.0, 1.0 / d] };
+                }
+            });
+        }
+        RedBlack { width: w, height: h, half, iterations, colours }
+    }
+
+    /// v ← H₀ v.
+    fn apply(&mut self, v: &mut [f32]) {
+        let (w, h, half) = (self.width, self.height, self.half);
+        let n = w * h;
+        // Gather r into the colour layout; z = 0.
+        for (col, cc) in self.colours.iter_mut().enumerate() {
+            let vv = &*v;
+            cc.r.par_chunks_mut(half).zip(cc.z.par_chunks_mut(half)).enumerate().for_each(|(y, (r, z))| {
+                for k in 0..half {
+                    let x = 2 * k + ((col + y) & 1);
+                    r[k] = if x < w { [vv[y * w + x], vv[n + y * w + x]] } else { [0.0; 2] };
+                    z[k] = [0.0; 2];
+                }
+            });
+        }
+        // R, (B, R) × iterations.
+        self.half_sweep(0);
+        for _ in 0..self.iterations {
+            self.half_sweep(1);
+            self.half_sweep(0);
+        }
+        // Scatter z back.
+        let (vu, vv) = v.split_at_mut(n);
+        let colours = &self.colours;
+        vu.par_chunks_mut(w).zip(vv.par_chunks_mut(w)).enumerate().for_each(|(y, (ru, rv))| {
+            for x in 0..w {
+                let z = colours[(x + y) & 1].z[y * half + x / 2];
+                ru[x] = z[0];
+                rv[x] = z[1];
+            }
+        });
+    }
+
+    /// Solves every pixel of colour `col` given the other colour:
+    /// z_i = B_i⁻¹ (r_i + Σ_j w_ij z_j), B_i the 2×2 block plus Σ_j w_ij on its diagonal.
+    fn half_sweep(&mut self, col: usize) {
+        let (w, h, half) = (self.width, self.height, self.half);
+        let (first, second) = self.colours.split_at_mut(1);
+        let (me, other) = if col == 0 { (&mut first[0], &second[0]) } else { (&mut second[0], &first[0]) };
+        let oz = &other.z;
+        me.z.par_chunks_mut(half).zip(me.r.par_chunks(half)).zip(me.inv.par_chunks(half).zip(me.edges.par_chunks(half))).enumerate().for_each(
+            |(y, ((z, r), (inv, edges)))| {
+                for k in 0..half {
+                    let x = 2 * k + ((col + y) & 1);
+                    if x >= w {
+                        break;
+                    }
+                    let e = &edges[k];
+                    let (mut bu, mut bv) = (r[k][0], r[k][1]);
+                    if x >= 1 {
+                        let o = oz[y * half + (x - 1) / 2];
+                        bu += e[0] * o[0];
+                        bv += e[4] * o[1];
+                    }
+                    if x + 1 < w {
+                        let o = oz[y * half + (x + 1) / 2];
+                        bu += e[1] * o[0];
+                        bv += e[5] * o[1];
+                    }
+                    if y >= 1 {
+                        let o = oz[(y - 1) * half + x / 2];
+                        bu += e[2] * o[0];
+                        bv += e[6] * o[1];
+                    }
+                    if y + 1 < h {
+                        let o = oz[(y + 1) * half + x / 2];
+                        bu += e[3] * o[0];
+                        bv += e[7] * o[1];
+                    }
+                    let m = &inv[k];
+                    z[k] = [m[0] * bu + m[1] * bv, m[1] * bu + m[2] * bv];
+                }
+            },
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A random SPD model: PSD 2×2 blocks and positive edge weights, some regions flat.
+    fn random_model(w: usize, h: usize, seed: u64) -> Curvature {
+        let mut rng = data_synth::rng::Rng::new(seed);
+        let n = w * h;
+        let mut c = Curvature::zeros(w, h);
+        for i in 0..n {
+            let flat = (i % w) < w / 3;
+            let (sx, sy) = (rng.uniform() as f32 - 0.5, rng.uniform() as f32 - 0.5);
+            let k = if flat { 1e-4 } else { rng.uniform() as f32 };
+            c.diag.data[i] = k * sx * sx;
+            c.diag.data[n + i] = k * sy * sy;
+            c.cross[i] = k * sx * sy;
+            for p in 0..2 {
+                if i % w + 1 < w {
+                    c.wx.data[p * n + i] = 0.05 + rng.uniform() as f32;
+                }
+                if i / w + 1 < h {
+                    c.wy.data[p * n + i] = 0.05 + rng.uniform() as f32;
+                }
+            }
+        }
+        c
+    }
+
+    fn random_field(n: usize, seed: u64) -> Vec<f32> {
+        let mut rng = data_synth::rng::Rng::new(seed);
+        (0..n).map(|_| rng.uniform() as f32 - 0.5).collect()
+    }
+
+    fn dot(a: &[f32], b: &[f32]) -> f64 {
+        a.iter().zip(b).map(|(&x, &y)| x as f64 * y as f64).sum()
+    }
+
+    #[test]
+    fn red_black_is_symmetric_positive_and_approaches_the_inverse() {
+        let (w, h) = (13, 9); // odd sizes: rows of unequal colour counts
+        let c = random_model(w, h, 5);
+        let (x, y) = (random_field(2 * w * h, 1), random_field(2 * w * h, 2));
+        let mut residuals = Vec::new();
+        for iters in [1, 3, 10, 40] {
+            let mut p = Preconditioner::red_black(&c, iters);
+            let (mut px, mut py) = (x.clone(), y.clone());
+            p.apply(&mut px);
+            p.apply(&mut py);
+            let (a, b) = (dot(&y, &px), dot(&x, &py));
+            let asym = (a - b).abs() / a.abs().max(b.abs());
+            println!("red-black, {iters} iterations: |yᵀPx − xᵀPy| / |yᵀPx| = {asym:.1e}");
+            assert!(asym < 1e-5, "not symmetric: {a} against {b}");
+            assert!(dot(&x, &px) > 0.0 && dot(&y, &py) > 0.0, "not positive");
+            // ‖A P x − x‖ / ‖x‖ must fall towards 0 as the iterations grow.
+            let mut apx = vec![0.0; x.len()];
+            c.apply(&px, &mut apx);
+            let r: f64 = apx.iter().zip(&x).map(|(&a, &b)| (a - b) as f64 * (a - b) as f64).sum::<f64>().sqrt() / dot(&x, &x).sqrt();
+            residuals.push(r);
+        }
+        println!("‖APx − x‖/‖x‖ by iterations 1, 3, 10, 40: {residuals:?}");
+        assert!(residuals.windows(2).all(|p| p[1] < p[0]), "{residuals:?}");
+        assert!(residuals[3] < 0.05 * residuals[0], "{residuals:?}");
+    }
+
+    #[test]
+    fn red_black_beats_jacobi_as_an_inverse() {
+        let (w, h) = (24, 16);
+        let c = random_model(w, h, 9);
+        let x = random_field(2 * w * h, 3);
+        let resid = |p: &mut Preconditioner| {
+            let mut px = x.clone();
+            p.apply(&mut px);
+            let mut apx = vec![0.0; x.len()];
+            c.apply(&px, &mut apx);
+            apx.iter().zip(&x).map(|(&a, &b)| (a - b) as f64 * (a - b) as f64).sum::<f64>().sqrt()
+        };
+        let (j, rb) = (resid(&mut Preconditioner::diagonal(&c)), resid(&mut Preconditioner::red_black(&c, 2)));
+        println!("‖APx − x‖: Jacobi {j:.3e}, red-black (2) {rb:.3e}");
+        assert!(rb < j, "red-black is not a better inverse than Jacobi");
+    }
+}
