@@ -237,7 +237,7 @@ mod tests {
         let c = random_model(w, h, 5);
         let (x, y) = (random_field(2 * w * h, 1), random_field(2 * w * h, 2));
         let mut residuals = Vec::new();
-        for iters in [1, 3, 10, 40] {
+        for iters in [1, 3, 10, 40, 1000] {
             let mut p = Preconditioner::red_black(&c, iters);
             let (mut px, mut py) = (x.clone(), y.clone());
             p.apply(&mut px);
@@ -253,9 +253,10 @@ mod tests {
             let r: f64 = apx.iter().zip(&x).map(|(&a, &b)| (a - b) as f64 * (a - b) as f64).sum::<f64>().sqrt() / dot(&x, &x).sqrt();
             residuals.push(r);
         }
-        println!("‖APx − x‖/‖x‖ by iterations 1, 3, 10, 40: {residuals:?}");
+        println!("‖APx − x‖/‖x‖ by iterations 1, 3, 10, 40, 1000: {residuals:?}");
         assert!(residuals.windows(2).all(|p| p[1] < p[0]), "{residuals:?}");
-        assert!(residuals[3] < 0.05 * residuals[0], "{residuals:?}");
+        // Gauss–Seidel converges on an SPD matrix, so many iterations give A⁻¹ itself.
+        assert!(residuals[4] < 1e-4, "{residuals:?}");
     }
 
     #[test]
