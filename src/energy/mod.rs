@@ -172,6 +172,13 @@ impl Energy {
     }
 }
 
+/// Rows of `width` pixels per parallel task, at least: enough work (about 8 k pixels) that a
+/// task is not dominated by rayon's scheduling, which at the small pyramid levels it was (a
+/// tenth of the run time went to waking and parking threads).
+pub fn rows_per_task(width: usize) -> usize {
+    (8192 / width.max(1)).max(1)
+}
+
 /// Runs `row(y, grad_u_row, grad_v_row) -> partial value` over all rows in parallel and sums the
 /// partial values in row order, so the result is bit-identical for any number of threads.
 pub(crate) fn sum_rows<F>(grad: &mut Flow, row: F) -> f64
@@ -181,6 +188,6 @@ where
     let w = grad.width;
     let (gu, gv) = grad.planes_mut();
     let parts: Vec<f64> =
-        gu.par_chunks_mut(w).zip(gv.par_chunks_mut(w)).enumerate().map(|(y, (a, b))| row(y, a, b)).collect();
+        gu.par_chunks_mut(w).zip(gv.par_chunks_mut(w)).enumerate().with_min_len(rows_per_task(w)).map(|(y, (a, b))| row(y, a, b)).collect();
     parts.iter().sum()
 }

@@ -14,7 +14,7 @@
 //! Diagonals are floored at 1e-3 of their mean so that pixels without curvature (no texture,
 //! no smoothness pull) do not get unbounded steps.
 
-use crate::energy::Curvature;
+use crate::energy::{rows_per_task, Curvature};
 use rayon::prelude::*;
 
 /// H₀, applied in place.
@@ -124,7 +124,7 @@ impl RedBlack {
         // Gather r into the colour layout; z = 0.
         for (col, cc) in self.colours.iter_mut().enumerate() {
             let vv = &*v;
-            cc.r.par_chunks_mut(half).zip(cc.z.par_chunks_mut(half)).enumerate().for_each(|(y, (r, z))| {
+            cc.r.par_chunks_mut(half).zip(cc.z.par_chunks_mut(half)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (r, z))| {
                 for k in 0..half {
                     let x = 2 * k + ((col + y) & 1);
                     r[k] = if x < w { [vv[y * w + x], vv[n + y * w + x]] } else { [0.0; 2] };
@@ -141,7 +141,7 @@ impl RedBlack {
         // Scatter z back.
         let (vu, vv) = v.split_at_mut(n);
         let colours = &self.colours;
-        vu.par_chunks_mut(w).zip(vv.par_chunks_mut(w)).enumerate().for_each(|(y, (ru, rv))| {
+        vu.par_chunks_mut(w).zip(vv.par_chunks_mut(w)).enumerate().with_min_len(rows_per_task(w)).for_each(|(y, (ru, rv))| {
             for x in 0..w {
                 let z = colours[(x + y) & 1].z[y * half + x / 2];
                 ru[x] = z[0];
@@ -157,7 +157,7 @@ impl RedBlack {
         let (first, second) = self.colours.split_at_mut(1);
         let (me, other) = if col == 0 { (&mut first[0], &second[0]) } else { (&mut second[0], &first[0]) };
         let oz = &other.z;
-        me.z.par_chunks_mut(half).zip(me.r.par_chunks(half)).zip(me.inv.par_chunks(half).zip(me.edges.par_chunks(half))).enumerate().for_each(
+        me.z.par_chunks_mut(half).zip(me.r.par_chunks(half)).zip(me.inv.par_chunks(half).zip(me.edges.par_chunks(half))).enumerate().with_min_len(rows_per_task(half)).for_each(
             |(y, ((z, r), (inv, edges)))| {
                 for k in 0..half {
                     let x = 2 * k + ((col + y) & 1);
