@@ -1,0 +1,30 @@
+//! Time of one application of the red-black Gauss–Seidel preconditioner (16 iterations) and of
+//! one energy evaluation at 584×388, medians of 15 runs: `cargo run --release --example precondition_bench`.
+use epiflow::energy::{Curvature, Energy, EnergyParams, Frame, Level};
+use epiflow::flow::Flow;
+use epiflow::plane::Plane;
+use epiflow::solver::precondition::Preconditioner;
+use std::time::Instant;
+
+fn median(mut t: Vec<f64>) -> f64 {
+    t.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    t[t.len() / 2]
+}
+
+fn main() {
+    let (w, h) = (584, 388);
+    let mut rng = data_synth::rng::Rng::new(1);
+    let img = |rng: &mut data_synth::rng::Rng| Plane::from_vec(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect());
+    let (a, b) = (Frame::new(img(&mut rng)), Frame::new(img(&mut rng)));
+    let level = Level::new(&a, &b);
+    let energy = Energy::from_params(&EnergyParams::default(), &level);
+    let flow = Flow::from_vec(w, h, (0..2 * w * h).map(|_| rng.uniform() as f32 - 0.5).collect());
+    let mut grad = Flow::zeros(w, h);
+    let mut c = Curvature::zeros(w, h);
+    energy.curvature(&level, &flow, &mut c);
+    let mut p = Preconditioner::red_black(&c, 16);
+    let mut v = flow.data.clone();
+    let t_apply = median((0..15).map(|_| { let t = Instant::now(); p.apply(&mut v); t.elapsed().as_secs_f64() }).collect());
+    let t_energy = median((0..15).map(|_| { let t = Instant::now(); energy.eval(&level, &flow, &mut grad); t.elapsed().as_secs_f64() }).collect());
+    println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);
+}
