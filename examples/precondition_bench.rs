@@ -25,6 +25,7 @@ fn main() {
     let mut p = Preconditioner::red_black(&c, 16);
     let mut v = flow.data.clone();
     let t_apply = median((0..15).map(|_| { let t = Instant::now(); p.apply(&mut v); t.elapsed().as_secs_f64() }).collect());
-    let t_energy = median((0..15).map(|_| { let t = Instant::now(); energy.eval(&level, &flow, &mut grad); t.elapsed().as_secs_f64() }).collect());
+    let reps = std::env::var("REPS").ok().and_then(|r| r.parse().ok()).unwrap_or(15);
+    let t_energy = median((0..reps).map(|_| { let t = Instant::now(); energy.eval(&level, &flow, &mut grad); t.elapsed().as_secs_f64() }).collect());
     println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);
 }

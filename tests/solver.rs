@@ -100,3 +100,40 @@ fn data_synth_ground_truth_warps_frame2_onto_frame1() {
         assert!(err < err_off, "the exact flow warps worse than a flow off by 0.5 px");
     }
 }
+
+/// The Gauss–Seidel preconditioner exists to converge faster than the diagonal one: at the same
+/// iteration budget on one level it must reach a lower energy and a smaller error.
+#[test]
+fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
+    let tex = texture(6);
+    let (w, h) = (96, 72);
+    let f1 = render(&tex, w, h, |x, y| (x, y));
+    // A smooth, rotating flow: about 1 px at the border.
+    let (cx, cy, a) = (w as f64 / 2.0, h as f64 / 2.0, 0.02f64);
+    let map = |x: f64, y: f64| (cx + (x - cx) * a.cos() - (y - cy) * a.sin(), cy + (x - cx) * a.sin() + (y - cy) * a.cos());
+    let f2 = render(&tex, w, h, |x, y| map(x, y));
+    // Exact flow: frame2(x + V) = frame1(x), and frame2(p) samples the texture at map(p), so
+    // map(x + V) = x, x + V = map⁻¹(x): rotation by −a.
+    let mut gt = Flow::zeros(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let (px, py) = (x as f64 - cx, y as f64 - cy);
+            let (qx, qy) = (px * a.cos() + py * a.sin(), -px * a.sin() + py * a.cos());
+            gt.data[y * w + x] = (qx - px) as f32;
+            gt.data[w * h + y * w + x] = (qy - py) as f32;
+        }
+    }
+    let solve = |k: usize| {
+        let cfg = RefineConfig { levels: Some(1), iterations: 12, finest_iterations: 12, median_radius: 0, precondition_iterations: k, ..Default::default() };
+        let r = refine(&f1, &f2, &cfg, None).unwrap();
+        let (fr1, fr2) = (Frame::new(f1.clone()), Frame::new(f2.clone()));
+        let level = Level::new(&fr1, &fr2);
+        let mut g = Flow::zeros(w, h);
+        let e = Energy::from_params(&cfg.energy, &level).eval(&level, &r.forward, &mut g);
+        (e, common::epe(&r.forward, &gt, 4))
+    };
+    let ((e_j, epe_j), (e_gs, epe_gs)) = (solve(0), solve(16));
+    println!("12 iterations: Jacobi energy {e_j:.6} EPE {epe_j:.3}; Gauss–Seidel energy {e_gs:.6} EPE {epe_gs:.3}");
+    assert!(e_gs < e_j, "energy: Gauss–Seidel {e_gs} against Jacobi {e_j}");
+    assert!(epe_gs < epe_j, "EPE: Gauss–Seidel {epe_gs} against Jacobi {epe_j}");
+}

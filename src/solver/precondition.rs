@@ -64,24 +64,26 @@ fn floor_of(d: &[f32]) -> f32 {
 /// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows).
 #[derive(Default)]
 struct Colour {
-    /// Inverse of the pixel's 2×2 block of A: (uu, uv, vv).
+    /// Inverse of the pixel's 2×2 block of Ã: (uu, uv, vv).
     inv: Vec<[f32; 3]>,
-    /// Edge weights to the left, right, upper and lower neighbour (0 = none), the mean of the u
-    /// and v channels' weights: one Laplacian for both halves the bytes the sweeps stream, which
-    /// bound their speed.
-    edges: Vec<[f32; 4]>,
-    r: Vec<[f32; 2]>,
     /// The solution, with a ring of zeros around it: (h + 2) rows of `half + 2` entries, entry
     /// k of row y at (y + 1)(half + 2) + k + 1.
     z: Vec<[f32; 2]>,
 }
 
-/// The red-black Gauss–Seidel preconditioner; buffers are allocated once per level.
+/// The red-black Gauss–Seidel preconditioner; buffers are allocated once per level: 28 bytes a
+/// pixel (the memory budget is 300 for the whole solve).
 pub struct RedBlack {
     width: usize,
     height: usize,
     half: usize,
     iterations: usize,
+    /// Edge weights, the mean of the u and v channels' (one Laplacian for both halves the bytes
+    /// the sweeps stream, which bound their speed), on the full grid with a ring of zeros:
+    /// (h + 2) rows of w + 2; `ex` at (y + 1)(w + 2) + x + 1 joins (x, y) and (x + 1, y), `ey`
+    /// there joins (x, y) and (x, y + 1).
+    ex: Vec<f32>,
+    ey: Vec<f32>,
     colours: [Colour; 2],
 }
 
@@ -89,31 +91,33 @@ impl RedBlack {
     fn new(c: &Curvature, iterations: usize) -> Self {
         let (w, h) = (c.width, c.height);
         let n = w * h;
-        let half = w.div_ceil(2);
+        let (half, s) = (w.div_ceil(2), w + 2);
         let diag = c.full_diagonal();
         let floor = floor_of(&diag);
+        let (mut ex, mut ey) = (vec![0.0f32; (h + 2) * s], vec![0.0f32; (h + 2) * s]);
+        ex[s..(h + 1) * s].par_chunks_mut(s).zip(ey[s..(h + 1) * s].par_chunks_mut(s)).enumerate().for_each(|(y, (rx, ry))| {
+            for x in 0..w {
+                let i = y * w + x;
+                if x + 1 < w {
+                    rx[x + 1] = 0.5 * (c.wx.data[i] + c.wx.data[n + i]);
+                }
+                if y + 1 < h {
+                    ry[x + 1] = 0.5 * (c.wy.data[i] + c.wy.data[n + i]);
+                }
+            }
+        });
         let mut colours: [Colour; 2] = Default::default();
         for (col, cc) in colours.iter_mut().enumerate() {
             cc.inv = vec![[0.0; 3]; h * half];
-            cc.edges = vec![[0.0; 4]; h * half];
-            cc.r = vec![[0.0; 2]; h * half];
             cc.z = vec![[0.0; 2]; (h + 2) * (half + 2)];
-            cc.inv.par_chunks_mut(half).zip(cc.edges.par_chunks_mut(half)).enumerate().for_each(|(y, (inv, edges))| {
-                for (k, (inv, e)) in inv.iter_mut().zip(edges.iter_mut()).enumerate() {
+            cc.inv.par_chunks_mut(half).enumerate().for_each(|(y, inv)| {
+                for (k, inv) in inv.iter_mut().enumerate() {
                     let x = 2 * k + ((col + y) & 1);
                     if x >= w {
                         continue;
                     }
-                    let i = y * w + x;
-                    let (wx, wy) = (&c.wx.data, &c.wy.data);
-                    let mean = |e: &[f32], j: usize| 0.5 * (e[j] + e[n + j]);
-                    *e = [
-                        if x >= 1 { mean(wx, i - 1) } else { 0.0 },
-                        if x + 1 < w { mean(wx, i) } else { 0.0 },
-                        if y >= 1 { mean(wy, i - w) } else { 0.0 },
-                        if y + 1 < h { mean(wy, i) } else { 0.0 },
-                    ];
-                    let sum = e.iter().sum::<f32>();
+                    let (i, p) = (y * w + x, (y + 1) * s + x + 1);
+                    let sum = ex[p - 1] + ex[p] + ey[p - s] + ey[p];
                     let (a, b, d) = ((c.diag.data[i] + sum).max(floor), c.cross[i], (c.diag.data[n + i] + sum).max(floor));
                     let det = a * d - b * b;
                     // The data block is a sum of k∇S∇Sᵀ, k ≥ 0, so det ≥ 0 before the edges are
@@ -122,29 +126,21 @@ impl RedBlack {
                 }
             });
         }
-        RedBlack { width: w, height: h, half, iterations, colours }
+        RedBlack { width: w, height: h, half, iterations, ex, ey, colours }
     }
 
     /// v ← H₀ v.
     fn apply(&mut self, v: &mut [f32]) {
-        let (w, h, half) = (self.width, self.height, self.half);
-        let n = w * h;
-        // Gather r into the colour layout; z = 0.
-        for (col, cc) in self.colours.iter_mut().enumerate() {
-            let vv = &*v;
-            cc.r.par_chunks_mut(half).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, r)| {
-                for (k, r) in r.iter_mut().enumerate() {
-                    let x = 2 * k + ((col + y) & 1);
-                    *r = if x < w { [vv[y * w + x], vv[n + y * w + x]] } else { [0.0; 2] };
-                }
-            });
+        let (w, half) = (self.width, self.half);
+        let n = w * self.height;
+        for cc in self.colours.iter_mut() {
             cc.z.par_iter_mut().with_min_len(8192).for_each(|z| *z = [0.0; 2]);
         }
-        // R, (B, R) × iterations.
-        self.half_sweep(0);
+        // R, (B, R) × iterations; the right-hand side is read from v itself.
+        self.half_sweep(0, v);
         for _ in 0..self.iterations {
-            self.half_sweep(1);
-            self.half_sweep(0);
+            self.half_sweep(1, v);
+            self.half_sweep(0, v);
         }
         // Scatter z back.
         let (vu, vv) = v.split_at_mut(n);
@@ -160,37 +156,40 @@ impl RedBlack {
 
     /// Solves every pixel of colour `col` given the other colour:
     /// z_i = B_i⁻¹ (r_i + Σ_j w_ij z_j), B_i the 2×2 block plus Σ_j w_ij on its diagonal.
-    /// z has a zero guard ring (`Colour::z`), so the loop has no boundary branches: a missing
-    /// neighbour reads a guard zero through a zero edge weight.
-    fn half_sweep(&mut self, col: usize) {
+    /// z and the edge weights have a zero guard ring, so the loop has no boundary branches: a
+    /// missing neighbour reads a guard zero through a zero edge weight.
+    fn half_sweep(&mut self, col: usize, r: &[f32]) {
         let (w, h, half) = (self.width, self.height, self.half);
-        let s = half + 2;
+        let (sz, se) = (half + 2, w + 2);
+        let (ex, ey) = (&self.ex, &self.ey);
         let (first, second) = self.colours.split_at_mut(1);
         let (me, other) = if col == 0 { (&mut first[0], &second[0]) } else { (&mut second[0], &first[0]) };
         let oz = &other.z;
-        me.z[s..(h + 1) * s]
-            .par_chunks_mut(s)
-            .zip(me.r.par_chunks(half))
-            .zip(me.inv.par_chunks(half).zip(me.edges.par_chunks(half)))
-            .enumerate()
-            .with_min_len(rows_per_task(half))
-            .for_each(|(y, ((z, r), (inv, edges)))| {
-                let x0 = (col + y) & 1;
-                let count = (w - x0).div_ceil(2);
-                // Pixel k of this row is x = x0 + 2k; its left and right neighbours are the other
-                // colour's padded entries x0 + k and x0 + k + 1 of the same row, the upper and
-                // lower ones entry k + 1 of the rows above and below.
-                let up = &oz[y * s + 1..y * s + 1 + count];
-                let row = &oz[(y + 1) * s + x0..(y + 1) * s + x0 + count + 1];
-                let down = &oz[(y + 2) * s + 1..(y + 2) * s + 1 + count];
-                let mine = z[1..1 + count].iter_mut().zip(r.iter().zip(inv.iter().zip(edges)));
-                for ((z, (r, (m, e))), ((u, d), lr)) in mine.zip(up.iter().zip(down).zip(row.windows(2))) {
-                    let (l, rt) = (lr[0], lr[1]);
-                    let bu = r[0] + e[0] * l[0] + e[1] * rt[0] + e[2] * u[0] + e[3] * d[0];
-                    let bv = r[1] + e[0] * l[1] + e[1] * rt[1] + e[2] * u[1] + e[3] * d[1];
-                    *z = [m[0] * bu + m[1] * bv, m[1] * bu + m[2] * bv];
-                }
-            });
+        let (ru, rv) = r.split_at(w * h);
+        me.z[sz..(h + 1) * sz].par_chunks_mut(sz).zip(me.inv.par_chunks(half)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (z, inv))| {
+            let x0 = (col + y) & 1;
+            let count = (w - x0).div_ceil(2);
+            // Pixel k of this row is x = x0 + 2k; its left and right neighbours are the other
+            // colour's padded entries x0 + k and x0 + k + 1 of the same row, the upper and
+            // lower ones entry k + 1 of the rows above and below. Its edges: ex at padded
+            // columns x and x + 1 of its row, ey at column x + 1 of the row above and its own.
+            let up = &oz[y * sz + 1..y * sz + 1 + count];
+            let row = &oz[(y + 1) * sz + x0..(y + 1) * sz + x0 + count + 1];
+            let down = &oz[(y + 2) * sz + 1..(y + 2) * sz + 1 + count];
+            let exr = &ex[(y + 1) * se + x0..(y + 1) * se + x0 + 2 * count];
+            let eyu = ey[y * se + x0 + 1..].iter().step_by(2);
+            let eyd = ey[(y + 1) * se + x0 + 1..].iter().step_by(2);
+            let rr = ru[y * w + x0..(y + 1) * w].iter().step_by(2).zip(rv[y * w + x0..(y + 1) * w].iter().step_by(2));
+            let mine = z[1..1 + count].iter_mut().zip(inv).zip(rr);
+            let edges = exr.chunks_exact(2).zip(eyu.zip(eyd));
+            let neighbours = up.iter().zip(down).zip(row.windows(2));
+            for (((z, m), (&r0, &r1)), ((el, (&eu, &ed)), ((u, d), lr))) in mine.zip(edges.zip(neighbours)) {
+                let (l, rt) = (lr[0], lr[1]);
+                let bu = r0 + el[0] * l[0] + el[1] * rt[0] + eu * u[0] + ed * d[0];
+                let bv = r1 + el[0] * l[1] + el[1] * rt[1] + eu * u[1] + ed * d[1];
+                *z = [m[0] * bu + m[1] * bv, m[1] * bu + m[2] * bv];
+            }
+        });
     }
 }
 
