@@ -12,10 +12,9 @@ use super::problem::FlowProblem;
 use super::precondition::Preconditioner;
 use super::vecops::{axpy, axpy_dot, difference_pair, dot, max_abs, scale_dot, step};
 use crate::flow::Flow;
-use argmin::core::{Error as ArgminError, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV};
+use super::state::FlowState;
+use argmin::core::{Error as ArgminError, Problem, Solver, State, TerminationReason, TerminationStatus, KV};
 
-/// The state type the solver runs on: parameter and gradient are flow fields, cost f64.
-pub type FlowState = IterState<Flow, Flow, (), (), (), f64>;
 
 const C1: f64 = 1e-4;
 const C2: f64 = 0.9;

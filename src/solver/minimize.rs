@@ -35,7 +35,7 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
             let reason = res.state.get_termination_reason().map(|r| r.text().to_string()).unwrap_or_default();
             let iters = res.state.get_iter();
             let mut state = res.state;
-            let flow = state.take_best_param().or_else(|| state.take_param()).ok_or_else(|| Error::Solver("no result".into()))?;
+            let flow = state.take_param().ok_or_else(|| Error::Solver("no result".into()))?;
             (flow, iters, evals, reason, energy_s)
         }
         Optimizer::Stock => {

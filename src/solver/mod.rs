@@ -9,6 +9,7 @@ pub mod minimize;
 pub mod precondition;
 pub mod problem;
 pub mod report;
+pub mod state;
 pub mod vecops;
 
 pub use coarse_to_fine::{refine, Refined};
