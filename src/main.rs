@@ -31,7 +31,25 @@ enum Command {
     Adapt(cli::adapt::AdaptArgs),
 }
 
+/// glibc raises its mmap threshold each time a large block is freed (up to 32 MB); buffers of
+/// that size then come from the heap, which is not given back to the system. After the
+/// network's inference that left about 135 MB (32 bytes a pixel at 4 Mpx) of dead heap under
+/// the solver's peak. A fixed 1 MB threshold keeps every field-sized buffer in a mapping of its
+/// own, returned when freed: peak memory at 4 Mpx 1179 → 1044 MB, no measurable time cost.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn fix_mmap_threshold() {
+    // SAFETY: mallopt only changes allocator tuning; called first thing in main, before
+    // any thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn fix_mmap_threshold() {}
+
 fn main() {
+    fix_mmap_threshold();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Refine(a) => cli::refine::run(a),

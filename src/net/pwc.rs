@@ -259,7 +259,7 @@ impl Pwc {
     /// matrices after the first (measured: page faults on fresh 30 MB buffers were 12 % of the
     /// forward pass).
     fn conv(&self, c: &Conv, params: &[f32], x: &Tensor, activate: bool, record: bool, scratch: &mut ConvCache) -> (ConvCache, Tensor) {
-        let mut y = c.forward(params, x, scratch);
+        let mut y = if record { c.forward(params, x, scratch) } else { c.infer(params, x, &mut scratch.cols) };
         if activate {
             leaky_relu(&mut y, self.cfg.slope);
         }

@@ -26,6 +26,9 @@ pub struct Conv {
     pub offset: usize,
 }
 
+/// Largest patch matrix [`Conv::infer`] builds at once, in floats (16 MB).
+const PATCH_LIMIT: usize = 1 << 22;
+
 /// What the backward pass needs from the forward pass.
 #[derive(Clone, Debug, Default)]
 pub struct ConvCache {
@@ -68,20 +71,22 @@ impl Conv {
         (n + 2 * (self.k / 2) - self.k) / self.stride + 1
     }
 
-    fn im2col(&self, x: &Tensor, cols: &mut Vec<f32>) {
+    /// The patch matrix of output rows `rows`: (cin·k·k) × (|rows|·wo).
+    fn im2col(&self, x: &Tensor, rows: Range<usize>, cols: &mut Vec<f32>) {
         let (c, h, w) = x.dim();
         assert_eq!(c, self.cin, "convolution expects {} input channels, got {c}", self.cin);
-        let (ho, wo) = (self.out_side(h), self.out_side(w));
+        let wo = self.out_side(w);
         let (k, s, pad) = (self.k, self.stride, (self.k / 2) as isize);
         let xs = data(x);
+        let band = rows.len() * wo;
         cols.clear();
-        cols.resize(c * k * k * ho * wo, 0.0);
-        cols.par_chunks_mut(ho * wo).enumerate().for_each(|(row, out)| {
+        cols.resize(c * k * k * band, 0.0);
+        cols.par_chunks_mut(band).enumerate().for_each(|(row, out)| {
             let (ch, ky, kx) = (row / (k * k), (row / k) % k, row % k);
             let plane = &xs[ch * h * w..(ch + 1) * h * w];
-            for oy in 0..ho {
+            for (j, oy) in rows.clone().enumerate() {
                 let iy = (oy * s + ky) as isize - pad;
-                let dst = &mut out[oy * wo..(oy + 1) * wo];
+                let dst = &mut out[j * wo..(j + 1) * wo];
                 if iy < 0 || iy >= h as isize {
                     dst.fill(0.0);
                     continue;
@@ -99,13 +104,42 @@ impl Conv {
     pub fn forward(&self, params: &[f32], x: &Tensor, cache: &mut ConvCache) -> Tensor {
         let (_, h, w) = x.dim();
         let (ho, wo) = (self.out_side(h), self.out_side(w));
-        self.im2col(x, &mut cache.cols);
+        self.im2col(x, 0..ho, &mut cache.cols);
         cache.input = x.dim();
         let mut y = Tensor::zeros((self.cout, ho, wo));
         let b = &params[self.biases()];
         data_mut(&mut y).par_chunks_mut(ho * wo).zip(b.par_iter()).for_each(|(row, &bias)| row.fill(bias));
         let kk = self.cin * self.k * self.k;
         matmul(data_mut(&mut y), &params[self.weights()], &cache.cols, self.cout, ho * wo, kk, false, false, true);
+        y
+    }
+
+    /// y = conv(x) without keeping the patch matrix, built a band of output rows at a time so
+    /// that it stays under `PATCH_LIMIT` floats: at full resolution the whole matrix of a 3×3
+    /// convolution of 12 channels is 108 floats per output pixel, which made the network's
+    /// inference, not the solver, the peak of `refine`'s memory. Each output element is the same
+    /// dot product over cin·k·k as in [`Conv::forward`].
+    pub fn infer(&self, params: &[f32], x: &Tensor, scratch: &mut Vec<f32>) -> Tensor {
+        let (_, h, w) = x.dim();
+        let (ho, wo) = (self.out_side(h), self.out_side(w));
+        let kk = self.cin * self.k * self.k;
+        let band_rows = (PATCH_LIMIT / (kk * wo).max(1)).clamp(1, ho.max(1));
+        let mut y = Tensor::zeros((self.cout, ho, wo));
+        let b = &params[self.biases()];
+        let mut out = Vec::new();
+        for r0 in (0..ho).step_by(band_rows) {
+            let rows = r0..(r0 + band_rows).min(ho);
+            let n = rows.len() * wo;
+            self.im2col(x, rows.clone(), scratch);
+            out.clear();
+            out.resize(self.cout * n, 0.0);
+            out.par_chunks_mut(n).zip(b.par_iter()).for_each(|(row, &bias)| row.fill(bias));
+            matmul(&mut out, &params[self.weights()], scratch, self.cout, n, kk, false, false, true);
+            let ys = data_mut(&mut y);
+            for (ch, band) in out.chunks(n).enumerate() {
+                ys[ch * ho * wo + r0 * wo..ch * ho * wo + r0 * wo + n].copy_from_slice(band);
+            }
+        }
         y
     }
 
