@@ -1,7 +1,8 @@
 //! Segmentation from *estimated* flow (issue #4's target: ≥ 90 % agreement with the object masks
 //! on scenes with 2 and 3 motions): data_synth scenes at 256×192 (the test's settings, seeds 61
 //! and 62), refined from zero and from the built-in network, then segmented as `epiflow segment`
-//! does. `cargo run --release --example segment_bench`.
+//! does, with the number of motions from the eigengap and given. `cargo run --release --example
+//! segment_bench`.
 
 use epiflow::flow::Flow;
 use epiflow::net::default_model::default_model;
@@ -31,6 +32,10 @@ fn main() {
                 let agree = agreement(&seg.labels, &s.labels, &mask);
                 let epe = r.forward.data[..w * h].iter().zip(&r.forward.data[w * h..]).enumerate().map(|(i, (u, v))| (((u - gt.u()[i]) as f64).powi(2) + ((v - gt.v()[i]) as f64).powi(2)).sqrt()).sum::<f64>() / (w * h) as f64;
                 line += &format!("  {name}: EPE {epe:.3}, {} motions found, agreement {agree:.3}", seg.fundamentals.len());
+                // The same flow with the number of motions given (`--motions K`).
+                let known = SegmentParams { motions: Some(objects + 1), ..SegmentParams::default() };
+                let seg = segment(&r.forward, &r.visible, &known).expect("segment");
+                line += &format!(" (with K given: {:.3})", agreement(&seg.labels, &s.labels, &mask));
             }
             println!("{line}");
         }
