@@ -8,7 +8,7 @@ use super::median::median_filter;
 use super::minimize::minimize;
 use super::report::{LevelReport, Report, SolveReport};
 use crate::energy::occlusion::{visibility, OcclusionCheck};
-use crate::energy::{Energy, Frame, Level};
+use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use crate::plane::Plane;
@@ -109,8 +109,12 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
             if scale < cfg.init_fallback_scale && l > finest {
                 alt = Some((other.0, other.1));
             } else {
-                let end = |r: &LevelReport| r.solves.iter().map(|s| s.energy_end).sum::<f64>();
-                if end(&other.2) < end(&lr) {
+                // Compared under one mask (none): each path's energy at the end of its solve is
+                // normalised over its own non-occluded pixels, so a path that calls more pixels
+                // occluded would look better for it (measured: with occlusion masking on, the
+                // rough start of the 24 px test lost to zero this way).
+                let (e_init, e_zero) = (unmasked_energy(&p1.levels[l], &p2.levels[l], &fwd, &bwd, cfg, scale), unmasked_energy(&p1.levels[l], &p2.levels[l], &other.0, &other.1, cfg, scale));
+                if e_zero < e_init {
                     (fwd, bwd) = (other.0, other.1);
                     report.start = "zero (init rejected)".into();
                     report.levels.push(other.2);
@@ -137,6 +141,30 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
 
 type LevelResult = (Flow, Flow, LevelReport);
 
+/// E(forward) + E(backward, when solved) on one level with every in-frame pixel counted.
+fn unmasked_energy(i1: &Plane, i2: &Plane, fwd: &Flow, bwd: &Flow, cfg: &RefineConfig, scale: f32) -> f64 {
+    let (f1, f2) = (Frame::new(i1.clone()), Frame::new(i2.clone()));
+    let one = |from: &Frame, to: &Frame, flow: &Flow, backward: bool| {
+        let mut level = Level::new(from, to);
+        level.scale = scale as f64;
+        let mut energy = Energy::from_params(&direction_params(cfg, backward), &level);
+        energy.restage(&level, flow);
+        let mut g = Flow::zeros(flow.width, flow.height);
+        energy.eval(&level, flow, &mut g)
+    };
+    one(&f1, &f2, fwd, false) + if cfg.solves_backward() { one(&f2, &f1, bwd, true) } else { 0.0 }
+}
+
+/// The energy's settings for one direction (the backward flow's epipolar geometry is
+/// transposed).
+fn direction_params(cfg: &RefineConfig, backward: bool) -> EnergyParams {
+    let mut p = cfg.energy.clone();
+    if backward {
+        p.epipolar = p.epipolar.reversed();
+    }
+    p
+}
+
 /// One L-BFGS run of one direction: `flow` maps `from` onto `to`, `other` is the opposite flow
 /// that the occlusion mask of this stage is checked against.
 #[allow(clippy::too_many_arguments)]
@@ -147,7 +175,7 @@ fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &Ref
     // tenth of a pixel at the coarse levels, below what those levels' flow can be trusted to,
     // and mask most of the data there (measured: data_synth EPE-noc 0.71 against 0.34).
     level.set_visible(visibility(&flow, other, cfg.occlusion, 1.0));
-    let mut energy = Energy::from_params(&cfg.energy, &level);
+    let mut energy = Energy::from_params(&direction_params(cfg, direction == "backward"), &level);
     energy.restage(&level, &flow);
     let (flow, mut rep) = minimize(&energy, &level, flow, cfg, iterations)?;
     rep.direction = direction;

@@ -38,7 +38,11 @@ pub struct RefineConfig {
     pub memory: usize,
     /// Relative cost decrease below which a stage stops.
     pub tol_cost: f64,
-    /// Forward-backward occlusion test.
+    /// Forward-backward occlusion test. On by default (τ = 3 px, the paper's): with the
+    /// Gauss–Seidel preconditioner it lowers the error on Chairs (3.08 → 2.81), Sintel clean
+    /// (6.03 → 5.15), the KITTI stereo pair and Middlebury, at twice the time (the backward flow
+    /// is solved too); only Sintel final is worse (15.3 → 16.1). `--occlusion none` is the fast
+    /// setting.
     pub occlusion: OcclusionCheck,
     /// Median filter radius applied to the flow after each stage (0 = off), as in Classic+NL.
     pub median_radius: usize,
@@ -87,7 +91,7 @@ impl Default for RefineConfig {
             finest_iterations: 8,
             memory: 5,
             tol_cost: 1e-6,
-            occlusion: OcclusionCheck::None,
+            occlusion: OcclusionCheck::Absolute { tau: 3.0 },
             median_radius: 1,
             optimizer: Optimizer::InPlace,
             precondition: true,

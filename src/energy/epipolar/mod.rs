@@ -56,6 +56,18 @@ impl Default for EpipolarParams {
     }
 }
 
+impl EpipolarParams {
+    /// The same settings for the backward flow (frame 2 onto frame 1): a given F becomes Fᵀ,
+    /// since x₂ᵀFx₁ = 0 is x₁ᵀFᵀx₂ = 0. The fitted and subspace terms fit their own model.
+    pub fn reversed(&self) -> Self {
+        let mode = match &self.mode {
+            EpipolarMode::GtF(f) => EpipolarMode::GtF(f.transpose()),
+            m => m.clone(),
+        };
+        EpipolarParams { mode, ..self.clone() }
+    }
+}
+
 /// The term `p` asks for at `level`, or None.
 pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
     if p.weight <= 0.0 {
@@ -76,6 +88,17 @@ mod tests {
     use crate::energy::check;
     use crate::flow::Flow;
     use data_synth::rng::Rng;
+
+    /// The backward flow's constraint is x₁ᵀFᵀx₂ = 0: a given F is transposed, nothing else changes.
+    #[test]
+    fn reversed_transposes_a_given_f() {
+        let f = nalgebra::Matrix3::new(0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9);
+        let p = EpipolarParams { mode: EpipolarMode::GtF(f), weight: 0.1, ..Default::default() };
+        assert_eq!(p.reversed().mode, EpipolarMode::GtF(f.transpose()));
+        assert_eq!(p.reversed().reversed(), p);
+        let fitted = EpipolarParams { mode: EpipolarMode::F, ..p.clone() };
+        assert_eq!(fitted.reversed(), fitted);
+    }
 
     fn modes() -> Vec<EpipolarMode> {
         vec![EpipolarMode::F, EpipolarMode::GtF(calib::rectified()), EpipolarMode::LowRank, EpipolarMode::Subspace]
