@@ -1,5 +1,6 @@
 //! Time of one application of the red-black Gauss–Seidel preconditioner (16 iterations) and of
-//! one energy evaluation at 584×388, medians of 15 runs: `cargo run --release --example precondition_bench`.
+//! one energy evaluation at 584×388 on random frames, medians of 15 runs (`REPS=N` for the
+//! energy, e.g. under `perf record`): `cargo run --release --example precondition_bench`.
 use epiflow::energy::{Curvature, Energy, EnergyParams, Frame, Level};
 use epiflow::flow::Flow;
 use epiflow::plane::Plane;
@@ -24,8 +25,13 @@ fn main() {
     energy.curvature(&level, &flow, &mut c);
     let mut p = Preconditioner::red_black(&c, 16);
     let mut v = flow.data.clone();
-    let t_apply = median((0..15).map(|_| { let t = Instant::now(); p.apply(&mut v); t.elapsed().as_secs_f64() }).collect());
+    let time = |f: &mut dyn FnMut()| {
+        let t = Instant::now();
+        f();
+        t.elapsed().as_secs_f64()
+    };
+    let t_apply = median((0..15).map(|_| time(&mut || p.apply(&mut v))).collect());
     let reps = std::env::var("REPS").ok().and_then(|r| r.parse().ok()).unwrap_or(15);
-    let t_energy = median((0..reps).map(|_| { let t = Instant::now(); energy.eval(&level, &flow, &mut grad); t.elapsed().as_secs_f64() }).collect());
+    let t_energy = median((0..reps).map(|_| time(&mut || { energy.eval(&level, &flow, &mut grad); })).collect());
     println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);
 }
