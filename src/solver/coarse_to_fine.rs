@@ -101,11 +101,14 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
         }
         let scale = w as f32 / first.width as f32;
         let iterations = if l == finest { cfg.finest_iterations } else { cfg.iterations };
+        // The frames (with their derivatives) of this level, shared by both paths and the
+        // comparison between them.
+        let frames = (Frame::new(p1.levels[l].clone()), Frame::new(p2.levels[l].clone()));
         let lr;
-        (fwd, bwd, lr) = solve_level(&p1.levels[l], &p2.levels[l], fwd, bwd, cfg, iterations, scale, l)?;
+        (fwd, bwd, lr) = solve_level(&frames, fwd, bwd, cfg, iterations, scale, l)?;
         if let Some((zf, zb)) = alt.take() {
             let (zf, zb) = if (zf.width, zf.height) != (w, h) { (zf.resized(w, h), zb.resized(w, h)) } else { (zf, zb) };
-            let other = solve_level(&p1.levels[l], &p2.levels[l], zf, zb, cfg, iterations, scale, l)?;
+            let other = solve_level(&frames, zf, zb, cfg, iterations, scale, l)?;
             if scale < cfg.init_fallback_scale && l > finest {
                 alt = Some((other.0, other.1));
             } else {
@@ -113,7 +116,7 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
                 // normalised over its own non-occluded pixels, so a path that calls more pixels
                 // occluded would look better for it (measured: with occlusion masking on, the
                 // rough start of the 24 px test lost to zero this way).
-                let (e_init, e_zero) = (unmasked_energy(&p1.levels[l], &p2.levels[l], &fwd, &bwd, cfg, scale), unmasked_energy(&p1.levels[l], &p2.levels[l], &other.0, &other.1, cfg, scale));
+                let (e_init, e_zero) = (unmasked_energy(&frames, &fwd, &bwd, cfg, scale), unmasked_energy(&frames, &other.0, &other.1, cfg, scale));
                 if e_zero < e_init {
                     (fwd, bwd) = (other.0, other.1);
                     report.start = "zero (init rejected)".into();
@@ -142,17 +145,26 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
 type LevelResult = (Flow, Flow, LevelReport);
 
 /// E(forward) + E(backward, when solved) on one level with every in-frame pixel counted.
-fn unmasked_energy(i1: &Plane, i2: &Plane, fwd: &Flow, bwd: &Flow, cfg: &RefineConfig, scale: f32) -> f64 {
-    let (f1, f2) = (Frame::new(i1.clone()), Frame::new(i2.clone()));
+fn unmasked_energy((f1, f2): &(Frame, Frame), fwd: &Flow, bwd: &Flow, cfg: &RefineConfig, scale: f32) -> f64 {
     let one = |from: &Frame, to: &Frame, flow: &Flow, backward: bool| {
-        let mut level = Level::new(from, to);
-        level.scale = scale as f64;
-        let mut energy = Energy::from_params(&direction_params(cfg, backward), &level);
-        energy.restage(&level, flow);
+        let (level, energy) = direction_energy(from, to, flow, None, cfg, scale, backward);
         let mut g = Flow::zeros(flow.width, flow.height);
         energy.eval(&level, flow, &mut g)
     };
-    one(&f1, &f2, fwd, false) + if cfg.solves_backward() { one(&f2, &f1, bwd, true) } else { 0.0 }
+    one(f1, f2, fwd, false) + if cfg.solves_backward() { one(f2, f1, bwd, true) } else { 0.0 }
+}
+
+/// The level and energy of one direction at `flow`: `from` onto `to`, with the visibility mask
+/// (None: every pixel visible), the stage's fitted terms refitted.
+fn direction_energy<'a>(from: &'a Frame, to: &'a Frame, flow: &Flow, visible: Option<Vec<f32>>, cfg: &RefineConfig, scale: f32, backward: bool) -> (Level<'a>, Energy) {
+    let mut level = Level::new(from, to);
+    level.scale = scale as f64;
+    if let Some(v) = visible {
+        level.set_visible(v);
+    }
+    let mut energy = Energy::from_params(&direction_params(cfg, backward), &level);
+    energy.restage(&level, flow);
+    (level, energy)
 }
 
 /// The energy's settings for one direction (the backward flow's epipolar geometry is
@@ -169,14 +181,11 @@ fn direction_params(cfg: &RefineConfig, backward: bool) -> EnergyParams {
 /// that the occlusion mask of this stage is checked against.
 #[allow(clippy::too_many_arguments)]
 fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &RefineConfig, iterations: u64, scale: f32, stage: usize, direction: &'static str) -> Result<(Flow, SolveReport)> {
-    let mut level = Level::new(from, to);
-    level.scale = scale as f64;
     // Thresholds in this level's pixels: scaled to full resolution (τ·scale) they fall to a
     // tenth of a pixel at the coarse levels, below what those levels' flow can be trusted to,
     // and mask most of the data there (measured: data_synth EPE-noc 0.71 against 0.34).
-    level.set_visible(visibility(&flow, other, cfg.occlusion, 1.0));
-    let mut energy = Energy::from_params(&direction_params(cfg, direction == "backward"), &level);
-    energy.restage(&level, &flow);
+    let visible = visibility(&flow, other, cfg.occlusion, 1.0);
+    let (level, energy) = direction_energy(from, to, &flow, Some(visible), cfg, scale, direction == "backward");
     let (flow, mut rep) = minimize(&energy, &level, flow, cfg, iterations)?;
     rep.direction = direction;
     rep.stage = stage;
@@ -185,17 +194,16 @@ fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &Ref
 
 /// The warping stages of one level (the masks are recomputed between stages).
 #[allow(clippy::too_many_arguments)]
-fn solve_level(i1: &Plane, i2: &Plane, mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize) -> Result<LevelResult> {
+fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize) -> Result<LevelResult> {
     let t0 = Instant::now();
-    let (f1, f2) = (Frame::new(i1.clone()), Frame::new(i2.clone()));
-    let mut lr = LevelReport { level: index, width: i1.width, height: i1.height, ..Default::default() };
+    let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
     for stage in 0..cfg.stages {
         let rep;
-        (fwd, rep) = solve_direction(&f1, &f2, fwd, &bwd, cfg, iterations, scale, stage, "forward")?;
+        (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, "forward")?;
         lr.solves.push(rep);
         if cfg.solves_backward() {
             let rep;
-            (bwd, rep) = solve_direction(&f2, &f1, bwd, &fwd, cfg, iterations, scale, stage, "backward")?;
+            (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, "backward")?;
             lr.solves.push(rep);
         }
         median_filter(&mut fwd, cfg.median_radius);

@@ -107,11 +107,15 @@ impl Conv {
         self.im2col(x, 0..ho, &mut cache.cols);
         cache.input = x.dim();
         let mut y = Tensor::zeros((self.cout, ho, wo));
-        let b = &params[self.biases()];
-        data_mut(&mut y).par_chunks_mut(ho * wo).zip(b.par_iter()).for_each(|(row, &bias)| row.fill(bias));
-        let kk = self.cin * self.k * self.k;
-        matmul(data_mut(&mut y), &params[self.weights()], &cache.cols, self.cout, ho * wo, kk, false, false, true);
+        self.apply_patches(params, &cache.cols, data_mut(&mut y));
         y
+    }
+
+    /// out (cout × n) = W · cols + b, for a patch matrix `cols` of n columns.
+    fn apply_patches(&self, params: &[f32], cols: &[f32], out: &mut [f32]) {
+        let n = out.len() / self.cout;
+        out.par_chunks_mut(n).zip(params[self.biases()].par_iter()).for_each(|(row, &bias)| row.fill(bias));
+        matmul(out, &params[self.weights()], cols, self.cout, n, self.cin * self.k * self.k, false, false, true);
     }
 
     /// y = conv(x) without keeping the patch matrix, built a band of output rows at a time so
@@ -125,16 +129,13 @@ impl Conv {
         let kk = self.cin * self.k * self.k;
         let band_rows = (PATCH_LIMIT / (kk * wo).max(1)).clamp(1, ho.max(1));
         let mut y = Tensor::zeros((self.cout, ho, wo));
-        let b = &params[self.biases()];
         let mut out = Vec::new();
         for r0 in (0..ho).step_by(band_rows) {
             let rows = r0..(r0 + band_rows).min(ho);
             let n = rows.len() * wo;
             self.im2col(x, rows.clone(), scratch);
-            out.clear();
             out.resize(self.cout * n, 0.0);
-            out.par_chunks_mut(n).zip(b.par_iter()).for_each(|(row, &bias)| row.fill(bias));
-            matmul(&mut out, &params[self.weights()], scratch, self.cout, n, kk, false, false, true);
+            self.apply_patches(params, scratch, &mut out);
             let ys = data_mut(&mut y);
             for (ch, band) in out.chunks(n).enumerate() {
                 ys[ch * ho * wo + r0 * wo..ch * ho * wo + r0 * wo + n].copy_from_slice(band);
