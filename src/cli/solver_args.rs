@@ -9,7 +9,7 @@ use epiflow::solver::{Optimizer, RefineConfig};
 /// see the README's benchmark section).
 fn default_epipolar_weight(mode: EpipolarMode) -> f32 {
     match mode {
-        EpipolarMode::F => 0.003,
+        EpipolarMode::F => 0.1,
         EpipolarMode::GtF(_) => 0.1,
         EpipolarMode::LowRank => 0.001,
         EpipolarMode::Subspace => 0.03,
@@ -124,6 +124,10 @@ pub struct SolverArgs {
     /// λ of the subspace loss.
     #[arg(long)]
     pub subspace_lambda: Option<f64>,
+    /// The epipolar models fitted to the flow (f, lowrank, subspace) act only on pyramid levels of
+    /// at least this fraction of full resolution (a given F, gtf, acts on all).
+    #[arg(long)]
+    pub epipolar_min_scale: Option<f64>,
     /// Calibration for --epipolar gtf: `rectified`, a JSON file (F, or K, R, t; a data_synth
     /// scene.json) or a KITTI calibration file.
     #[arg(long)]
@@ -230,6 +234,10 @@ impl SolverArgs {
         }
         if let Some(l) = self.subspace_lambda {
             ep.lambda = l;
+        }
+        if let Some(s) = self.epipolar_min_scale {
+            anyhow::ensure!((0.0..=1.0).contains(&s), "--epipolar-min-scale must be in [0, 1], got {s}");
+            ep.min_scale = s;
         }
         Ok(c)
     }

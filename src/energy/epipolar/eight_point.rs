@@ -23,6 +23,10 @@ const ROUNDS: usize = 4;
 const HYPOTHESES: usize = 300;
 const SUBSET: usize = 2000;
 const TAU_PX: f64 = 1.0;
+/// The reweighting rounds use at most about this many pixels, on a regular grid: 8 parameters are
+/// well determined by far fewer, and the full set at every stage of every level cost 7 % of a
+/// KITTI pair's solve.
+const FIT_PIXELS: usize = 1 << 16;
 
 /// F (unit Frobenius norm, pixel coordinates of the flow's level) fitted to `flow`; None when
 /// no pixel has weight.
@@ -35,13 +39,14 @@ pub fn fit(flow: &Flow, corr: &Correspondences) -> Option<Matrix3<f64>> {
         let (x, y) = ((i % width) as f64, (i / width) as f64);
         residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0
     };
-    let mut f = msac(flow, corr, &r_of).unwrap_or_else(|| solve(flow, corr, &corr.w));
-    let mut w = corr.w.clone();
+    let base = grid_weights(flow, &corr.w);
+    let mut f = msac(flow, &base, corr, &r_of).unwrap_or_else(|| solve(flow, corr, &base));
+    let mut w = base.clone();
     for _ in 0..ROUNDS {
         w.par_iter_mut().enumerate().for_each(|(i, wi)| {
-            if corr.w[i] > 0.0 {
+            if base[i] > 0.0 {
                 let t = (r_of(&f, i) / TUKEY_PX).powi(2);
-                *wi = if t < 1.0 { corr.w[i] * ((1.0 - t) * (1.0 - t)) as f32 } else { 0.0 };
+                *wi = if t < 1.0 { base[i] * ((1.0 - t) * (1.0 - t)) as f32 } else { 0.0 };
             }
         });
         if w.iter().filter(|&&x| x > 0.0).count() < 8 {
@@ -52,9 +57,17 @@ pub fn fit(flow: &Flow, corr: &Correspondences) -> Option<Matrix3<f64>> {
     Some(f)
 }
 
-/// The best MSAC hypothesis, or None with fewer than 8 weighted pixels.
-fn msac(flow: &Flow, corr: &Correspondences, r_of: &(dyn Fn(&Matrix3<f64>, usize) -> f64 + Sync)) -> Option<Matrix3<f64>> {
-    let candidates: Vec<usize> = (0..flow.pixels()).filter(|&i| corr.w[i] > 0.0).collect();
+/// `w` on every s-th pixel of every s-th row and 0 elsewhere, with the smallest step s that
+/// leaves at most [`FIT_PIXELS`] pixels (s = 1 on small levels).
+fn grid_weights(flow: &Flow, w: &[f32]) -> Vec<f32> {
+    let step = ((flow.pixels() as f64 / FIT_PIXELS as f64).sqrt().ceil() as usize).max(1);
+    let width = flow.width;
+    w.iter().enumerate().map(|(i, &wi)| if (i % width) % step == 0 && (i / width) % step == 0 { wi } else { 0.0 }).collect()
+}
+
+/// The best MSAC hypothesis over the pixels of positive `w`, or None with fewer than 8.
+fn msac(flow: &Flow, w: &[f32], corr: &Correspondences, r_of: &(dyn Fn(&Matrix3<f64>, usize) -> f64 + Sync)) -> Option<Matrix3<f64>> {
+    let candidates: Vec<usize> = (0..flow.pixels()).filter(|&i| w[i] > 0.0).collect();
     if candidates.len() < 8 {
         return None;
     }
@@ -110,10 +123,11 @@ mod tests {
     use nalgebra::Vector3;
 
     /// Flow of a random-depth scene under a camera motion, with a block of outliers.
-    fn scene(outliers: bool) -> (Flow, Matrix3<f64>) {
-        // Flows of 3–12 px, well above the 1 px inlier threshold, as at a fine pyramid level.
-        let (w, h) = (80, 60);
-        let k = Intrinsics { f: 80.0, cx: 39.5, cy: 29.5 };
+    fn scene(outliers: bool, scale: usize) -> (Flow, Matrix3<f64>) {
+        // Flows of 3–12 px (× scale), well above the 1 px inlier threshold, as at a fine pyramid level.
+        let (w, h) = (80 * scale, 60 * scale);
+        let s = scale as f64;
+        let k = Intrinsics { f: 80.0 * s, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 };
         let motion = Rigid::about(Vector3::new(0.01, -0.02, 0.005), Vector3::zeros(), Vector3::new(0.5, 0.15, 0.3));
         let mut rng = data_synth::rng::Rng::new(9);
         let mut flow = Flow::zeros(w, h);
@@ -126,7 +140,7 @@ mod tests {
             flow.data[i] = (x2 - x) as f32;
             flow.data[n + i] = (y2 - y) as f32;
             // An independently moving block: 10 % of the pixels.
-            if outliers && (i % w) < 24 && (i / w) < 20 {
+            if outliers && (i % w) < 24 * scale && (i / w) < 20 * scale {
                 flow.data[i] += 6.0;
                 flow.data[n + i] -= 4.0;
             }
@@ -141,7 +155,7 @@ mod tests {
     #[test]
     fn recovers_f_with_and_without_outliers() {
         for outliers in [false, true] {
-            let (flow, f_true) = scene(outliers);
+            let (flow, f_true) = scene(outliers, 1);
             let corr = Correspondences::new(&flow, &vec![1.0; flow.pixels()]);
             let f = fit(&flow, &corr).unwrap();
             let d = same_up_to_sign(&f, &f_true);
@@ -151,12 +165,26 @@ mod tests {
                 let (x, y) = ((i % width) as f64, (i / width) as f64);
                 residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0
             };
-            let m = msac(&flow, &corr, &r_of).unwrap();
+            let m = msac(&flow, &corr.w, &corr, &r_of).unwrap();
             let cost = |f: &Matrix3<f64>| (0..flow.pixels()).map(|i| r_of(f, i).powi(2).min(1.0)).sum::<f64>();
             println!("least squares only: {ls:.2e}; msac {:.2e} cost {:.1} vs true cost {:.1}", same_up_to_sign(&m, &f_true), cost(&m), cost(&f_true));
             println!("8-point (outliers: {outliers}): ‖F − F_true‖ = {d:.2e}");
             assert!(d < 1e-3, "{d}");
             assert!(f.determinant().abs() < 1e-9);
         }
+    }
+
+    /// Above [`FIT_PIXELS`] the fit runs on a regular grid of pixels (here every 2nd pixel of
+    /// every 2nd row of 172 800): F is recovered as well, outliers and all.
+    #[test]
+    fn recovers_f_on_a_pixel_grid_of_a_large_field() {
+        let (flow, f_true) = scene(true, 6);
+        assert!(flow.pixels() > 2 * FIT_PIXELS);
+        let corr = Correspondences::new(&flow, &vec![1.0; flow.pixels()]);
+        let used = grid_weights(&flow, &corr.w).iter().filter(|&&w| w > 0.0).count();
+        assert!(used <= FIT_PIXELS && used * 10 > FIT_PIXELS, "{used} pixels used");
+        let d = same_up_to_sign(&fit(&flow, &corr).unwrap(), &f_true);
+        println!("8-point on {used} of {} pixels: ‖F − F_true‖ = {d:.2e}", flow.pixels());
+        assert!(d < 1e-3, "{d}");
     }
 }

@@ -3,7 +3,7 @@
 //! without ever forming the 9×N matrix H), and the chain rule from ∂L/∂h_i to the flow.
 
 use super::normalize::Similarity;
-use crate::energy::{sum_rows, Level, Term};
+use crate::energy::{sum_rows, Frame, Level, Term};
 use crate::flow::Flow;
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
@@ -26,6 +26,9 @@ pub struct Correspondences {
     pub w_sum: f64,
 }
 
+/// Gradient magnitude (intensity in [0, 1] per pixel) at which a pixel counts half in a fit of F.
+pub const TEXTURE_G0: f32 = 0.03;
+
 /// h = vec(x' xᵀ) for normalised x = (a, b), x' = (c, d).
 #[inline]
 pub fn h(a: f64, b: f64, c: f64, d: f64) -> Vector9 {
@@ -47,6 +50,20 @@ impl Correspondences {
         let (t1, t2) = super::normalize::for_flow(flow, &wts);
         let w_sum = wts.iter().map(|&x| x as f64).sum();
         Correspondences { t1, t2, w: wts, w_sum }
+    }
+
+    /// The same correspondences with each weight also multiplied by the texture confidence
+    /// |∇I|²/(|∇I|² + g₀²) of `first` (g₀ = [`TEXTURE_G0`]): where the image is flat the flow is
+    /// only what smoothness filled in, and fitting F to it pulls the epipole off (KITTI 2012:
+    /// 0.485 → 0.480 px from level 0.5 on, 0.757 → 0.488 on every level). The normalisations stay.
+    pub fn with_texture(&self, first: &Frame) -> Self {
+        let (gx, gy) = (&first.gx.data, &first.gy.data);
+        let w: Vec<f32> = self.w.iter().zip(gx.iter().zip(gy)).map(|(&w, (&a, &b))| {
+            let g2 = a * a + b * b;
+            w * g2 / (g2 + TEXTURE_G0 * TEXTURE_G0)
+        }).collect();
+        let w_sum = w.iter().map(|&x| x as f64).sum();
+        Correspondences { t1: self.t1, t2: self.t2, w, w_sum }
     }
 
     /// Normalised (x, x') of pixel i under `flow`.
@@ -167,6 +184,27 @@ impl Term for GramTerm {
 mod tests {
     use super::*;
     use nalgebra::{Matrix3, Vector3};
+
+    /// Flat pixels drop out of the fit, textured ones keep their weight in proportion to
+    /// |∇I|²/(|∇I|² + g₀²); the normalisations do not move.
+    #[test]
+    fn texture_weights_drop_flat_pixels() {
+        let (w, hgt) = (12, 6);
+        // Left half flat, right half a ramp of slope 3 g₀ per pixel (|∇I|² = 9 g₀² → weight 0.9).
+        let slope = 3.0 * TEXTURE_G0;
+        let img = crate::plane::Plane::from_vec(w, hgt, (0..w * hgt).map(|i| 0.5 + slope * ((i % w) as f32 - 6.0).max(0.0)).collect());
+        let frame = Frame::new(img);
+        let flow = Flow::zeros(w, hgt);
+        let corr = Correspondences::new(&flow, &vec![1.0; w * hgt]);
+        let tex = corr.with_texture(&frame);
+        assert_eq!((tex.t1, tex.t2), (corr.t1, corr.t2));
+        for y in 0..hgt {
+            assert_eq!(tex.w[y * w + 2], 0.0, "flat pixel keeps weight");
+            let wi = tex.w[y * w + 9];
+            assert!((wi - 0.9).abs() < 1e-3, "ramp pixel weight {wi}");
+        }
+        assert!((tex.w_sum - tex.w.iter().map(|&x| x as f64).sum::<f64>()).abs() < 1e-9);
+    }
 
     #[test]
     fn h_is_vec_of_outer_product() {

@@ -48,11 +48,16 @@ pub struct EpipolarParams {
     pub lambda: f64,
     /// Charbonnier ε (px) of the robust Sampson penalty.
     pub sampson_eps: f64,
+    /// The models estimated from the flow (`f`, `lowrank`, `subspace`) act only on levels of at
+    /// least this fraction of full resolution: a coarse level's flow is too blurred to fit F
+    /// to, and a wrong F there locks the finer levels onto it (KITTI 2012 000045: 0.81 → 1.28
+    /// px with F on every level, 0.66 from level 0.3 on). A given F (`gtf`) acts everywhere.
+    pub min_scale: f64,
 }
 
 impl Default for EpipolarParams {
     fn default() -> Self {
-        EpipolarParams { mode: EpipolarMode::None, weight: 0.0, lambda: 10.0, sampson_eps: 0.5 }
+        EpipolarParams { mode: EpipolarMode::None, weight: 0.0, lambda: 10.0, sampson_eps: 0.5, min_scale: 0.3 }
     }
 }
 
@@ -71,6 +76,10 @@ impl EpipolarParams {
 /// The term `p` asks for at `level`, or None.
 pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
     if p.weight <= 0.0 {
+        return None;
+    }
+    let estimated = !matches!(p.mode, EpipolarMode::GtF(_));
+    if estimated && level.scale < p.min_scale {
         return None;
     }
     match p.mode {
@@ -146,5 +155,21 @@ mod tests {
         let level = Level::new(&f, &f);
         assert!(term(&EpipolarParams { mode: EpipolarMode::Subspace, weight: 0.0, ..Default::default() }, &level).is_none());
         assert!(term(&EpipolarParams { mode: EpipolarMode::None, weight: 1.0, ..Default::default() }, &level).is_none());
+    }
+
+    /// Below `min_scale` only a given F acts; at or above it every mode does.
+    #[test]
+    fn estimated_models_wait_for_fine_levels() {
+        let mut rng = Rng::new(6);
+        let f = check::random_frame(&mut rng, 8, 8);
+        let mut level = Level::new(&f, &f);
+        for (scale, active) in [(0.2, false), (0.3, true), (1.0, true)] {
+            level.scale = scale;
+            for mode in modes() {
+                let p = EpipolarParams { mode, weight: 1.0, ..Default::default() };
+                let expect = active || matches!(mode, EpipolarMode::GtF(_));
+                assert_eq!(term(&p, &level).is_some(), expect, "{mode:?} at scale {scale}");
+            }
+        }
     }
 }

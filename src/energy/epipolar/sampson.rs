@@ -2,7 +2,8 @@
 //!   rᵢ = x'ᵢᵀFxᵢ / √((Fxᵢ)₁² + (Fxᵢ)₂² + (Fᵀx'ᵢ)₁² + (Fᵀx'ᵢ)₂²)      (pixels, signed),
 //!   E_F = μ/Σw Σᵢ wᵢ ρ(rᵢ),   ρ(r) = √(r² + ε²)  (Charbonnier),
 //! with F either refitted to the flow at every stage (mode `f`, [`super::eight_point`]) or given
-//! (mode `gtf`). F is in the level's pixel coordinates; x' = x + V(x).
+//! (mode `gtf`). The refit weighs each pixel by its texture as well (`Correspondences::with_texture`):
+//! in flat regions the flow is the smoothness term's interpolation, not a measurement. F is in the level's pixel coordinates; x' = x + V(x).
 
 use super::eight_point;
 use super::gram::Correspondences;
@@ -69,7 +70,7 @@ impl Term for Sampson {
         if self.refit {
             // A flow of (nearly) zero fits every skew-symmetric F: nothing to constrain yet.
             let moving = flow.data.iter().any(|x| x.abs() > MIN_FLOW_PX);
-            self.f = if moving { eight_point::fit(flow, &corr) } else { None };
+            self.f = if moving { eight_point::fit(flow, &corr.with_texture(level.first)) } else { None };
         }
         self.corr = Some(corr);
     }
