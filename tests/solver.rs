@@ -137,3 +137,24 @@ fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
     assert!(e_gs < e_j, "energy: Gauss–Seidel {e_gs} against Jacobi {e_j}");
     assert!(epe_gs < epe_j, "EPE: Gauss–Seidel {epe_gs} against Jacobi {epe_j}");
 }
+
+/// With occlusion masking, the finest level's last backward solve is made only when the caller
+/// asks for the backward flow: the forward flow is bit-identical either way, and only the
+/// finest level's solve list differs.
+#[test]
+fn finest_backward_solve_is_skipped_only_when_unwanted() {
+    let tex = texture(5);
+    let f1 = render(&tex, 96, 72, |x, y| (x, y));
+    let f2 = render(&tex, 96, 72, |x, y| (x - 2.0, y + 1.0));
+    let lean = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
+    let full = refine(&f1, &f2, &RefineConfig { backward: true, ..Default::default() }, None).unwrap();
+    assert!(lean.forward.data.iter().zip(&full.forward.data).all(|(x, y)| x.to_bits() == y.to_bits()));
+    let directions = |r: &epiflow::solver::Refined, i: usize| r.report.levels[i].solves.iter().map(|s| s.direction).collect::<Vec<_>>();
+    let last = full.report.levels.len() - 1;
+    assert_eq!(lean.report.levels.len(), full.report.levels.len());
+    assert_eq!(directions(&full, last), ["forward", "backward"]);
+    assert_eq!(directions(&lean, last), ["forward"]);
+    for i in 0..last {
+        assert_eq!(directions(&lean, i), ["forward", "backward"], "level {i}");
+    }
+}

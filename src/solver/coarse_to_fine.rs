@@ -24,10 +24,12 @@ pub struct Refined {
     /// Flow from the first frame to the second.
     pub forward: Flow,
     /// Flow from the second frame to the first (−init, or zero, if it was not solved:
-    /// see `RefineConfig::solves_backward`).
+    /// see `RefineConfig::solves_backward`). Solved on every level with `cfg.backward`; when it
+    /// is solved only for the occlusion masks, the finest level's last stage skips it (no
+    /// forward solve follows to use it) and this is the coarser level's, upsampled.
     pub backward: Flow,
-    /// Visibility of the first frame's pixels (1 visible, 0 occluded by the forward-backward check;
-    /// all 1 if the backward flow was not solved).
+    /// Visibility of the first frame's pixels (1 visible, 0 occluded by the forward-backward check
+    /// of `forward` and `backward`; all 1 if the backward flow was not solved).
     pub visible: Vec<f32>,
     /// What the solve did.
     pub report: Report,
@@ -104,11 +106,15 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
         // The frames (with their derivatives) of this level, shared by both paths and the
         // comparison between them.
         let frames = (Frame::new(p1.levels[l].clone()), Frame::new(p2.levels[l].clone()));
+        // The backward flow of the finest level's last stage would only feed an occlusion mask
+        // that no later solve uses: it is solved when the caller wants it (`cfg.backward`).
+        // A third of the time of the finest level, a sixth of a pair's; the forward flow is the same.
+        let last_backward = cfg.backward || l != finest;
         let lr;
-        (fwd, bwd, lr) = solve_level(&frames, fwd, bwd, cfg, iterations, scale, l)?;
+        (fwd, bwd, lr) = solve_level(&frames, fwd, bwd, cfg, iterations, scale, l, last_backward)?;
         if let Some((zf, zb)) = alt.take() {
             let (zf, zb) = if (zf.width, zf.height) != (w, h) { (zf.resized(w, h), zb.resized(w, h)) } else { (zf, zb) };
-            let other = solve_level(&frames, zf, zb, cfg, iterations, scale, l)?;
+            let other = solve_level(&frames, zf, zb, cfg, iterations, scale, l, last_backward)?;
             if scale < cfg.init_fallback_scale && l > finest {
                 alt = Some((other.0, other.1));
             } else {
@@ -192,16 +198,17 @@ fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &Ref
     Ok((flow, rep))
 }
 
-/// The warping stages of one level (the masks are recomputed between stages).
+/// The warping stages of one level (the masks are recomputed between stages); the backward flow
+/// of the last stage only with `last_backward`.
 #[allow(clippy::too_many_arguments)]
-fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize) -> Result<LevelResult> {
+fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize, last_backward: bool) -> Result<LevelResult> {
     let t0 = Instant::now();
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
     for stage in 0..cfg.stages {
         let rep;
         (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, "forward")?;
         lr.solves.push(rep);
-        if cfg.solves_backward() {
+        if cfg.solves_backward() && (last_backward || stage + 1 < cfg.stages) {
             let rep;
             (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, "backward")?;
             lr.solves.push(rep);

@@ -50,8 +50,9 @@ pub struct EpipolarParams {
     pub sampson_eps: f64,
     /// The models estimated from the flow (`f`, `lowrank`, `subspace`) act only on levels of at
     /// least this fraction of full resolution: a coarse level's flow is too blurred to fit F
-    /// to, and a wrong F there locks the finer levels onto it (KITTI 2012 000045: 0.81 → 1.28
-    /// px with F on every level, 0.66 from level 0.3 on). A given F (`gtf`) acts everywhere.
+    /// to, and a wrong F there locks the finer levels onto it (KITTI 2012 000045: 0.81 px
+    /// without the term, 1.28 with F on every level, 0.66 from level 0.3 on with the
+    /// texture-weighted fit). A given F (`gtf`) acts everywhere.
     pub min_scale: f64,
 }
 
