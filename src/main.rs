@@ -51,7 +51,10 @@ fn fix_mmap_threshold() {}
 fn main() {
     fix_mmap_threshold();
     let cli = Cli::parse();
-    let result = match &cli.command {
+    // Every command runs on a rayon worker, so that its many small parallel loops (the
+    // network's layers as much as the solver's sweeps) start without a futex round trip from
+    // an outside thread each (`solver::refine` does the same for library callers).
+    let result = rayon::scope(|_| match &cli.command {
         Command::Refine(a) => cli::refine::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Synth(a) => cli::synth::run(a),
@@ -60,7 +63,7 @@ fn main() {
         Command::DistillData(a) => cli::distill_data::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Adapt(a) => cli::adapt::run(a),
-    };
+    });
     if let Err(e) = result {
         eprintln!("error: {e:#}");
         std::process::exit(1);

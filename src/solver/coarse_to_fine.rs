@@ -67,6 +67,16 @@ fn check_inputs(first: &Plane, second: &Plane, init: Option<&Flow>) -> Result<()
 
 /// Computes forward (and backward) flow between `first` and `second` (luma in [0, 1]).
 pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
+    // Run on a rayon worker: a parallel loop started from any other thread is injected into the
+    // pool and the caller sleeps until it ends, a futex round trip per loop, and the solver
+    // starts thousands of small loops (every sweep of every iteration of the coarse levels).
+    if rayon::current_thread_index().is_none() {
+        return rayon::scope(|_| refine_on_worker(first, second, cfg, init));
+    }
+    refine_on_worker(first, second, cfg, init)
+}
+
+fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
     cfg.validate()?;
     check_inputs(first, second, init)?;
     let t0 = Instant::now();
