@@ -3,15 +3,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+use common::Scratch;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_epiflow"))
 }
 
-fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("epiflow-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn synth_pair(d: &Path) -> (PathBuf, PathBuf) {
     let out = bin().args(["synth", "--out"]).arg(d.join("syn")).args(["--count", "1", "--width", "96", "--height", "72", "--seed", "4", "--objects", "1"]).output().unwrap();
@@ -30,7 +28,7 @@ fn fails_with(args: &[&std::ffi::OsStr], needle: &str) {
 
 #[test]
 fn refine_writes_every_output_and_bad_input_is_refused() {
-    let d = dir();
+    let d = Scratch::new("cli-refine");
     let (a, b) = synth_pair(&d);
     let out = bin()
         .arg("refine")
@@ -85,7 +83,8 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
 
 #[test]
 fn eval_scores_a_synth_folder() {
-    let d = dir().join("evalcase");
+    let scratch = Scratch::new("cli-eval");
+    let d = scratch.join("evalcase");
     std::fs::create_dir_all(&d).unwrap();
     let out = bin().args(["synth", "--out"]).arg(d.join("syn")).args(["--count", "2", "--width", "96", "--height", "72", "--seed", "9"]).output().unwrap();
     assert!(out.status.success());
@@ -99,7 +98,8 @@ fn eval_scores_a_synth_folder() {
 
 #[test]
 fn segment_writes_labels_overlay_and_fundamentals() {
-    let d = dir().join("segcase");
+    let scratch = Scratch::new("cli-segment");
+    let d = scratch.join("segcase");
     std::fs::create_dir_all(&d).unwrap();
     let out = bin().args(["synth", "--out"]).arg(d.join("syn")).args(["--count", "1", "--width", "128", "--height", "96", "--seed", "3", "--objects", "1"]).output().unwrap();
     assert!(out.status.success());

@@ -4,10 +4,13 @@ use epiflow::flow::Flow;
 use epiflow::io::{self, flo, kitti, npy};
 use std::path::PathBuf;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("epiflow-formats-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+mod common;
+
+/// A scratch directory of its own (removed when dropped) and the path `name` in it.
+fn tmp(name: &str) -> (common::Scratch, PathBuf) {
+    let d = common::Scratch::new(&format!("formats-{name}"));
+    let p = d.join(name);
+    (d, p)
 }
 
 fn field() -> Flow {
@@ -20,7 +23,7 @@ fn field() -> Flow {
 fn flo_and_npy_round_trip_bit_exactly() {
     let f = field();
     for ext in ["flo", "npy"] {
-        let p = tmp(&format!("a.{ext}"));
+        let (_p_dir, p) = tmp(&format!("a.{ext}"));
         io::write_flow(&p, &f).unwrap();
         let (g, valid) = io::read_flow(&p).unwrap();
         assert_eq!((g.width, g.height), (f.width, f.height));
@@ -43,7 +46,7 @@ fn kitti_png_round_trips_on_its_grid() {
     f.data.iter_mut().for_each(|x| *x = (*x * 64.0).round() / 64.0);
     let mut valid = vec![true; f.pixels()];
     valid[3] = false;
-    let p = tmp("k.png");
+    let (_p_dir, p) = tmp("k.png");
     kitti::write(&p, &f, Some(&valid)).unwrap();
     let (g, v) = kitti::read(&p).unwrap();
     assert_eq!(v, valid);
@@ -60,7 +63,7 @@ fn unknown_flo_values_are_invalid() {
     let mut f = field();
     f.data[2] = 1e10;
     let (_, valid) = {
-        let p = tmp("u.flo");
+        let (_p_dir, p) = tmp("u.flo");
         flo::write(&p, &f).unwrap();
         io::read_flow(&p).unwrap()
     };
@@ -81,10 +84,10 @@ fn corrupt_files_are_rejected_with_a_reason() {
     huge[4..8].copy_from_slice(&i32::MAX.to_le_bytes());
     assert!(flo::decode(&huge).is_err());
     assert!(npy::decode(b"\x93NUMPY\x01\x00\x10\x00{'descr': '<f8'}").is_err());
-    let p = tmp("missing.flo");
+    let (_p_dir, p) = tmp("missing.flo");
     let _ = std::fs::remove_file(&p);
     let msg = io::read_flow(&p).unwrap_err().to_string();
     assert!(msg.contains("missing.flo"), "{msg}");
-    let q = tmp("x.txt");
+    let (_q_dir, q) = tmp("x.txt");
     assert!(io::write_flow(&q, &f).unwrap_err().to_string().contains("unknown flow format"));
 }

@@ -172,11 +172,8 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_epiflow"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("epiflow-net-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::Scratch::new(&format!("net-{name}"))
 }
 
 fn ok(cmd: &mut Command) -> String {

@@ -37,3 +37,29 @@ pub fn epe(a: &Flow, b: &Flow, border: usize) -> f64 {
     }
     s / n as f64
 }
+
+/// A fresh scratch directory `$TMPDIR/epiflow-<name>-<pid>`, removed with everything in it when
+/// dropped (also when the test fails, after the failure has been reported).
+pub struct Scratch(std::path::PathBuf);
+
+impl Scratch {
+    pub fn new(name: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("epiflow-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        Scratch(d)
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
