@@ -128,12 +128,7 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
             if scale < cfg.init_fallback_scale && l > finest {
                 alt = Some((other.0, other.1));
             } else {
-                // Compared under one mask (none): each path's energy at the end of its solve is
-                // normalised over its own non-occluded pixels, so a path that calls more pixels
-                // occluded would look better for it (measured: with occlusion masking on, the
-                // rough start of the 24 px test lost to zero this way).
-                let (e_init, e_zero) = (unmasked_energy(&frames, &fwd, &bwd, cfg, scale), unmasked_energy(&frames, &other.0, &other.1, cfg, scale));
-                if e_zero < e_init {
+                if zero_path_wins(&frames, (&fwd, &bwd), (&other.0, &other.1), cfg, scale) {
                     (fwd, bwd) = (other.0, other.1);
                     report.start = "zero (init rejected)".into();
                     report.levels.push(other.2);
@@ -159,6 +154,34 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
 }
 
 type LevelResult = (Flow, Flow, LevelReport);
+
+/// Paths whose forward and backward flows disagree on fractions of the pixels this far apart
+/// are told apart by that, not by their energies.
+const FB_MARGIN: f64 = 0.005;
+
+/// Whether the path from zero should replace the path from the initial flow. With both flows
+/// solved, the path whose forward and backward flows agree on more pixels (|V_f + V_b(x + V_f)|
+/// ≤ 3 px) wins when the two differ by more than [`FB_MARGIN`]: each direction minimises its
+/// own energy, and a wrong correspondence that fits the data well in one direction rarely does
+/// in the other. (Sintel clean market_5: the network's path has the lower energy, 0.02604 against
+/// 0.02651, and ends 21.8 px off; the zero path, consistent on 0.7 % more pixels, ends at 18.7.)
+/// Otherwise the lower energy wins, compared under one mask (none): each path's energy at the
+/// end of its solve is normalised over its own non-occluded pixels, so a path that calls more
+/// pixels occluded would look better for it (measured: with occlusion masking on, the rough
+/// start of the 24 px test lost to zero this way).
+fn zero_path_wins(frames: &(Frame, Frame), init: (&Flow, &Flow), zero: (&Flow, &Flow), cfg: &RefineConfig, scale: f32) -> bool {
+    if cfg.solves_backward() {
+        let inconsistent = |(f, b): (&Flow, &Flow)| {
+            let v = visibility(f, b, OcclusionCheck::PAPER, 1.0);
+            v.iter().filter(|&&x| x == 0.0).count() as f64 / v.len() as f64
+        };
+        let (o_init, o_zero) = (inconsistent(init), inconsistent(zero));
+        if (o_init - o_zero).abs() > FB_MARGIN {
+            return o_zero < o_init;
+        }
+    }
+    unmasked_energy(frames, init.0, init.1, cfg, scale) > unmasked_energy(frames, zero.0, zero.1, cfg, scale)
+}
 
 /// E(forward) + E(backward, when solved) on one level with every in-frame pixel counted.
 fn unmasked_energy((f1, f2): &(Frame, Frame), fwd: &Flow, bwd: &Flow, cfg: &RefineConfig, scale: f32) -> f64 {
@@ -230,4 +253,35 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
     lr.occluded_fraction = vis.iter().filter(|&&v| v == 0.0).count() as f64 / vis.len() as f64;
     lr.seconds = t0.elapsed().as_secs_f64();
     Ok((fwd, bwd, lr))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::check;
+    use data_synth::rng::Rng;
+
+    /// A path whose forward and backward flows contradict each other loses to a consistent one
+    /// whatever the energies say; between equally consistent paths the energy decides.
+    #[test]
+    fn fallback_prefers_the_consistent_path_then_the_lower_energy() {
+        let mut rng = Rng::new(8);
+        let (w, h) = (24, 20);
+        let frames = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
+        let cfg = RefineConfig::default();
+        assert!(cfg.solves_backward());
+        let zero = (Flow::zeros(w, h), Flow::zeros(w, h));
+        // Forward 5 px right, backward 5 px right too: |V_f + V_b| = 10 px > 3 px everywhere.
+        let contradicting = (Flow::constant(w, h, 5.0, 0.0), Flow::constant(w, h, 5.0, 0.0));
+        assert!(zero_path_wins(&frames, (&contradicting.0, &contradicting.1), (&zero.0, &zero.1), &cfg, 1.0));
+        assert!(!zero_path_wins(&frames, (&zero.0, &zero.1), (&contradicting.0, &contradicting.1), &cfg, 1.0));
+        // Both consistent: a 1 px shift against zero, decided by the energies.
+        let shifted = (Flow::constant(w, h, 1.0, 0.0), Flow::constant(w, h, -1.0, 0.0));
+        let inconsistent = visibility(&shifted.0, &shifted.1, OcclusionCheck::PAPER, 1.0).iter().filter(|&&v| v == 0.0).count();
+        assert!((inconsistent as f64) <= FB_MARGIN * (w * h) as f64, "{inconsistent} inconsistent pixels");
+        let e = |p: &(Flow, Flow)| unmasked_energy(&frames, &p.0, &p.1, &cfg, 1.0);
+        assert_ne!(e(&zero), e(&shifted));
+        assert_eq!(zero_path_wins(&frames, (&shifted.0, &shifted.1), (&zero.0, &zero.1), &cfg, 1.0), e(&zero) < e(&shifted));
+        assert_eq!(zero_path_wins(&frames, (&zero.0, &zero.1), (&shifted.0, &shifted.1), &cfg, 1.0), e(&shifted) < e(&zero));
+    }
 }
