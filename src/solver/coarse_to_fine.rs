@@ -156,21 +156,26 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
 type LevelResult = (Flow, Flow, LevelReport);
 
 /// Paths whose forward and backward flows disagree on fractions of the pixels this far apart
-/// are told apart by that, not by their energies.
+/// are told apart by that when their energies nearly tie (see [`ENERGY_TIE`]).
 const FB_MARGIN: f64 = 0.005;
 
-/// Whether the path from zero should replace the path from the initial flow. With both flows
-/// solved, the path whose forward and backward flows agree on more pixels (|V_f + V_b(x + V_f)|
-/// ≤ 3 px) wins when the two differ by more than [`FB_MARGIN`]: each direction minimises its
-/// own energy, and a wrong correspondence that fits the data well in one direction rarely does
-/// in the other. (Sintel clean market_5: the network's path has the lower energy, 0.02604 against
-/// 0.02651, and ends 21.8 px off; the zero path, consistent on 0.7 % more pixels, ends at 18.7.)
-/// Otherwise the lower energy wins, compared under one mask (none): each path's energy at the
-/// end of its solve is normalised over its own non-occluded pixels, so a path that calls more
-/// pixels occluded would look better for it (measured: with occlusion masking on, the rough
-/// start of the 24 px test lost to zero this way).
+/// Energies within this relative difference count as a tie.
+const ENERGY_TIE: f64 = 0.02;
+
+/// Whether the path from zero should replace the path from the initial flow. The lower energy
+/// wins, compared under one mask (none): each path's energy at the end of its solve is
+/// normalised over its own non-occluded pixels, so a path that calls more pixels occluded would
+/// look better for it (measured: with occlusion masking on, the rough start of the 24 px test
+/// lost to zero this way). When the energies tie within [`ENERGY_TIE`] and both flows are
+/// solved, the path whose forward and backward flows agree (|V_f + V_b(x + V_f)| ≤ 3 px) on more
+/// pixels wins instead, if the two differ by more than [`FB_MARGIN`]. Measured: on Sintel clean
+/// market_5 the network's path has the lower energy by 1.8 % (0.02604 against 0.02651), is
+/// consistent on 0.7 % fewer pixels, and ends 21.8 px off, against 18.7 from zero. Letting
+/// consistency decide whatever the energies broke two held-out data_synth scenes, where the
+/// network's path had 5 % and 16 % less energy and was right (4.3 → 13.4 and 2.8 → 7.3 px).
 fn zero_path_wins(frames: &(Frame, Frame), init: (&Flow, &Flow), zero: (&Flow, &Flow), cfg: &RefineConfig, scale: f32) -> bool {
-    if cfg.solves_backward() {
+    let (e_init, e_zero) = (unmasked_energy(frames, init.0, init.1, cfg, scale), unmasked_energy(frames, zero.0, zero.1, cfg, scale));
+    if cfg.solves_backward() && (e_init - e_zero).abs() <= ENERGY_TIE * e_init.min(e_zero) {
         let inconsistent = |(f, b): (&Flow, &Flow)| {
             let v = visibility(f, b, OcclusionCheck::PAPER, 1.0);
             v.iter().filter(|&&x| x == 0.0).count() as f64 / v.len() as f64
@@ -180,7 +185,7 @@ fn zero_path_wins(frames: &(Frame, Frame), init: (&Flow, &Flow), zero: (&Flow, &
             return o_zero < o_init;
         }
     }
-    unmasked_energy(frames, init.0, init.1, cfg, scale) > unmasked_energy(frames, zero.0, zero.1, cfg, scale)
+    e_zero < e_init
 }
 
 /// E(forward) + E(backward, when solved) on one level with every in-frame pixel counted.
@@ -261,8 +266,8 @@ mod tests {
     use crate::energy::check;
     use data_synth::rng::Rng;
 
-    /// A path whose forward and backward flows contradict each other loses to a consistent one
-    /// whatever the energies say; between equally consistent paths the energy decides.
+    /// Between paths of tied energy the consistent one wins; otherwise, and between equally
+    /// consistent paths, the energy decides.
     #[test]
     fn fallback_prefers_the_consistent_path_then_the_lower_energy() {
         let mut rng = Rng::new(8);
@@ -271,15 +276,30 @@ mod tests {
         let cfg = RefineConfig::default();
         assert!(cfg.solves_backward());
         let zero = (Flow::zeros(w, h), Flow::zeros(w, h));
-        // Forward 5 px right, backward 5 px right too: |V_f + V_b| = 10 px > 3 px everywhere.
-        let contradicting = (Flow::constant(w, h, 5.0, 0.0), Flow::constant(w, h, 5.0, 0.0));
-        assert!(zero_path_wins(&frames, (&contradicting.0, &contradicting.1), (&zero.0, &zero.1), &cfg, 1.0));
-        assert!(!zero_path_wins(&frames, (&zero.0, &zero.1), (&contradicting.0, &contradicting.1), &cfg, 1.0));
+        // Flat frames: every constant flow has the same energy (zero), a tie. Of two paths with
+        // the same forward flow, the one whose backward flow contradicts it (|V_f + V_b| = 4 px
+        // > 3 px everywhere) loses to the consistent one.
+        let flat = Frame::new(crate::plane::Plane::from_vec(w, h, vec![0.5; w * h]));
+        let same = (flat.clone(), flat);
+        let consistent = (Flow::constant(w, h, 2.0, 0.0), Flow::constant(w, h, -2.0, 0.0));
+        let contradicting = (Flow::constant(w, h, 2.0, 0.0), Flow::constant(w, h, 2.0, 0.0));
+        let es = |p: &(Flow, Flow)| unmasked_energy(&same, &p.0, &p.1, &cfg, 1.0);
+        assert_eq!(es(&consistent), es(&contradicting));
+        assert!(zero_path_wins(&same, (&contradicting.0, &contradicting.1), (&consistent.0, &consistent.1), &cfg, 1.0));
+        assert!(!zero_path_wins(&same, (&consistent.0, &consistent.1), (&contradicting.0, &contradicting.1), &cfg, 1.0));
+        // A textured frame against itself, energies far apart: the energy decides, here for
+        // zero flow against a consistent 3 px shift.
+        let still = (frames.0.clone(), frames.0.clone());
+        let es = |p: &(Flow, Flow)| unmasked_energy(&still, &p.0, &p.1, &cfg, 1.0);
+        let shift = (Flow::constant(w, h, 3.0, 0.0), Flow::constant(w, h, -3.0, 0.0));
+        assert!(es(&shift) > (1.0 + ENERGY_TIE) * es(&zero));
+        assert!(zero_path_wins(&still, (&shift.0, &shift.1), (&zero.0, &zero.1), &cfg, 1.0));
+        assert!(!zero_path_wins(&still, (&zero.0, &zero.1), (&shift.0, &shift.1), &cfg, 1.0));
+        let e = |p: &(Flow, Flow)| unmasked_energy(&frames, &p.0, &p.1, &cfg, 1.0);
         // Both consistent: a 1 px shift against zero, decided by the energies.
         let shifted = (Flow::constant(w, h, 1.0, 0.0), Flow::constant(w, h, -1.0, 0.0));
         let inconsistent = visibility(&shifted.0, &shifted.1, OcclusionCheck::PAPER, 1.0).iter().filter(|&&v| v == 0.0).count();
         assert!((inconsistent as f64) <= FB_MARGIN * (w * h) as f64, "{inconsistent} inconsistent pixels");
-        let e = |p: &(Flow, Flow)| unmasked_energy(&frames, &p.0, &p.1, &cfg, 1.0);
         assert_ne!(e(&zero), e(&shifted));
         assert_eq!(zero_path_wins(&frames, (&shifted.0, &shifted.1), (&zero.0, &zero.1), &cfg, 1.0), e(&zero) < e(&shifted));
         assert_eq!(zero_path_wins(&frames, (&zero.0, &zero.1), (&shifted.0, &shifted.1), &cfg, 1.0), e(&shifted) < e(&zero));
