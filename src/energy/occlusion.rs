@@ -80,6 +80,11 @@ pub fn visibility(fwd: &Flow, bwd: &Flow, check: OcclusionCheck, scale: f32) -> 
         .collect()
 }
 
+/// Fraction of the pixels that a `visibility` mask marks occluded.
+pub fn occluded_fraction(visible: &[f32]) -> f64 {
+    visible.iter().filter(|&&v| v == 0.0).count() as f64 / visible.len().max(1) as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

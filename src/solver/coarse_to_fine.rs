@@ -7,7 +7,7 @@ use super::config::RefineConfig;
 use super::median::median_filter;
 use super::minimize::minimize;
 use super::report::{LevelReport, Report, SolveReport};
-use crate::energy::occlusion::{visibility, OcclusionCheck};
+use crate::energy::occlusion::{occluded_fraction, visibility, OcclusionCheck};
 use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
@@ -176,10 +176,7 @@ const ENERGY_TIE: f64 = 0.02;
 fn zero_path_wins(frames: &(Frame, Frame), init: (&Flow, &Flow), zero: (&Flow, &Flow), cfg: &RefineConfig, scale: f32) -> bool {
     let (e_init, e_zero) = (unmasked_energy(frames, init.0, init.1, cfg, scale), unmasked_energy(frames, zero.0, zero.1, cfg, scale));
     if cfg.solves_backward() && (e_init - e_zero).abs() <= ENERGY_TIE * e_init.min(e_zero) {
-        let inconsistent = |(f, b): (&Flow, &Flow)| {
-            let v = visibility(f, b, OcclusionCheck::PAPER, 1.0);
-            v.iter().filter(|&&x| x == 0.0).count() as f64 / v.len() as f64
-        };
+        let inconsistent = |(f, b): (&Flow, &Flow)| occluded_fraction(&visibility(f, b, OcclusionCheck::PAPER, 1.0));
         let (o_init, o_zero) = (inconsistent(init), inconsistent(zero));
         if (o_init - o_zero).abs() > FB_MARGIN {
             return o_zero < o_init;
@@ -255,7 +252,7 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         median_filter(&mut bwd, cfg.median_radius);
     }
     let vis = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
-    lr.occluded_fraction = vis.iter().filter(|&&v| v == 0.0).count() as f64 / vis.len() as f64;
+    lr.occluded_fraction = occluded_fraction(&vis);
     lr.seconds = t0.elapsed().as_secs_f64();
     Ok((fwd, bwd, lr))
 }

@@ -12,7 +12,7 @@
 //! algebraic fit minimises the geometric (Sampson) error.
 
 use super::gram::{h, Correspondences, Matrix9};
-use super::sampson::residual;
+use super::sampson::{distance_and_denominator, residual};
 use crate::flow::Flow;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
@@ -42,7 +42,8 @@ pub fn fit(flow: &Flow, corr: &Correspondences) -> Option<Matrix3<f64>> {
         residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0
     };
     let base = grid_weights(flow, &corr.w);
-    let mut f = msac(flow, &base, corr, &r_of).unwrap_or_else(|| solve(flow, corr, &base));
+    let fitted: Vec<usize> = (0..flow.pixels()).filter(|&i| base[i] > 0.0).collect();
+    let mut f = msac(&fitted, corr, flow, &r_of).unwrap_or_else(|| solve(flow, corr, &base));
     let mut w = base.clone();
     for _ in 0..ROUNDS {
         // Sampson reweighting: the algebraic residual aᵢ = x'ᵢᵀFxᵢ is rᵢ·√dᵢ, so weighting
@@ -51,18 +52,18 @@ pub fn fit(flow: &Flow, corr: &Correspondences) -> Option<Matrix3<f64>> {
         // Measured: F fitted to a refined flow of a static data_synth scene (EPE 0.26) gave 0.299
         // px as a given F against 0.106 with the true F; reweighted, 0.170, and `--epipolar f`
         // on that scene 0.368 → 0.163 (none: 0.259).
-        let den: Vec<f64> = (0..flow.pixels()).into_par_iter().map(|i| if base[i] > 0.0 { sampson_denominator(&f, flow, i) } else { 0.0 }).collect();
-        let scale = {
-            let (s, n) = den.iter().zip(&base).filter(|(_, &b)| b > 0.0).fold((0.0, 0usize), |(s, n), (&d, _)| (s + d, n + 1));
-            s / n.max(1) as f64
-        };
-        w.par_iter_mut().enumerate().for_each(|(i, wi)| {
-            if base[i] > 0.0 {
-                let t = (r_of(&f, i) / TUKEY_PX).powi(2);
-                let sampson = scale / den[i].max(1e-12 * scale);
-                *wi = if t < 1.0 { (base[i] as f64 * (1.0 - t) * (1.0 - t) * sampson) as f32 } else { 0.0 };
-            }
-        });
+        // One pass: each fitted pixel's distance and denominator under the current F.
+        let rd: Vec<(usize, f64, f64)> = fitted.par_iter().map(|&i| {
+            let (x, y) = ((i % width) as f64, (i / width) as f64);
+            let (r, d) = distance_and_denominator(&f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64);
+            (i, r, d)
+        }).collect();
+        // Weights relative to the mean denominator, so that they stay of order one in f32.
+        let scale = rd.iter().map(|&(_, _, d)| d).sum::<f64>() / rd.len().max(1) as f64;
+        for &(i, r, d) in &rd {
+            let t = (r / TUKEY_PX).powi(2);
+            w[i] = if t < 1.0 { (base[i] as f64 * (1.0 - t) * (1.0 - t) * scale / d.max(1e-12 * scale)) as f32 } else { 0.0 };
+        }
         if w.iter().filter(|&&x| x > 0.0).count() < 8 {
             break; // too few inliers to refine: keep the MSAC estimate
         }
@@ -79,9 +80,8 @@ fn grid_weights(flow: &Flow, w: &[f32]) -> Vec<f32> {
     w.iter().enumerate().map(|(i, &wi)| if (i % width) % step == 0 && (i / width) % step == 0 { wi } else { 0.0 }).collect()
 }
 
-/// The best MSAC hypothesis over the pixels of positive `w`, or None with fewer than 8.
-fn msac(flow: &Flow, w: &[f32], corr: &Correspondences, r_of: &(dyn Fn(&Matrix3<f64>, usize) -> f64 + Sync)) -> Option<Matrix3<f64>> {
-    let candidates: Vec<usize> = (0..flow.pixels()).filter(|&i| w[i] > 0.0).collect();
+/// The best MSAC hypothesis over the pixels `candidates`, or None with fewer than 8.
+fn msac(candidates: &[usize], corr: &Correspondences, flow: &Flow, r_of: &(dyn Fn(&Matrix3<f64>, usize) -> f64 + Sync)) -> Option<Matrix3<f64>> {
     if candidates.len() < 8 {
         return None;
     }
@@ -107,16 +107,6 @@ fn msac(flow: &Flow, w: &[f32], corr: &Correspondences, r_of: &(dyn Fn(&Matrix3<
         Some(b) if b.0 <= c.0 => Some(b),
         _ => Some(c),
     }).map(|b| b.1)
-}
-
-/// dᵢ = (Fx)₁² + (Fx)₂² + (Fᵀx')₁² + (Fᵀx')₂² of pixel i, the squared norm that turns the
-/// algebraic residual into the Sampson distance.
-fn sampson_denominator(f: &Matrix3<f64>, flow: &Flow, i: usize) -> f64 {
-    let (x, y) = ((i % flow.width) as f64, (i / flow.width) as f64);
-    let p = nalgebra::Vector3::new(x, y, 1.0);
-    let q = nalgebra::Vector3::new(x + flow.u()[i] as f64, y + flow.v()[i] as f64, 1.0);
-    let (fp, ftq) = (f * p, f.transpose() * q);
-    fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1]
 }
 
 fn solve(flow: &Flow, corr: &Correspondences, w: &[f32]) -> Matrix3<f64> {
@@ -189,7 +179,8 @@ mod tests {
                 let (x, y) = ((i % width) as f64, (i / width) as f64);
                 residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0
             };
-            let m = msac(&flow, &corr.w, &corr, &r_of).unwrap();
+            let all: Vec<usize> = (0..flow.pixels()).filter(|&i| corr.w[i] > 0.0).collect();
+            let m = msac(&all, &corr, &flow, &r_of).unwrap();
             let cost = |f: &Matrix3<f64>| (0..flow.pixels()).map(|i| r_of(f, i).powi(2).min(1.0)).sum::<f64>();
             println!("least squares only: {ls:.2e}; msac {:.2e} cost {:.1} vs true cost {:.1}", same_up_to_sign(&m, &f_true), cost(&m), cost(&f_true));
             println!("8-point (outliers: {outliers}): ‖F − F_true‖ = {d:.2e}");

@@ -2,8 +2,9 @@
 //!   rᵢ = x'ᵢᵀFxᵢ / √((Fxᵢ)₁² + (Fxᵢ)₂² + (Fᵀx'ᵢ)₁² + (Fᵀx'ᵢ)₂²)      (pixels, signed),
 //!   E_F = μ/Σw Σᵢ wᵢ ρ(rᵢ),   ρ(r) = √(r² + ε²)  (Charbonnier),
 //! with F either refitted to the flow at every stage (mode `f`, [`super::eight_point`]) or given
-//! (mode `gtf`). The refit weighs each pixel by its texture as well (`Correspondences::with_texture`):
-//! in flat regions the flow is the smoothness term's interpolation, not a measurement. F is in the level's pixel coordinates; x' = x + V(x).
+//! (mode `gtf`). The refit weighs each pixel by its texture as well
+//! (`Correspondences::with_texture`): in flat regions the flow is the smoothness term's
+//! interpolation, not a measurement. F is in the level's pixel coordinates; x' = x + V(x).
 
 use super::eight_point;
 use super::gram::Correspondences;
@@ -17,15 +18,31 @@ const MIN_FLOW_PX: f32 = 0.5;
 /// Keeps the denominator positive at the epipoles and for F = 0.
 const DEN_EPS: f64 = 1e-18;
 
-/// r and (∂r/∂x', ∂r/∂y') for the correspondence (x, y) ↦ (xp, yp).
+/// The parts of the Sampson distance r = a/√b of (x, y) ↦ (xp, yp): Fp, Fᵀq, the algebraic
+/// residual a = qᵀFp and the denominator b = (Fp)₁² + (Fp)₂² + (Fᵀq)₁² + (Fᵀq)₂² (+ a guard).
 #[inline]
-pub fn residual(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f64) -> (f64, f64, f64) {
+fn parts(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f64) -> (Vector3<f64>, Vector3<f64>, f64, f64) {
     let p = Vector3::new(x, y, 1.0);
     let q = Vector3::new(xp, yp, 1.0);
     let fp = f * p;
     let ftq = f.transpose() * q;
     let a = q.dot(&fp);
     let b = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1] + DEN_EPS;
+    (fp, ftq, a, b)
+}
+
+/// The signed Sampson distance r and its denominator b (the squared norm that turns the
+/// algebraic residual a = r√b into a distance).
+#[inline]
+pub fn distance_and_denominator(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f64) -> (f64, f64) {
+    let (_, _, a, b) = parts(f, x, y, xp, yp);
+    (a / b.sqrt(), b)
+}
+
+/// r and (∂r/∂x', ∂r/∂y') for the correspondence (x, y) ↦ (xp, yp).
+#[inline]
+pub fn residual(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f64) -> (f64, f64, f64) {
+    let (fp, ftq, a, b) = parts(f, x, y, xp, yp);
     let sb = b.sqrt();
     let r = a / sb;
     // ∂a/∂q_j = (Fp)_j; ∂b/∂q_j = 2[(Fᵀq)₀F_j0 + (Fᵀq)₁F_j1].
