@@ -23,6 +23,7 @@ use crate::energy::epipolar::normalize::hartley;
 use crate::energy::epipolar::sampson::residual;
 use crate::error::{Error, Result};
 use crate::flow::Flow;
+use crate::plane::box_sum;
 use data_synth::rng::Rng;
 use nalgebra::{DMatrix, DVector, Matrix3};
 use rayon::prelude::*;
@@ -50,27 +51,6 @@ pub struct SegmentParams {
 
 /// Residuals are capped here before averaging, so one gross flow error does not flip a window.
 const RESIDUAL_CAP_PX: f64 = 5.0;
-
-/// Sums of `v` over (2r+1)² windows clipped to the image (summed-area table).
-fn box_sum(v: &[f64], w: usize, h: usize, r: usize) -> Vec<f64> {
-    let mut sat = vec![0.0f64; (w + 1) * (h + 1)];
-    for y in 0..h {
-        let mut row = 0.0;
-        for x in 0..w {
-            row += v[y * w + x];
-            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
-        }
-    }
-    let mut out = vec![0.0; w * h];
-    for y in 0..h {
-        let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
-        for x in 0..w {
-            let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
-            out[y * w + x] = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0] + sat[y0 * (w + 1) + x0];
-        }
-    }
-    out
-}
 
 impl Default for SegmentParams {
     fn default() -> Self {

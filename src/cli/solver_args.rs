@@ -106,6 +106,22 @@ pub struct SolverArgs {
     /// Median filter radius between stages (0 = off).
     #[arg(long)]
     pub median: Option<usize>,
+    /// Radius of the image-guided weighted median applied near motion boundaries after each
+    /// stage (0 = off).
+    #[arg(long)]
+    pub guided_median: Option<usize>,
+    /// Spacing of the guided median's window samples.
+    #[arg(long)]
+    pub guided_stride: Option<usize>,
+    /// σ of the guided median's intensity weight (intensities in [0, 1]).
+    #[arg(long)]
+    pub guided_sigma: Option<f32>,
+    /// σ of the guided median's spatial weight (px).
+    #[arg(long)]
+    pub guided_sigma_space: Option<f32>,
+    /// Flow jump (px) that marks a motion boundary for the guided median.
+    #[arg(long)]
+    pub guided_edge: Option<f32>,
     /// Occlusion test.
     #[arg(long, value_enum)]
     pub occlusion: Option<OccMode>,
@@ -179,6 +195,11 @@ impl SolverArgs {
         set!(c.finest_iterations, self.finest_iterations);
         set!(c.skip_finest, self.skip_finest);
         set!(c.median_radius, self.median);
+        set!(c.guided_median.radius, self.guided_median);
+        set!(c.guided_median.stride, self.guided_stride);
+        set!(c.guided_median.sigma_intensity, self.guided_sigma);
+        set!(c.guided_median.sigma_space, self.guided_sigma_space);
+        set!(c.guided_median.edge, self.guided_edge);
         set!(c.memory, self.memory);
         set!(c.scale_factor, self.scale_factor);
         set!(c.init_levels, self.init_levels);

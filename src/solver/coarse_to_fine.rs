@@ -4,7 +4,7 @@
 //! and on the backward flow), and upsample both flows (×2, vectors rescaled) into the next level.
 
 use super::config::RefineConfig;
-use super::median::median_filter;
+use super::median::{guided_median_filter, median_filter};
 use super::minimize::minimize;
 use super::report::{LevelReport, Report, SolveReport};
 use crate::energy::occlusion::{occluded_fraction, visibility, OcclusionCheck};
@@ -250,6 +250,12 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         }
         median_filter(&mut fwd, cfg.median_radius);
         median_filter(&mut bwd, cfg.median_radius);
+        if cfg.guided_median.radius > 0 {
+            let vf = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
+            let vb = visibility(&bwd, &fwd, cfg.occlusion, 1.0);
+            guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);
+            guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
+        }
     }
     let vis = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
     lr.occluded_fraction = occluded_fraction(&vis);

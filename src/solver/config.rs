@@ -46,6 +46,10 @@ pub struct RefineConfig {
     pub occlusion: OcclusionCheck,
     /// Median filter radius applied to the flow after each stage (0 = off), as in Classic+NL.
     pub median_radius: usize,
+    /// Image-guided weighted median near motion boundaries after each stage (Classic+NL's
+    /// non-local term; radius 0 = off).
+    #[serde(default)]
+    pub guided_median: super::median::GuidedMedian,
     /// Optimiser.
     pub optimizer: Optimizer,
     /// Diagonal (Gauss–Newton/IRLS) preconditioning of the in-place L-BFGS.
@@ -93,6 +97,7 @@ impl Default for RefineConfig {
             tol_cost: 1e-6,
             occlusion: OcclusionCheck::Absolute { tau: 3.0 },
             median_radius: 1,
+            guided_median: Default::default(),
             optimizer: Optimizer::InPlace,
             precondition: true,
             precondition_iterations: 16,
@@ -137,6 +142,10 @@ impl RefineConfig {
         }
         if self.stages == 0 || self.memory == 0 {
             return Err(Error::Invalid("stages and memory must be positive".into()));
+        }
+        let g = &self.guided_median;
+        if g.stride == 0 || !(g.sigma_space > 0.0 && g.sigma_space.is_finite() && g.sigma_intensity > 0.0 && g.sigma_intensity.is_finite() && g.edge >= 0.0 && g.edge.is_finite()) {
+            return Err(Error::Invalid(format!("guided median needs stride ≥ 1, σ > 0 and edge ≥ 0, got {g:?}")));
         }
         if self.levels == Some(0) {
             return Err(Error::Invalid("levels must be positive".into()));
