@@ -138,11 +138,12 @@ fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
     assert!(epe_gs < epe_j, "EPE: Gauss–Seidel {epe_gs} against Jacobi {epe_j}");
 }
 
-/// With occlusion masking, the finest level's last backward solve is made only when the caller
-/// asks for the backward flow: the forward flow is bit-identical either way, and only the
-/// finest level's solve list differs.
+/// With occlusion masking, the backward flow is solved on every 2nd level (counting from the
+/// finest) and carried up on the others; the finest level's last backward solve is made only
+/// when the caller asks for the backward flow: the forward flow is bit-identical either way,
+/// and only the finest level's solve list differs.
 #[test]
-fn finest_backward_solve_is_skipped_only_when_unwanted() {
+fn backward_solves_are_made_only_where_needed() {
     let tex = texture(5);
     let f1 = render(&tex, 96, 72, |x, y| (x, y));
     let f2 = render(&tex, 96, 72, |x, y| (x - 2.0, y + 1.0));
@@ -155,6 +156,12 @@ fn finest_backward_solve_is_skipped_only_when_unwanted() {
     assert_eq!(directions(&full, last), ["forward", "backward"]);
     assert_eq!(directions(&lean, last), ["forward"]);
     for i in 0..last {
-        assert_eq!(directions(&lean, i), ["forward", "backward"], "level {i}");
+        let level = full.report.levels[i].level;
+        let expect: &[&str] = if level % 2 == 0 { &["forward", "backward"] } else { &["forward"] };
+        assert_eq!(directions(&lean, i), expect, "level {level}");
+        assert_eq!(directions(&full, i), expect, "level {level}");
     }
+    // With backward_every 1, every level but the finest solves it.
+    let every = refine(&f1, &f2, &RefineConfig { backward_every: 1, ..Default::default() }, None).unwrap();
+    assert!(every.report.levels[..last].iter().all(|l| l.solves.len() == 2));
 }

@@ -110,6 +110,9 @@ pub struct SolverArgs {
     /// stage (0 = off).
     #[arg(long)]
     pub guided_median: Option<usize>,
+    /// Solve the backward flow (for the occlusion masks) on every K-th level only (1 = all).
+    #[arg(long)]
+    pub backward_every: Option<usize>,
     /// Spacing of the guided median's window samples.
     #[arg(long)]
     pub guided_stride: Option<usize>,
@@ -197,6 +200,7 @@ impl SolverArgs {
         set!(c.median_radius, self.median);
         set!(c.guided_median.radius, self.guided_median);
         set!(c.guided_median.stride, self.guided_stride);
+        set!(c.backward_every, self.backward_every);
         set!(c.guided_median.sigma_intensity, self.guided_sigma);
         set!(c.guided_median.sigma_space, self.guided_sigma_space);
         set!(c.guided_median.edge, self.guided_edge);

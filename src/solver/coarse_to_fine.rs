@@ -116,10 +116,14 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
         // The frames (with their derivatives) of this level, shared by both paths and the
         // comparison between them.
         let frames = (Frame::new(p1.levels[l].clone()), Frame::new(p2.levels[l].clone()));
-        // The backward flow of the finest level's last stage would only feed an occlusion mask
-        // that no later solve uses: it is solved when the caller wants it (`cfg.backward`).
-        // A third of the time of the finest level, a sixth of a pair's; the forward flow is the same.
-        let last_backward = cfg.backward || l != finest;
+        // The backward flow only feeds the occlusion masks (and the fallback's consistency
+        // test). It is solved on every `backward_every`-th level and carried up from the
+        // coarser level on the others: neighbouring levels' masks differ little, and it is
+        // half of each level's work (measured, every 2nd level: Middlebury EPE 0.280 → 0.282,
+        // a quarter less time). The finest level's last one would feed no later solve: it is
+        // solved only when the caller wants it (`cfg.backward`).
+        let deciding = alt.is_some() && !(scale < cfg.init_fallback_scale && l > finest);
+        let last_backward = if l == finest { cfg.backward } else { deciding || (l - finest) % cfg.backward_every == 0 };
         let lr;
         (fwd, bwd, lr) = solve_level(&frames, fwd, bwd, cfg, iterations, scale, l, last_backward)?;
         if let Some((zf, zb)) = alt.take() {
@@ -248,6 +252,7 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
             (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, "backward")?;
             lr.solves.push(rep);
         }
+        let tm = Instant::now();
         median_filter(&mut fwd, cfg.median_radius);
         median_filter(&mut bwd, cfg.median_radius);
         if cfg.guided_median.radius > 0 {
@@ -256,6 +261,7 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
             guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);
             guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
         }
+        lr.median_seconds += tm.elapsed().as_secs_f64();
     }
     let vis = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
     lr.occluded_fraction = occluded_fraction(&vis);

@@ -46,6 +46,10 @@ pub struct RefineConfig {
     pub occlusion: OcclusionCheck,
     /// Median filter radius applied to the flow after each stage (0 = off), as in Classic+NL.
     pub median_radius: usize,
+    /// The backward flow is solved on every this many levels (counting from the finest) and
+    /// carried up from the coarser level on the others (1 = on every level).
+    #[serde(default = "two")]
+    pub backward_every: usize,
     /// Image-guided weighted median near motion boundaries after each stage (Classic+NL's
     /// non-local term; radius 0 = off).
     #[serde(default)]
@@ -78,6 +82,10 @@ pub struct RefineConfig {
     pub init_fallback_scale: f32,
 }
 
+fn two() -> usize {
+    2
+}
+
 fn yes() -> bool {
     true
 }
@@ -98,6 +106,7 @@ impl Default for RefineConfig {
             occlusion: OcclusionCheck::Absolute { tau: 3.0 },
             median_radius: 1,
             guided_median: Default::default(),
+            backward_every: 2,
             optimizer: Optimizer::InPlace,
             precondition: true,
             precondition_iterations: 16,
@@ -140,8 +149,8 @@ impl RefineConfig {
         if self.min_side < 4 {
             return Err(Error::Invalid("min_side must be at least 4".into()));
         }
-        if self.stages == 0 || self.memory == 0 {
-            return Err(Error::Invalid("stages and memory must be positive".into()));
+        if self.stages == 0 || self.memory == 0 || self.backward_every == 0 {
+            return Err(Error::Invalid("stages, memory and backward_every must be positive".into()));
         }
         let g = &self.guided_median;
         if g.stride == 0 || !(g.sigma_space > 0.0 && g.sigma_space.is_finite() && g.sigma_intensity > 0.0 && g.sigma_intensity.is_finite() && g.edge >= 0.0 && g.edge.is_finite()) {

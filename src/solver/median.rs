@@ -62,7 +62,7 @@ pub struct GuidedMedian {
 
 impl Default for GuidedMedian {
     fn default() -> Self {
-        GuidedMedian { radius: 6, stride: 2, sigma_space: 7.0, sigma_intensity: 0.015, edge: 0.25 }
+        GuidedMedian { radius: 6, stride: 2, sigma_space: 7.0, sigma_intensity: 0.015, edge: 0.5 }
     }
 }
 
@@ -92,6 +92,9 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
         .collect();
     let near = box_sum(&edges, w, h, p.radius);
     let spatial: Vec<f32> = (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f32) / (2.0 * p.sigma_space * p.sigma_space)).exp())).collect();
+    // Neighbours weighing less than this (against 1 for the centre) hardly move a median of
+    // dozens; leaving them out shortens the selection.
+    const NEGLIGIBLE: f32 = 1e-4;
     // exp(−d²/2σ_i²) tabulated over |d| ∈ [0, 1] (intensities lie in [0, 1]).
     const BINS: usize = 4096;
     let k_int = 1.0 / (2.0 * p.sigma_intensity * p.sigma_intensity);
@@ -125,6 +128,9 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
                         let d = ((guide.data[j] - g0).abs() * BINS as f32).min(BINS as f32) as usize;
                         let o = if visible[j] > 0.0 { 1.0 } else { 0.01 };
                         let wt = spatial[((dy + r) as usize) * side + (dx + r) as usize] * range[d] * o;
+                        if wt < NEGLIGIBLE {
+                            continue;
+                        }
                         bu.push((su[j], wt));
                         bv.push((sv[j], wt));
                     }

@@ -43,6 +43,8 @@ pub struct LevelReport {
     pub solves: Vec<SolveReport>,
     /// Seconds for the level.
     pub seconds: f64,
+    /// Of which the median filters between stages took this many.
+    pub median_seconds: f64,
 }
 
 /// The whole solve.
