@@ -165,3 +165,21 @@ fn backward_solves_are_made_only_where_needed() {
     let every = refine(&f1, &f2, &RefineConfig { backward_every: 1, ..Default::default() }, None).unwrap();
     assert!(every.report.levels[..last].iter().all(|l| l.solves.len() == 2));
 }
+
+/// The guided median acts only from its minimum scale on: above full resolution it never acts,
+/// and the flow is bit-identical to the solve without it; on every level it changes the flow.
+#[test]
+fn guided_median_respects_its_minimum_scale() {
+    let tex = texture(6);
+    let f1 = render(&tex, 96, 72, |x, y| (x, y));
+    let f2 = render(&tex, 96, 72, |x, y| if x < 48.0 { (x - 2.0, y + 1.0) } else { (x + 1.0, y) });
+    let with = |radius: usize, min_scale: f32| {
+        let mut cfg = RefineConfig::default();
+        cfg.guided_median.radius = radius;
+        cfg.guided_median.min_scale = min_scale;
+        refine(&f1, &f2, &cfg, None).unwrap().forward.data
+    };
+    let off = with(0, 0.0);
+    assert!(with(6, 1.5).iter().zip(&off).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert!(with(6, 0.0).iter().zip(&off).any(|(a, b)| a != b));
+}

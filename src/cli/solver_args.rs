@@ -122,6 +122,9 @@ pub struct SolverArgs {
     /// σ of the guided median's spatial weight (px).
     #[arg(long)]
     pub guided_sigma_space: Option<f32>,
+    /// The guided median acts only on pyramid levels of at least this fraction of full resolution.
+    #[arg(long)]
+    pub guided_min_scale: Option<f32>,
     /// Flow jump (px) that marks a motion boundary for the guided median.
     #[arg(long)]
     pub guided_edge: Option<f32>,
@@ -204,6 +207,7 @@ impl SolverArgs {
         set!(c.guided_median.sigma_intensity, self.guided_sigma);
         set!(c.guided_median.sigma_space, self.guided_sigma_space);
         set!(c.guided_median.edge, self.guided_edge);
+        set!(c.guided_median.min_scale, self.guided_min_scale);
         set!(c.memory, self.memory);
         set!(c.scale_factor, self.scale_factor);
         set!(c.init_levels, self.init_levels);

@@ -255,7 +255,7 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         let tm = Instant::now();
         median_filter(&mut fwd, cfg.median_radius);
         median_filter(&mut bwd, cfg.median_radius);
-        if cfg.guided_median.radius > 0 {
+        if cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale {
             let vf = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
             let vb = visibility(&bwd, &fwd, cfg.occlusion, 1.0);
             guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);

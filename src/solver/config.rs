@@ -153,7 +153,7 @@ impl RefineConfig {
             return Err(Error::Invalid("stages, memory and backward_every must be positive".into()));
         }
         let g = &self.guided_median;
-        if g.stride == 0 || !(g.sigma_space > 0.0 && g.sigma_space.is_finite() && g.sigma_intensity > 0.0 && g.sigma_intensity.is_finite() && g.edge >= 0.0 && g.edge.is_finite()) {
+        if g.stride == 0 || !(g.sigma_space > 0.0 && g.sigma_space.is_finite() && g.sigma_intensity > 0.0 && g.sigma_intensity.is_finite() && g.edge >= 0.0 && g.edge.is_finite() && g.min_scale.is_finite()) {
             return Err(Error::Invalid(format!("guided median needs stride ≥ 1, σ > 0 and edge ≥ 0, got {g:?}")));
         }
         if self.levels == Some(0) {

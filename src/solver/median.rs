@@ -58,11 +58,18 @@ pub struct GuidedMedian {
     /// this many px in u or v) are filtered; elsewhere the flow is smooth and the median would
     /// only cost time.
     pub edge: f32,
+    /// Only on pyramid levels of at least this fraction of full resolution. The window has
+    /// the same size in pixels on every level, so on a coarse level it spans much of the scene
+    /// and the median erases any object smaller than half of it, motion included (measured on
+    /// 16 held-out data_synth scenes: 2.567 without the filter, 3.494 with it on every level,
+    /// 2.722 / 2.659 / 2.679 / 2.682 from 0.15 / 0.25 / 0.35 / 0.5 on; Middlebury 0.282 / 0.282 /
+    /// 0.285 / 0.286 / 0.288, Chairs 2.602 / 2.562 / 2.578 / 2.621 / 2.652).
+    pub min_scale: f32,
 }
 
 impl Default for GuidedMedian {
     fn default() -> Self {
-        GuidedMedian { radius: 6, stride: 2, sigma_space: 7.0, sigma_intensity: 0.015, edge: 0.5 }
+        GuidedMedian { radius: 6, stride: 2, sigma_space: 7.0, sigma_intensity: 0.015, edge: 0.5, min_scale: 0.25 }
     }
 }
 
