@@ -63,7 +63,9 @@ pub struct GuidedMedian {
     /// and the median erases any object smaller than half of it, motion included (measured on
     /// 16 held-out data_synth scenes: 2.567 without the filter, 3.494 with it on every level,
     /// 2.722 / 2.659 / 2.679 / 2.682 from 0.15 / 0.25 / 0.35 / 0.5 on; Middlebury 0.282 / 0.282 /
-    /// 0.285 / 0.286 / 0.288, Chairs 2.602 / 2.562 / 2.578 / 2.621 / 2.652).
+    /// 0.285 / 0.286 / 0.288, Chairs 2.602 / 2.562 / 2.578 / 2.621 / 2.652). A window shrinking
+    /// with the level instead (radius 6·scale) kept the objects (2.604) but lost most of the
+    /// gain elsewhere (Middlebury 0.290, Chairs 2.646).
     pub min_scale: f32,
 }
 
