@@ -46,8 +46,8 @@ pub struct GuidedMedian {
     /// Window radius (0 = off).
     pub radius: usize,
     /// Spacing of the window's samples: a sparse window reaches as far as a dense one for a
-    /// fraction of the cost (measured on Middlebury: radius 6 every 2nd pixel, 49 samples, EPE
-    /// 0.277; radius 5 dense, 121 samples, 0.280). The radius should be a multiple of it, so
+    /// fraction of the cost (measured on Middlebury with the filter on every level and a 0.25 px
+    /// edge: radius 6 every 2nd pixel, 49 samples, EPE 0.277; radius 5 dense, 121 samples, 0.280). The radius should be a multiple of it, so
     /// that the centre is sampled.
     pub stride: usize,
     /// σ of the spatial weight (px).
