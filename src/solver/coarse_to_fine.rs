@@ -223,16 +223,17 @@ fn direction_params(cfg: &RefineConfig, backward: bool) -> EnergyParams {
 }
 
 /// One L-BFGS run of one direction: `flow` maps `from` onto `to`, `other` is the opposite flow
-/// that the occlusion mask of this stage is checked against.
+/// that the occlusion mask of this stage is checked against; `backward` selects the transposed
+/// epipolar geometry and names the solve in the report.
 #[allow(clippy::too_many_arguments)]
-fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &RefineConfig, iterations: u64, scale: f32, stage: usize, direction: &'static str) -> Result<(Flow, SolveReport)> {
+fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &RefineConfig, iterations: u64, scale: f32, stage: usize, backward: bool) -> Result<(Flow, SolveReport)> {
     // Thresholds in this level's pixels: scaled to full resolution (τ·scale) they fall to a
     // tenth of a pixel at the coarse levels, below what those levels' flow can be trusted to,
     // and mask most of the data there (measured: data_synth EPE-noc 0.71 against 0.34).
     let visible = visibility(&flow, other, cfg.occlusion, 1.0);
-    let (level, energy) = direction_energy(from, to, &flow, Some(visible), cfg, scale, direction == "backward");
+    let (level, energy) = direction_energy(from, to, &flow, Some(visible), cfg, scale, backward);
     let (flow, mut rep) = minimize(&energy, &level, flow, cfg, iterations)?;
-    rep.direction = direction;
+    rep.direction = if backward { "backward" } else { "forward" };
     rep.stage = stage;
     Ok((flow, rep))
 }
@@ -245,11 +246,11 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
     for stage in 0..cfg.stages {
         let rep;
-        (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, "forward")?;
+        (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, false)?;
         lr.solves.push(rep);
         if cfg.solves_backward() && (last_backward || stage + 1 < cfg.stages) {
             let rep;
-            (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, "backward")?;
+            (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, true)?;
             lr.solves.push(rep);
         }
         let tm = Instant::now();
