@@ -8,12 +8,13 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// What the operating system said.
-        source: std::io::Error,
+        /// What the operating system said (in the message itself, not as a `source`, so that
+        /// the CLI's `{:#}` chain does not print it twice).
+        error: std::io::Error,
     },
     /// A file exists but its content is not what its format requires.
     #[error("{path}: {reason}")]
@@ -38,7 +39,7 @@ impl Error {
     }
     /// An I/O error for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io { path: path.into(), error: source }
     }
 }
 
