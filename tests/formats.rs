@@ -27,7 +27,7 @@ fn flo_and_npy_round_trip_bit_exactly() {
         io::write_flow(&p, &f).unwrap();
         let (g, valid) = io::read_flow(&p).unwrap();
         assert_eq!((g.width, g.height), (f.width, f.height));
-        assert!(f.data.iter().zip(&g.data).all(|(a, b)| a.to_bits() == b.to_bits()), "{ext}");
+        assert!(common::bit_identical(&f.data, &g.data), "{ext}");
         assert!(valid.iter().all(|&v| v));
     }
     // .flo byte layout: magic, w, h, interleaved (u, v).

@@ -2,7 +2,7 @@
 //! data_synth ground truth warping frame 2 onto frame 1.
 
 mod common;
-use common::{render, texture};
+use common::{bit_identical, render, texture};
 use epiflow::energy::{Energy, Frame, Level};
 use epiflow::flow::Flow;
 use epiflow::plane::Plane;
@@ -16,7 +16,7 @@ fn same_input_same_output() {
     let f2 = render(&tex, 80, 64, |x, y| (x - 1.5, y + 0.5));
     let a = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
     let b = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
-    assert!(a.forward.data.iter().zip(&b.forward.data).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(bit_identical(&a.forward.data, &b.forward.data));
 }
 
 #[test]
@@ -149,7 +149,7 @@ fn backward_solves_are_made_only_where_needed() {
     let f2 = render(&tex, 96, 72, |x, y| (x - 2.0, y + 1.0));
     let lean = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
     let full = refine(&f1, &f2, &RefineConfig { backward: true, ..Default::default() }, None).unwrap();
-    assert!(lean.forward.data.iter().zip(&full.forward.data).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(bit_identical(&lean.forward.data, &full.forward.data));
     let directions = |r: &epiflow::solver::Refined, i: usize| r.report.levels[i].solves.iter().map(|s| s.direction).collect::<Vec<_>>();
     let last = full.report.levels.len() - 1;
     assert_eq!(lean.report.levels.len(), full.report.levels.len());
@@ -180,6 +180,6 @@ fn guided_median_respects_its_minimum_scale() {
         refine(&f1, &f2, &cfg, None).unwrap().forward.data
     };
     let off = with(0, 0.0);
-    assert!(with(6, 1.5).iter().zip(&off).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert!(bit_identical(&with(6, 1.5), &off));
     assert!(with(6, 0.0).iter().zip(&off).any(|(a, b)| a != b));
 }

@@ -203,11 +203,11 @@ impl SolverArgs {
         set!(c.median_radius, self.median);
         set!(c.guided_median.radius, self.guided_median);
         set!(c.guided_median.stride, self.guided_stride);
-        set!(c.backward_every, self.backward_every);
         set!(c.guided_median.sigma_intensity, self.guided_sigma);
         set!(c.guided_median.sigma_space, self.guided_sigma_space);
         set!(c.guided_median.edge, self.guided_edge);
         set!(c.guided_median.min_scale, self.guided_min_scale);
+        set!(c.backward_every, self.backward_every);
         set!(c.memory, self.memory);
         set!(c.scale_factor, self.scale_factor);
         set!(c.init_levels, self.init_levels);

@@ -24,9 +24,9 @@ pub struct Refined {
     /// Flow from the first frame to the second.
     pub forward: Flow,
     /// Flow from the second frame to the first (−init, or zero, if it was not solved:
-    /// see `RefineConfig::solves_backward`). Solved on every level with `cfg.backward`; when it
-    /// is solved only for the occlusion masks, the finest level's last stage skips it (no
-    /// forward solve follows to use it) and this is the coarser level's, upsampled.
+    /// see `RefineConfig::solves_backward`). Solved on every `cfg.backward_every`-th level and
+    /// carried up on the others; the finest level solves it only with `cfg.backward`, otherwise
+    /// this is a coarser level's, upsampled (nothing uses it).
     pub backward: Flow,
     /// Visibility of the first frame's pixels (1 visible, 0 occluded by the forward-backward check
     /// of `forward` and `backward`; all 1 if the backward flow was not solved).
@@ -123,12 +123,17 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
         // a quarter less time). The finest level's last one would feed no later solve: it is
         // solved only when the caller wants it (`cfg.backward`).
         let deciding = alt.is_some() && !(scale < cfg.init_fallback_scale && l > finest);
-        let last_backward = if l == finest { cfg.backward } else { deciding || (l - finest) % cfg.backward_every == 0 };
+        let backward = match (l == finest, cfg.backward) {
+            (true, true) => Backward::Solve,
+            (true, false) => Backward::Drop,
+            (false, _) if deciding || (l - finest) % cfg.backward_every == 0 => Backward::Solve,
+            (false, _) => Backward::Carry,
+        };
         let lr;
-        (fwd, bwd, lr) = solve_level(&frames, fwd, bwd, cfg, iterations, scale, l, last_backward)?;
+        (fwd, bwd, lr) = solve_level(&frames, fwd, bwd, cfg, iterations, scale, l, backward)?;
         if let Some((zf, zb)) = alt.take() {
             let (zf, zb) = if (zf.width, zf.height) != (w, h) { (zf.resized(w, h), zb.resized(w, h)) } else { (zf, zb) };
-            let other = solve_level(&frames, zf, zb, cfg, iterations, scale, l, last_backward)?;
+            let other = solve_level(&frames, zf, zb, cfg, iterations, scale, l, backward)?;
             if scale < cfg.init_fallback_scale && l > finest {
                 alt = Some((other.0, other.1));
             } else {
@@ -238,17 +243,29 @@ fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &Ref
     Ok((flow, rep))
 }
 
-/// The warping stages of one level (the masks are recomputed between stages); the backward flow
-/// of the last stage only with `last_backward`.
+/// What a level's last stage does with the backward flow (earlier stages always solve it, for
+/// the next stage's masks).
+#[derive(Clone, Copy, PartialEq)]
+enum Backward {
+    /// Solve it.
+    Solve,
+    /// Leave it unsolved; it is carried up to the next level (and filtered like the forward flow).
+    Carry,
+    /// Leave it unsolved and skip its guided median: nothing uses it after this level.
+    Drop,
+}
+
+/// The warping stages of one level (the masks are recomputed between stages).
 #[allow(clippy::too_many_arguments)]
-fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize, last_backward: bool) -> Result<LevelResult> {
+fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize, backward: Backward) -> Result<LevelResult> {
     let t0 = Instant::now();
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
     for stage in 0..cfg.stages {
         let rep;
         (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, false)?;
         lr.solves.push(rep);
-        if cfg.solves_backward() && (last_backward || stage + 1 < cfg.stages) {
+        let last = stage + 1 == cfg.stages;
+        if cfg.solves_backward() && (backward == Backward::Solve || !last) {
             let rep;
             (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, true)?;
             lr.solves.push(rep);
@@ -258,9 +275,11 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         median_filter(&mut bwd, cfg.median_radius);
         if cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale {
             let vf = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
-            let vb = visibility(&bwd, &fwd, cfg.occlusion, 1.0);
+            let vb = (!(last && backward == Backward::Drop)).then(|| visibility(&bwd, &fwd, cfg.occlusion, 1.0));
             guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);
-            guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
+            if let Some(vb) = vb {
+                guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
+            }
         }
         lr.median_seconds += tm.elapsed().as_secs_f64();
     }
@@ -308,8 +327,8 @@ mod tests {
         let e = |p: &(Flow, Flow)| unmasked_energy(&frames, &p.0, &p.1, &cfg, 1.0);
         // Both consistent: a 1 px shift against zero, decided by the energies.
         let shifted = (Flow::constant(w, h, 1.0, 0.0), Flow::constant(w, h, -1.0, 0.0));
-        let inconsistent = visibility(&shifted.0, &shifted.1, OcclusionCheck::PAPER, 1.0).iter().filter(|&&v| v == 0.0).count();
-        assert!((inconsistent as f64) <= FB_MARGIN * (w * h) as f64, "{inconsistent} inconsistent pixels");
+        let inconsistent = occluded_fraction(&visibility(&shifted.0, &shifted.1, OcclusionCheck::PAPER, 1.0));
+        assert!(inconsistent <= FB_MARGIN, "{inconsistent} of the pixels inconsistent");
         assert_ne!(e(&zero), e(&shifted));
         assert_eq!(zero_path_wins(&frames, (&shifted.0, &shifted.1), (&zero.0, &zero.1), &cfg, 1.0), e(&zero) < e(&shifted));
         assert_eq!(zero_path_wins(&frames, (&zero.0, &zero.1), (&shifted.0, &shifted.1), &cfg, 1.0), e(&shifted) < e(&zero));

@@ -23,6 +23,11 @@ pub fn texture(seed: u64) -> Texture {
     Texture::new(Kind::Noise, &mut Rng::new(seed))
 }
 
+/// Whether two f32 fields are the same bit for bit (same length, every sample's bits equal).
+pub fn bit_identical(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
 /// Mean end-point error over the pixels where `mask` is true (all if None), skipping a border.
 pub fn epe(a: &Flow, b: &Flow, border: usize) -> f64 {
     let (w, h) = (a.width, a.height);
