@@ -7,6 +7,7 @@
 //! (visibility test), per-pixel motion labels and every F. Deterministic for a given seed and index.
 
 pub mod camera;
+pub mod leaves;
 pub mod nuisance;
 pub mod photo;
 pub mod render;

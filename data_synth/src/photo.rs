@@ -6,6 +6,9 @@
 #[derive(Clone, Debug)]
 pub struct Photo {
     levels: Vec<(usize, usize, Vec<f32>)>,
+    /// Photo pixels per texture texel (1 for a photograph; a procedural tile rendered finer
+    /// than the scene's texel grid keeps its edges sharp where a texel spans several pixels).
+    scale: f64,
 }
 
 impl Photo {
@@ -27,7 +30,14 @@ impl Photo {
             }
             levels.push((nw, nh, next));
         }
-        Some(Photo { levels })
+        Some(Photo { levels, scale: 1.0 })
+    }
+
+    /// The same photo with `scale` photo pixels per texture texel (positive and finite).
+    pub fn scaled(mut self, scale: f64) -> Self {
+        assert!(scale.is_finite() && scale > 0.0, "photo scale must be positive");
+        self.scale = scale;
+        self
     }
 
     fn bilinear(&self, level: usize, s: f64, t: f64) -> f64 {
@@ -44,9 +54,10 @@ impl Photo {
         top + fy * (bot - top)
     }
 
-    /// Intensity at texture coordinates (s, t) in texels of the full-resolution photo, for a
+    /// Intensity at texture coordinates (s, t) in texture texels (× `scale` photo pixels), for a
     /// pixel covering `footprint` texels.
     pub fn sample(&self, s: f64, t: f64, footprint: f64) -> f32 {
+        let (s, t, footprint) = (s * self.scale, t * self.scale, footprint * self.scale);
         let lod = footprint.max(1.0).log2().min((self.levels.len() - 1) as f64);
         let l0 = lod.floor() as usize;
         let f = lod - l0 as f64;

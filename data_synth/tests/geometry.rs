@@ -5,7 +5,7 @@ use data_synth::camera::{Intrinsics, Rigid};
 use data_synth::rng::Rng;
 use data_synth::scene::{Scene, SceneParams, Surface};
 use data_synth::texture::{Kind, Texture};
-use data_synth::{generate, render, Config};
+use data_synth::{generate, generate_with_photos, render, Config};
 use nalgebra::{Vector3, Matrix3};
 
 fn small(objects: (usize, usize)) -> Config {
@@ -111,12 +111,14 @@ fn scene_ranges_are_respected() {
 #[test]
 fn frame2_rendered_at_x_plus_flow_reproduces_frame1_exactly() {
     // The renderer itself sampled at x + V(x) in frame 2 (no bilinear warp) must give frame 1's
-    // intensity wherever x is visible and was not supersampled (away from surface edges).
+    // intensity wherever x is visible and was not supersampled (away from surface edges): with
+    // the procedural textures, and with dead-leaves tiles (sharp edges inside a surface).
     let cfg = small((1, 2));
-    for index in 0..3 {
-        let s = generate(&cfg, 12, index);
+    let leaves = data_synth::leaves::bank(3, 12, &data_synth::leaves::LeavesParams { size: 256, ..Default::default() });
+    for (index, photos) in [(0, vec![]), (1, vec![]), (2, vec![]), (3, leaves.clone()), (4, leaves)] {
+        let s = generate_with_photos(&cfg, 12, index, &photos);
         let mut rng = Rng::for_item(12, index);
-        let scene = Scene::random(&cfg.scene, &mut rng);
+        let scene = Scene::random_with_photos(&cfg.scene, &mut rng, &photos);
         let view2 = render::View::new(&scene, 1);
         let (w, h) = (cfg.scene.width, cfg.scene.height);
         let n = w * h;

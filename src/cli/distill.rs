@@ -36,6 +36,10 @@ pub struct SynthArgs {
     /// Range of the per-scene motion scale of the generated scenes.
     #[arg(long, default_value_t = 2.5)]
     pub motion_max: f64,
+    /// Dead-leaves tiles (sharp-edged occluding discs) to texture about half of the generated
+    /// scenes' surfaces with; 0: the procedural textures only.
+    #[arg(long, default_value_t = 0)]
+    pub synth_leaves: usize,
 }
 
 /// The data_synth source of `a`.
@@ -46,7 +50,11 @@ pub fn synth_source(a: &SynthArgs, seed: u64) -> Result<SynthSource> {
     let mut config = data_synth::Config::default();
     config.scene.width = a.synth_size.0;
     config.scene.height = a.synth_size.1;
-    Ok(SynthSource { config, seed, motion: (a.motion_min, a.motion_max), nuisances: 0.3 })
+    if a.synth_leaves > 4096 {
+        bail!("--synth-leaves: at most 4096 tiles");
+    }
+    let photos = data_synth::leaves::bank(a.synth_leaves, seed, &Default::default());
+    Ok(SynthSource { config, seed, motion: (a.motion_min, a.motion_max), nuisances: 0.3, photos })
 }
 
 /// Trains with `objective` on `source`, writing checkpoints and the final model.

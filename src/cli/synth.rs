@@ -49,6 +49,10 @@ pub struct SynthArgs {
     /// Folder of photographs (PNG, JPEG, PPM) to texture about half of the surfaces with.
     #[arg(long)]
     pub textures: Option<PathBuf>,
+    /// Add N dead-leaves tiles (sharp-edged occluding discs, `data_synth::leaves`) to the
+    /// photo textures; with no --textures, about half of the surfaces get one of them.
+    #[arg(long, default_value_t = 0)]
+    pub leaves: usize,
     /// Distance range of the background wall, "MIN-MAX" in world units (the camera moves up to
     /// 0.4 units, so nearer walls mean larger flow).
     #[arg(long, default_value = "8-14")]
@@ -115,10 +119,14 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     cfg.scene.height = a.height;
     cfg.scene.objects = range(&a.objects)?;
     cfg.scene.depth = depth_range(&a.depth)?;
-    let photos = match &a.textures {
+    let mut photos = match &a.textures {
         Some(d) => load_photos(d)?,
         None => Vec::new(),
     };
+    if a.leaves > 4096 {
+        bail!("--leaves: at most 4096 tiles");
+    }
+    photos.extend(data_synth::leaves::bank(a.leaves, a.seed, &Default::default()));
     cfg.scene.scale_motion(a.motion);
     std::fs::create_dir_all(&a.out)?;
     let bar = ProgressBar::new(a.count);

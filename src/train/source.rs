@@ -5,9 +5,11 @@ use crate::error::{Error, Result};
 use crate::flow::Flow;
 use crate::io;
 use crate::plane::Plane;
+use data_synth::photo::Photo;
 use data_synth::rng::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// One training pair.
 #[derive(Clone, Debug)]
@@ -42,6 +44,9 @@ pub struct SynthSource {
     pub motion: (f64, f64),
     /// Probability of photometric nuisances.
     pub nuisances: f64,
+    /// Photo textures (dead-leaves tiles, `--synth-leaves`), given to about half of the
+    /// surfaces; empty: the procedural textures only.
+    pub photos: Vec<Arc<Photo>>,
 }
 
 impl Source for SynthSource {
@@ -50,14 +55,15 @@ impl Source for SynthSource {
         let mut cfg = self.config.clone();
         cfg.scene.scale_motion(rng.uniform_in(self.motion.0, self.motion.1));
         cfg.nuisances = rng.uniform() < self.nuisances;
-        let s = data_synth::generate(&cfg, self.seed, index);
+        let s = data_synth::generate_with_photos(&cfg, self.seed, index, &self.photos);
         let (w, h) = (cfg.scene.width, cfg.scene.height);
         Ok(Pair { first: Plane::from_vec(w, h, s.frame1), second: Plane::from_vec(w, h, s.frame2), target: Some(Flow::from_vec(w, h, s.forward)), weight: None })
     }
 
     fn describe(&self) -> String {
         let s = &self.config.scene;
-        format!("data_synth {}x{} seed {}, motion scale {}–{}, nuisances p={}", s.width, s.height, self.seed, self.motion.0, self.motion.1, self.nuisances)
+        let photos = if self.photos.is_empty() { String::new() } else { format!(", {} dead-leaves tiles", self.photos.len()) };
+        format!("data_synth {}x{} seed {}, motion scale {}–{}, nuisances p={}{photos}", s.width, s.height, self.seed, self.motion.0, self.motion.1, self.nuisances)
     }
 }
 
