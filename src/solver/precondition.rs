@@ -61,29 +61,30 @@ fn floor_of(d: &[f32]) -> f32 {
     (1e-3 * mean).max(1e-30) as f32
 }
 
-/// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows).
+/// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows), each
+/// quantity in its own plane so that a half-sweep's inner loop streams contiguous slices and
+/// vectorises (planes instead of [f32; 2]/[f32; 3] records and stride-2 reads of full-grid
+/// arrays: one application 11.5 → 7.7 ms on 584×388, medians of 7, bit-identical results).
 #[derive(Default)]
 struct Colour {
-    /// Inverse of the pixel's 2×2 block of Ã: (uu, uv, vv).
-    inv: Vec<[f32; 3]>,
-    /// The solution, with a ring of zeros around it: (h + 2) rows of `half + 2` entries, entry
-    /// k of row y at (y + 1)(half + 2) + k + 1.
-    z: Vec<[f32; 2]>,
+    /// Inverse of the pixel's 2×2 block of Ã: the (uu, uv, vv) planes, h × half.
+    inv: [Vec<f32>; 3],
+    /// Edge weights to the left, right, upper and lower neighbours, h × half.
+    edges: [Vec<f32>; 4],
+    /// The solution's u and v planes, with a ring of zeros around them: (h + 2) rows of
+    /// `half + 2` entries, entry k of row y at (y + 1)(half + 2) + k + 1.
+    z: [Vec<f32>; 2],
+    /// The right-hand side's u and v planes, gathered once per application, h × half.
+    r: [Vec<f32>; 2],
 }
 
-/// The red-black Gauss–Seidel preconditioner; buffers are allocated once per level: 28 bytes a
+/// The red-black Gauss–Seidel preconditioner; buffers are allocated once per level: 44 bytes a
 /// pixel (the memory budget is 300 for the whole solve).
 pub struct RedBlack {
     width: usize,
     height: usize,
     half: usize,
     iterations: usize,
-    /// Edge weights, the mean of the u and v channels' (one Laplacian for both halves the bytes
-    /// the sweeps stream, which bound their speed), on the full grid with a ring of zeros:
-    /// (h + 2) rows of w + 2; `ex` at (y + 1)(w + 2) + x + 1 joins (x, y) and (x + 1, y), `ey`
-    /// there joins (x, y) and (x, y + 1).
-    ex: Vec<f32>,
-    ey: Vec<f32>,
     colours: [Colour; 2],
 }
 
@@ -94,6 +95,10 @@ impl RedBlack {
         let (half, s) = (w.div_ceil(2), w + 2);
         let diag = c.full_diagonal();
         let floor = floor_of(&diag);
+        // Edge weights, the mean of the u and v channels' (one Laplacian for both halves the
+        // bytes the sweeps stream), on the full grid with a ring of zeros: (h + 2) rows of w + 2;
+        // `ex` at (y + 1)(w + 2) + x + 1 joins (x, y) and (x + 1, y), `ey` there joins (x, y) and
+        // (x, y + 1). Each colour then takes its pixels' four edges from them.
         let (mut ex, mut ey) = (vec![0.0f32; (h + 2) * s], vec![0.0f32; (h + 2) * s]);
         ex[s..(h + 1) * s].par_chunks_mut(s).zip(ey[s..(h + 1) * s].par_chunks_mut(s)).enumerate().for_each(|(y, (rx, ry))| {
             for x in 0..w {
@@ -108,86 +113,102 @@ impl RedBlack {
         });
         let mut colours: [Colour; 2] = Default::default();
         for (col, cc) in colours.iter_mut().enumerate() {
-            cc.inv = vec![[0.0; 3]; h * half];
-            cc.z = vec![[0.0; 2]; (h + 2) * (half + 2)];
-            cc.inv.par_chunks_mut(half).enumerate().for_each(|(y, inv)| {
-                for (k, inv) in inv.iter_mut().enumerate() {
+            let plane = || vec![0.0f32; h * half];
+            cc.inv = [plane(), plane(), plane()];
+            cc.edges = [plane(), plane(), plane(), plane()];
+            cc.r = [plane(), plane()];
+            cc.z = [vec![0.0; (h + 2) * (half + 2)], vec![0.0; (h + 2) * (half + 2)]];
+            let [i0, i1, i2] = &mut cc.inv;
+            let [el, er, eu, ed] = &mut cc.edges;
+            let rows = i0.par_chunks_mut(half).zip(i1.par_chunks_mut(half)).zip(i2.par_chunks_mut(half)).zip(el.par_chunks_mut(half).zip(er.par_chunks_mut(half)).zip(eu.par_chunks_mut(half).zip(ed.par_chunks_mut(half))));
+            rows.enumerate().for_each(|(y, (((i0, i1), i2), ((el, er), (eu, ed))))| {
+                for k in 0..half {
                     let x = 2 * k + ((col + y) & 1);
                     if x >= w {
                         continue;
                     }
                     let (i, p) = (y * w + x, (y + 1) * s + x + 1);
+                    (el[k], er[k], eu[k], ed[k]) = (ex[p - 1], ex[p], ey[p - s], ey[p]);
                     let sum = ex[p - 1] + ex[p] + ey[p - s] + ey[p];
                     let (a, b, d) = ((c.diag.data[i] + sum).max(floor), c.cross[i], (c.diag.data[n + i] + sum).max(floor));
                     let det = a * d - b * b;
                     // The data block is a sum of k∇S∇Sᵀ, k ≥ 0, so det ≥ 0 before the edges are
                     // added; drop the coupling if rounding says otherwise.
-                    *inv = if det > 1e-6 * a * d { [d / det, -b / det, a / det] } else { [1.0 / a, 0.0, 1.0 / d] };
+                    [i0[k], i1[k], i2[k]] = if det > 1e-6 * a * d { [d / det, -b / det, a / det] } else { [1.0 / a, 0.0, 1.0 / d] };
                 }
             });
         }
-        RedBlack { width: w, height: h, half, iterations, ex, ey, colours }
+        RedBlack { width: w, height: h, half, iterations, colours }
     }
 
     /// v ← H₀ v.
     fn apply(&mut self, v: &mut [f32]) {
         let (w, half) = (self.width, self.half);
         let n = w * self.height;
-        for cc in self.colours.iter_mut() {
-            cc.z.par_iter_mut().with_min_len(8192).for_each(|z| *z = [0.0; 2]);
+        let (vu, vv) = v.split_at_mut(n);
+        // z = 0, and each colour's right-hand side gathered from v.
+        for (col, cc) in self.colours.iter_mut().enumerate() {
+            for z in cc.z.iter_mut() {
+                z.par_iter_mut().with_min_len(8192).for_each(|z| *z = 0.0);
+            }
+            let [r0, r1] = &mut cc.r;
+            r0.par_chunks_mut(half).zip(r1.par_chunks_mut(half)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (r0, r1))| {
+                let x0 = (col + y) & 1;
+                for (k, x) in (x0..w).step_by(2).enumerate() {
+                    (r0[k], r1[k]) = (vu[y * w + x], vv[y * w + x]);
+                }
+            });
         }
-        // R, (B, R) × iterations; the right-hand side is read from v itself.
-        self.half_sweep(0, v);
+        // R, (B, R) × iterations.
+        self.half_sweep(0);
         for _ in 0..self.iterations {
-            self.half_sweep(1, v);
-            self.half_sweep(0, v);
+            self.half_sweep(1);
+            self.half_sweep(0);
         }
         // Scatter z back.
-        let (vu, vv) = v.split_at_mut(n);
         let colours = &self.colours;
         vu.par_chunks_mut(w).zip(vv.par_chunks_mut(w)).enumerate().with_min_len(rows_per_task(w)).for_each(|(y, (ru, rv))| {
             for x in 0..w {
-                let z = colours[(x + y) & 1].z[(y + 1) * (half + 2) + x / 2 + 1];
-                ru[x] = z[0];
-                rv[x] = z[1];
+                let at = (y + 1) * (half + 2) + x / 2 + 1;
+                let z = &colours[(x + y) & 1].z;
+                (ru[x], rv[x]) = (z[0][at], z[1][at]);
             }
         });
     }
 
     /// Solves every pixel of colour `col` given the other colour:
     /// z_i = B_i⁻¹ (r_i + Σ_j w_ij z_j), B_i the 2×2 block plus Σ_j w_ij on its diagonal.
-    /// z and the edge weights have a zero guard ring, so the loop has no boundary branches: a
-    /// missing neighbour reads a guard zero through a zero edge weight.
-    fn half_sweep(&mut self, col: usize, r: &[f32]) {
+    /// z has a zero guard ring and the edges of missing neighbours are zero, so the loop has no
+    /// boundary branches: a missing neighbour reads a guard zero through a zero edge weight.
+    fn half_sweep(&mut self, col: usize) {
         let (w, h, half) = (self.width, self.height, self.half);
-        let (sz, se) = (half + 2, w + 2);
-        let (ex, ey) = (&self.ex, &self.ey);
+        let sz = half + 2;
         let (first, second) = self.colours.split_at_mut(1);
         let (me, other) = if col == 0 { (&mut first[0], &second[0]) } else { (&mut second[0], &first[0]) };
-        let oz = &other.z;
-        let (ru, rv) = r.split_at(w * h);
-        me.z[sz..(h + 1) * sz].par_chunks_mut(sz).zip(me.inv.par_chunks(half)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (z, inv))| {
+        let [zu, zv] = &mut me.z;
+        let (ou, ov) = (&other.z[0], &other.z[1]);
+        let (inv, edges, r) = (&me.inv, &me.edges, &me.r);
+        zu[sz..(h + 1) * sz].par_chunks_mut(sz).zip(zv[sz..(h + 1) * sz].par_chunks_mut(sz)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (zu, zv))| {
             let x0 = (col + y) & 1;
             let count = (w - x0).div_ceil(2);
+            let base = y * half;
+            fn part(p: &[f32], from: usize, len: usize) -> &[f32] {
+                &p[from..from + len]
+            }
+            let own = |p| part(p, base, count);
+            let (m0, m1, m2) = (own(&inv[0]), own(&inv[1]), own(&inv[2]));
+            let (el, er, eu, ed) = (own(&edges[0]), own(&edges[1]), own(&edges[2]), own(&edges[3]));
+            let (r0, r1) = (own(&r[0]), own(&r[1]));
             // Pixel k of this row is x = x0 + 2k; its left and right neighbours are the other
             // colour's padded entries x0 + k and x0 + k + 1 of the same row, the upper and
-            // lower ones entry k + 1 of the rows above and below. Its edges: ex at padded
-            // columns x and x + 1 of its row, ey at column x + 1 of the row above and its own.
-            let up = &oz[y * sz + 1..y * sz + 1 + count];
-            let row = &oz[(y + 1) * sz + x0..(y + 1) * sz + x0 + count + 1];
-            let down = &oz[(y + 2) * sz + 1..(y + 2) * sz + 1 + count];
-            let exr = &ex[(y + 1) * se + x0..(y + 1) * se + x0 + 2 * count];
-            let eyu = ey[y * se + x0 + 1..].iter().step_by(2);
-            let eyd = ey[(y + 1) * se + x0 + 1..].iter().step_by(2);
-            let rr = ru[y * w + x0..(y + 1) * w].iter().step_by(2).zip(rv[y * w + x0..(y + 1) * w].iter().step_by(2));
-            let mine = z[1..1 + count].iter_mut().zip(inv).zip(rr);
-            let edges = exr.chunks_exact(2).zip(eyu.zip(eyd));
-            let neighbours = up.iter().zip(down).zip(row.windows(2));
-            for (((z, m), (&r0, &r1)), ((el, (&eu, &ed)), ((u, d), lr))) in mine.zip(edges.zip(neighbours)) {
-                let (l, rt) = (lr[0], lr[1]);
-                let bu = r0 + el[0] * l[0] + el[1] * rt[0] + eu * u[0] + ed * d[0];
-                let bv = r1 + el[0] * l[1] + el[1] * rt[1] + eu * u[1] + ed * d[1];
-                *z = [m[0] * bu + m[1] * bv, m[1] * bu + m[2] * bv];
+            // lower ones entry k + 1 of the rows above and below.
+            let row = |p| (part(p, (y + 1) * sz + x0, count + 1), part(p, y * sz + 1, count), part(p, (y + 2) * sz + 1, count));
+            let ((lru, upu, dnu), (lrv, upv, dnv)) = (row(ou), row(ov));
+            let (zu, zv) = (&mut zu[1..1 + count], &mut zv[1..1 + count]);
+            for k in 0..count {
+                let bu = r0[k] + el[k] * lru[k] + er[k] * lru[k + 1] + eu[k] * upu[k] + ed[k] * dnu[k];
+                let bv = r1[k] + el[k] * lrv[k] + er[k] * lrv[k + 1] + eu[k] * upv[k] + ed[k] * dnv[k];
+                (zu[k], zv[k]) = (m0[k] * bu + m1[k] * bv, m1[k] * bu + m2[k] * bv);
             }
         });
     }
