@@ -18,7 +18,13 @@ pub fn median_filter(flow: &mut Flow, radius: usize) {
         let s = &src[plane * n..(plane + 1) * n];
         flow.data[plane * n..(plane + 1) * n].par_chunks_mut(w).enumerate().for_each(|(y, row)| {
             let mut window = Vec::with_capacity((2 * radius + 1).pow(2));
+            let interior = radius == 1 && y >= 1 && y + 1 < h;
             for (x, o) in row.iter_mut().enumerate() {
+                if interior && x >= 1 && x + 1 < w {
+                    let at = |dx: usize, dy: usize| ordered(s[(y + dy - 1) * w + x + dx - 1]);
+                    *o = from_ordered(median9([at(0, 0), at(1, 0), at(2, 0), at(0, 1), at(1, 1), at(2, 1), at(0, 2), at(1, 2), at(2, 2)]));
+                    continue;
+                }
                 window.clear();
                 for dy in -r..=r {
                     let yy = y as isize + dy;
@@ -38,6 +44,34 @@ pub fn median_filter(flow: &mut Flow, radius: usize) {
             }
         });
     }
+}
+
+/// f32 → i32 preserving `f32::total_cmp`'s order (the transform `total_cmp` itself applies), so
+/// that integer min/max sort floats without branches; it is its own inverse.
+#[inline]
+fn ordered(x: f32) -> i32 {
+    let b = x.to_bits() as i32;
+    b ^ (((b >> 31) as u32) >> 1) as i32
+}
+
+#[inline]
+fn from_ordered(k: i32) -> f32 {
+    f32::from_bits((k ^ (((k >> 31) as u32) >> 1) as i32) as u32)
+}
+
+/// Median of nine by a fixed network of 19 compare-exchanges (Paeth's, as in Devillard's
+/// "Fast median search"): branch-free, where the general quickselect of the 3×3 filter's
+/// interior windows spent most of its time in unpredictable branches.
+#[inline]
+fn median9(mut p: [i32; 9]) -> i32 {
+    let mut sort = |a: usize, b: usize| {
+        let (lo, hi) = (p[a].min(p[b]), p[a].max(p[b]));
+        (p[a], p[b]) = (lo, hi);
+    };
+    for (a, b) in [(1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3), (5, 8), (4, 7), (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2)] {
+        sort(a, b);
+    }
+    p[4]
 }
 
 /// Settings of the image-guided weighted median (Sun, Roth & Black 2010, "Classic+NL").
@@ -194,6 +228,41 @@ mod tests {
         median_filter(&mut f, 1);
         assert!(f.u().iter().all(|&x| x == 1.5));
         assert!(f.v().iter().all(|&x| x == -0.5));
+    }
+
+    /// The compare-exchange network returns the median of every ordering of nine distinct
+    /// values (all 9! of them) and of random values with ties, signed zeros and infinities,
+    /// as the quickselect on `total_cmp` does.
+    #[test]
+    fn median_of_nine_network_matches_the_definition() {
+        let mut p: Vec<i32> = (0..9).collect();
+        let mut count = 0;
+        permute(&mut p, 0, &mut |q| {
+            assert_eq!(median9(q.try_into().unwrap()), 4, "{q:?}");
+            count += 1;
+        });
+        assert_eq!(count, 362_880);
+        let mut rng = data_synth::rng::Rng::new(4);
+        let pool = [0.0f32, -0.0, 1.0, -1.0, f32::INFINITY, f32::NEG_INFINITY, 0.5, 1e-30, -1e-30];
+        for _ in 0..20_000 {
+            let v: [f32; 9] = std::array::from_fn(|_| if rng.uniform() < 0.5 { pool[rng.below(9) as usize] } else { (rng.normal() * 3.0) as f32 });
+            let mut sorted = v;
+            sorted.sort_by(|a, b| a.total_cmp(b));
+            let got = from_ordered(median9(v.map(ordered)));
+            assert_eq!(got.to_bits(), sorted[4].to_bits(), "{v:?}");
+        }
+    }
+
+    fn permute(p: &mut Vec<i32>, at: usize, f: &mut dyn FnMut(&[i32])) {
+        if at == p.len() {
+            f(p);
+            return;
+        }
+        for i in at..p.len() {
+            p.swap(at, i);
+            permute(p, at + 1, f);
+            p.swap(at, i);
+        }
     }
 
     /// The quickselect agrees with the definition: sort, accumulate, stop at half the weight.

@@ -62,8 +62,7 @@ fn floor_of(d: &[f32]) -> f32 {
 }
 
 /// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows), each
-/// quantity in its own plane so that a half-sweep's inner loop streams contiguous slices and
-/// vectorises (planes instead of [f32; 2]/[f32; 3] records and stride-2 reads of full-grid
+/// quantity in its own plane so that a half-sweep's inner loop streams contiguous slices (planes instead of [f32; 2]/[f32; 3] records and stride-2 reads of full-grid
 /// arrays: one application 11.5 → 7.7 ms on 584×388, medians of 7, bit-identical results).
 #[derive(Default)]
 struct Colour {
