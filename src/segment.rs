@@ -305,7 +305,8 @@ pub fn agreement(labels: &[u8], truth: &[u8], mask: &[bool]) -> f64 {
     best as f64 / total as f64
 }
 
-fn permute(p: &mut Vec<usize>, at: usize, f: &mut dyn FnMut(&[usize])) {
+/// Calls `f` on every ordering of `p[at..]` (p itself restored afterwards).
+pub(crate) fn permute(p: &mut Vec<usize>, at: usize, f: &mut dyn FnMut(&[usize])) {
     if at == p.len() {
         f(p);
         return;

@@ -235,10 +235,10 @@ mod tests {
     /// as the quickselect on `total_cmp` does.
     #[test]
     fn median_of_nine_network_matches_the_definition() {
-        let mut p: Vec<i32> = (0..9).collect();
+        let mut p: Vec<usize> = (0..9).collect();
         let mut count = 0;
-        permute(&mut p, 0, &mut |q| {
-            assert_eq!(median9(q.try_into().unwrap()), 4, "{q:?}");
+        crate::segment::permute(&mut p, 0, &mut |q| {
+            assert_eq!(median9(std::array::from_fn(|i| q[i] as i32)), 4, "{q:?}");
             count += 1;
         });
         assert_eq!(count, 362_880);
@@ -250,18 +250,6 @@ mod tests {
             sorted.sort_by(|a, b| a.total_cmp(b));
             let got = from_ordered(median9(v.map(ordered)));
             assert_eq!(got.to_bits(), sorted[4].to_bits(), "{v:?}");
-        }
-    }
-
-    fn permute(p: &mut Vec<i32>, at: usize, f: &mut dyn FnMut(&[i32])) {
-        if at == p.len() {
-            f(p);
-            return;
-        }
-        for i in at..p.len() {
-            p.swap(at, i);
-            permute(p, at + 1, f);
-            p.swap(at, i);
         }
     }
 
