@@ -123,8 +123,8 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         Some(d) => load_photos(d)?,
         None => Vec::new(),
     };
-    if a.leaves > 4096 {
-        bail!("--leaves: at most 4096 tiles");
+    if a.leaves > 256 {
+        bail!("--leaves: at most 256 tiles (each takes 5.6 MB)");
     }
     photos.extend(data_synth::leaves::bank(a.leaves, a.seed, &Default::default()));
     cfg.scene.scale_motion(a.motion);
