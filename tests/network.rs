@@ -276,6 +276,15 @@ fn refine_initialisers_and_bad_model_files() {
     }
     ok(bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("file.flo")).arg("--init").arg(d.join("zero.flo")));
     ok(bin().arg("adapt").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("adapt.flo")).args(["--steps", "2"]));
+    // The shipped non-default model has the built-in one's architecture, says what it was
+    // trained on, and serves `--model`.
+    let leaves = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwc-leaves.safetensors");
+    let (m, builtin) = (weights::load(&leaves).unwrap(), epiflow::net::default_model::default_model().unwrap());
+    assert_eq!((m.net.len, m.params.len()), (builtin.net.len, builtin.params.len()));
+    assert_ne!(m.params, builtin.params);
+    assert!(m.info.get("data").is_some_and(|d| d.contains("dead-leaves")), "{:?}", m.info);
+    ok(bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("leaves.flo")).arg("--model").arg(&leaves));
+    assert!(epiflow::io::flo::read(&d.join("leaves.flo")).unwrap().is_finite());
     let bad = d.join("bad.safetensors");
     std::fs::write(&bad, b"\x08\x00\x00\x00\x00\x00\x00\x00{}garbage").unwrap();
     for args in [vec!["--init", "net", "--model"], vec!["--init"]] {
