@@ -48,7 +48,8 @@ pub fn render(p: &LeavesParams, rng: &mut Rng) -> Vec<f32> {
     let mut uncovered = n * n;
     // r = (r_min⁻² − u (r_min⁻² − r_max⁻²))^(−½) draws p(r) ∝ r⁻³ by inverting its CDF.
     let (a, b) = (p.r_min.powi(-2), p.r_min.powi(-2) - p.r_max.powi(-2));
-    // Far more leaves than a full cover needs on average; the loop stops once every pixel is covered.
+    // A bound far above what a full cover needs (the mean leaf covers more than r_min² texels);
+    // the loop stops once every pixel is covered.
     let max_leaves = 200 * n * n / (p.r_min * p.r_min).max(1.0) as usize;
     for _ in 0..max_leaves {
         if uncovered == 0 {
@@ -61,17 +62,18 @@ pub fn render(p: &LeavesParams, rng: &mut Rng) -> Vec<f32> {
         let slope = rng.uniform_in(-p.shading, p.shading) / r;
         let (dx, dy) = (angle.cos() * slope, angle.sin() * slope);
         let reach = (r + 1.0).ceil() as i64;
+        let (fx, fy) = (cx.floor(), cy.floor());
         for oy in -reach..=reach {
-            let y = (cy.floor() as i64 + oy).rem_euclid(n as i64) as usize;
-            let ddy = (cy.floor() + oy as f64 + 0.5) - cy;
+            let y = (fy as i64 + oy).rem_euclid(n as i64) as usize;
+            let ddy = (fy + oy as f64 + 0.5) - cy;
             for ox in -reach..=reach {
-                let ddx = (cx.floor() + ox as f64 + 0.5) - cx;
+                let ddx = (fx + ox as f64 + 0.5) - cx;
                 // Coverage: 1 inside r − ½, 0 outside r + ½, linear across the edge texel.
                 let alpha = (r + 0.5 - (ddx * ddx + ddy * ddy).sqrt()).clamp(0.0, 1.0) as f32;
                 if alpha <= 0.0 {
                     continue;
                 }
-                let x = (cx.floor() as i64 + ox).rem_euclid(n as i64) as usize;
+                let x = (fx as i64 + ox).rem_euclid(n as i64) as usize;
                 let i = y * n + x;
                 let t = trans[i];
                 if t <= COVERED {
@@ -90,6 +92,9 @@ pub fn render(p: &LeavesParams, rng: &mut Rng) -> Vec<f32> {
     value.iter_mut().zip(&trans).for_each(|(v, &t)| *v += t * 0.5);
     value
 }
+
+/// Most tiles a bank may hold: at the default size each takes 5.6 MB with its mip levels.
+pub const MAX_TILES: usize = 256;
 
 /// `count` dead-leaves tiles as photo textures, tile k depending only on (seed, k).
 pub fn bank(count: usize, seed: u64, p: &LeavesParams) -> Vec<Arc<Photo>> {

@@ -50,10 +50,7 @@ pub fn synth_source(a: &SynthArgs, seed: u64) -> Result<SynthSource> {
     let mut config = data_synth::Config::default();
     config.scene.width = a.synth_size.0;
     config.scene.height = a.synth_size.1;
-    if a.synth_leaves > 256 {
-        bail!("--synth-leaves: at most 256 tiles (each takes 5.6 MB)");
-    }
-    let photos = data_synth::leaves::bank(a.synth_leaves, seed, &Default::default());
+    let photos = super::synth::leaves_bank("--synth-leaves", a.synth_leaves, seed)?;
     Ok(SynthSource { config, seed, motion: (a.motion_min, a.motion_max), nuisances: 0.3, photos })
 }
 

@@ -90,6 +90,16 @@ fn load_photos(dir: &Path) -> Result<Vec<Arc<Photo>>> {
         .collect()
 }
 
+/// `count` dead-leaves tiles of the stream `seed`, for `flag` (`synth --leaves`, `distill
+/// --synth-leaves`): a clear error above `leaves::MAX_TILES` rather than gigabytes of tiles.
+pub fn leaves_bank(flag: &str, count: usize, seed: u64) -> Result<Vec<Arc<Photo>>> {
+    use data_synth::leaves::{bank, MAX_TILES};
+    if count > MAX_TILES {
+        bail!("{flag}: at most {MAX_TILES} tiles (each takes 5.6 MB)");
+    }
+    Ok(bank(count, seed, &Default::default()))
+}
+
 fn range(s: &str) -> Result<(usize, usize)> {
     let parse = |x: &str| x.trim().parse::<usize>().map_err(|_| anyhow::anyhow!("--objects: '{s}' is not K or MIN-MAX"));
     let r = match s.split_once('-') {
@@ -123,10 +133,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         Some(d) => load_photos(d)?,
         None => Vec::new(),
     };
-    if a.leaves > 256 {
-        bail!("--leaves: at most 256 tiles (each takes 5.6 MB)");
-    }
-    photos.extend(data_synth::leaves::bank(a.leaves, a.seed, &Default::default()));
+    photos.extend(leaves_bank("--leaves", a.leaves, a.seed)?);
     cfg.scene.scale_motion(a.motion);
     std::fs::create_dir_all(&a.out)?;
     let bar = ProgressBar::new(a.count);

@@ -46,17 +46,22 @@ pub fn median_filter(flow: &mut Flow, radius: usize) {
     }
 }
 
-/// f32 → i32 preserving `f32::total_cmp`'s order (the transform `total_cmp` itself applies), so
-/// that integer min/max sort floats without branches; it is its own inverse.
+/// Flips the magnitude bits of negative values: applied to an f32's bits it gives integers in
+/// `f32::total_cmp`'s order (the transform `total_cmp` itself applies), so that integer min/max
+/// sort floats without branches. It keeps the sign bit, so it is its own inverse.
 #[inline]
-fn ordered(x: f32) -> i32 {
-    let b = x.to_bits() as i32;
+fn toggle(b: i32) -> i32 {
     b ^ (((b >> 31) as u32) >> 1) as i32
 }
 
 #[inline]
+fn ordered(x: f32) -> i32 {
+    toggle(x.to_bits() as i32)
+}
+
+#[inline]
 fn from_ordered(k: i32) -> f32 {
-    f32::from_bits((k ^ (((k >> 31) as u32) >> 1) as i32) as u32)
+    f32::from_bits(toggle(k) as u32)
 }
 
 /// Median of nine by a fixed network of 19 compare-exchanges (Paeth's, as in Devillard's
