@@ -75,6 +75,9 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     let nanflo = d.join("nan.flo");
     epiflow::io::flo::write(&nanflo, &nan).unwrap();
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--init".as_ref(), nanflo.as_os_str()], "non-finite");
+    // A penalty exponent outside (0, 1].
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--smooth-q".as_ref(), "0".as_ref()], "0 < q <= 1");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--data-eps".as_ref(), "0".as_ref()], "eps > 0");
     // A failed run leaves no output behind.
     let never = d.join("never.flo");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), other.as_os_str(), "-o".as_ref(), never.as_os_str()], "differ");

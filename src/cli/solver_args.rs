@@ -85,6 +85,15 @@ pub struct SolverArgs {
     /// ε of the smoothness Charbonnier (px).
     #[arg(long)]
     pub smooth_eps: Option<f32>,
+    /// Exponent q of the smoothness penalty (x² + ε²)^q (½: Charbonnier; below ½: non-convex).
+    #[arg(long)]
+    pub smooth_q: Option<f32>,
+    /// ε of the intensity and gradient constancy penalty.
+    #[arg(long)]
+    pub data_eps: Option<f32>,
+    /// Exponent q of the intensity and gradient constancy penalty.
+    #[arg(long)]
+    pub data_q: Option<f32>,
     /// Size ratio between pyramid levels (0.5 … 0.95).
     #[arg(long)]
     pub scale_factor: Option<f32>,
@@ -196,6 +205,9 @@ impl SolverArgs {
         set!(e.alpha1, self.alpha1);
         set!(e.alpha2, self.alpha2);
         set!(e.smooth_penalty.eps, self.smooth_eps);
+        set!(e.smooth_penalty.q, self.smooth_q);
+        set!(e.data_penalty.eps, self.data_eps);
+        set!(e.data_penalty.q, self.data_q);
         set!(c.stages, self.stages);
         set!(c.iterations, self.iterations);
         set!(c.finest_iterations, self.finest_iterations);
