@@ -183,3 +183,33 @@ fn guided_median_respects_its_minimum_scale() {
     assert!(bit_identical(&with(6, 1.5), &off));
     assert!(with(6, 0.0).iter().zip(&off).any(|(a, b)| a != b));
 }
+
+/// `--epipolar auto` is F where the scene is rigid and no term where it is not: on a static
+/// data_synth scene it finds the scene rigid and gives exactly mode `f` from the same level; on
+/// a scene whose two moving objects cover a quarter of the view or more it gives exactly no term.
+#[test]
+fn auto_epipolar_is_f_on_rigid_scenes_and_none_on_dynamic_ones() {
+    use epiflow::energy::epipolar::{EpipolarMode, EpipolarParams};
+    let (w, h) = (128, 96);
+    let run = |objects: usize, seed: u64, mode: EpipolarMode| {
+        let mut sc = data_synth::Config::default();
+        (sc.scene.width, sc.scene.height, sc.scene.objects) = (w, h, (objects, objects));
+        let s = data_synth::generate(&sc, seed, 0);
+        let mut cfg = RefineConfig::default();
+        cfg.energy.epipolar = EpipolarParams { mode, weight: 0.1, min_scale: 0.7, ..Default::default() };
+        let r = refine(&Plane::from_vec(w, h, s.frame1.clone()), &Plane::from_vec(w, h, s.frame2.clone()), &cfg, None).unwrap();
+        let moving = s.labels.iter().zip(&s.occluded).filter(|(&l, &o)| !o && l != 0 && l != 255).count() as f64 / s.occluded.iter().filter(|&&o| !o).count() as f64;
+        (r, moving)
+    };
+    let (auto, _) = run(0, 6, EpipolarMode::Auto);
+    let (f, _) = run(0, 6, EpipolarMode::F);
+    assert_eq!(auto.report.rigid, Some(true));
+    assert!(bit_identical(&auto.forward.data, &f.forward.data));
+    let seed = (1..60).find(|&s| run(2, s, EpipolarMode::None).1 >= 0.25).expect("a scene with large moving objects");
+    let (auto, moving) = run(2, seed, EpipolarMode::Auto);
+    let (none, _) = run(2, seed, EpipolarMode::None);
+    println!("dynamic scene {seed}: moving objects on {:.0} % of the view", 100.0 * moving);
+    assert_eq!(auto.report.rigid, Some(false));
+    assert!(bit_identical(&auto.forward.data, &none.forward.data));
+    assert_eq!(none.report.rigid, None);
+}

@@ -9,13 +9,16 @@ use epiflow::solver::{Optimizer, RefineConfig};
 /// see the README's benchmark section).
 fn default_epipolar_weight(mode: EpipolarMode) -> f32 {
     match mode {
-        EpipolarMode::F => 0.1,
+        EpipolarMode::F | EpipolarMode::Auto => 0.1,
         EpipolarMode::GtF(_) => 0.1,
         EpipolarMode::LowRank => 0.001,
         EpipolarMode::Subspace => 0.03,
         EpipolarMode::None => 0.0,
     }
 }
+
+/// First level (fraction of full resolution) of `--epipolar auto`: its rigidity test and then F.
+const AUTO_MIN_SCALE: f64 = 0.7;
 
 /// Forward-backward occlusion test.
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -35,6 +38,8 @@ pub enum EpipolarArg {
     None,
     /// Sampson distance to F refitted from the flow every stage (robust 8-point).
     F,
+    /// F where the scene looks rigid (decided once per pair, from level 0.7 on by default).
+    Auto,
     /// Sampson distance to the F of --calib.
     Gtf,
     /// Nuclear norm of H.
@@ -257,6 +262,12 @@ impl SolverArgs {
             ep.mode = match mode {
                 EpipolarArg::None => EpipolarMode::None,
                 EpipolarArg::F => EpipolarMode::F,
+                EpipolarArg::Auto => {
+                    // The verdict needs a flow near full resolution: at level 0.3, Middlebury's
+                    // moving Dimetrodon and RubberWhale looked as rigid as KITTI (README).
+                    ep.min_scale = AUTO_MIN_SCALE;
+                    EpipolarMode::Auto
+                }
                 EpipolarArg::Lowrank => EpipolarMode::LowRank,
                 EpipolarArg::Subspace => EpipolarMode::Subspace,
                 EpipolarArg::Gtf => {

@@ -7,6 +7,7 @@ use super::config::RefineConfig;
 use super::median::{guided_median_filter, median_filter};
 use super::minimize::minimize;
 use super::report::{LevelReport, Report, SolveReport};
+use crate::energy::epipolar::{rigidity, EpipolarMode};
 use crate::energy::occlusion::{occluded_fraction, visibility, OcclusionCheck};
 use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
@@ -116,6 +117,8 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
         // The frames (with their derivatives) of this level, shared by both paths and the
         // comparison between them.
         let frames = (Frame::new(p1.levels[l].clone()), Frame::new(p2.levels[l].clone()));
+        let level_cfg = epipolar_for_level(cfg, &mut report.rigid, &frames.0, &fwd, &bwd, scale);
+        let cfg = level_cfg.as_ref().unwrap_or(cfg);
         // The backward flow only feeds the occlusion masks (and the fallback's consistency
         // test). It is solved on every `backward_every`-th level and carried up from the
         // coarser level on the others: neighbouring levels' masks differ little, and it is
@@ -163,6 +166,24 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
 }
 
 type LevelResult = (Flow, Flow, LevelReport);
+
+/// With `--epipolar auto`, the settings of this level: F once the scene has been found rigid, no
+/// term before the decision or after a verdict of "not rigid" (None: `cfg` as it is). The verdict
+/// is taken once, on the flow that enters the first level of at least `min_scale` (solved
+/// without the term up to there, so F has not yet pulled it onto epipolar lines), and kept in
+/// `verdict`.
+fn epipolar_for_level(cfg: &RefineConfig, verdict: &mut Option<bool>, first: &Frame, fwd: &Flow, bwd: &Flow, scale: f32) -> Option<RefineConfig> {
+    if cfg.energy.epipolar.mode != EpipolarMode::Auto {
+        return None;
+    }
+    if verdict.is_none() && scale as f64 >= cfg.energy.epipolar.min_scale {
+        let visible = visibility(fwd, bwd, cfg.occlusion, 1.0);
+        *verdict = Some(rigidity::looks_rigid(fwd, first, &visible, scale as f64));
+    }
+    let mut c = cfg.clone();
+    c.energy.epipolar.mode = if *verdict == Some(true) { EpipolarMode::F } else { EpipolarMode::None };
+    Some(c)
+}
 
 /// Paths whose forward and backward flows disagree on fractions of the pixels this far apart
 /// are told apart by that when their energies nearly tie (see [`ENERGY_TIE`]).

@@ -60,4 +60,8 @@ pub struct Report {
     /// solve from zero ended at the lower energy.
     #[serde(default)]
     pub start: String,
+    /// `--epipolar auto`'s verdict: whether the scene was found rigid (F applied); None when
+    /// not asked or not reached.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rigid: Option<bool>,
 }

@@ -15,6 +15,7 @@ pub mod eight_point;
 pub mod gram;
 pub mod lowrank;
 pub mod normalize;
+pub mod rigidity;
 pub mod sampson;
 pub mod subspace;
 
@@ -29,6 +30,9 @@ pub enum EpipolarMode {
     None,
     /// Sampson distance to F fitted to the current flow (robust 8-point), refitted every stage.
     F,
+    /// F where the scene looks rigid ([`rigidity`]), decided once per pair by the solver at the
+    /// first level of at least `min_scale`; no term elsewhere (and wherever no solver decides).
+    Auto,
     /// Sampson distance to a given F (from calibration), in full-resolution pixel coordinates.
     GtF(Matrix3<f64>),
     /// Nuclear norm of H.
@@ -84,7 +88,7 @@ pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
         return None;
     }
     match p.mode {
-        EpipolarMode::None => None,
+        EpipolarMode::None | EpipolarMode::Auto => None,
         EpipolarMode::F => Some(Box::new(sampson::Sampson::fitted(p.weight as f64, p.sampson_eps))),
         EpipolarMode::GtF(f) => Some(Box::new(sampson::Sampson::given(p.weight as f64, p.sampson_eps, calib::to_level(&f, level.scale)))),
         EpipolarMode::LowRank => Some(Box::new(lowrank::term(p.weight as f64))),

@@ -15,6 +15,11 @@ use nalgebra::{Matrix3, Vector3};
 /// Largest |flow| component below which mode `f` does not fit F (the fit would be arbitrary).
 const MIN_FLOW_PX: f32 = 0.5;
 
+/// Whether some pixel moves enough to fit F to: a (nearly) zero flow fits every skew-symmetric F.
+pub(crate) fn moving(flow: &Flow) -> bool {
+    flow.data.iter().any(|x| x.abs() > MIN_FLOW_PX)
+}
+
 /// Keeps the denominator positive at the epipoles and for F = 0.
 const DEN_EPS: f64 = 1e-18;
 
@@ -86,8 +91,7 @@ impl Term for Sampson {
         let corr = Correspondences::new(flow, &level.visible);
         if self.refit {
             // A flow of (nearly) zero fits every skew-symmetric F: nothing to constrain yet.
-            let moving = flow.data.iter().any(|x| x.abs() > MIN_FLOW_PX);
-            self.f = if moving { eight_point::fit(flow, &corr.with_texture(level.first)) } else { None };
+            self.f = if moving(flow) { eight_point::fit(flow, &corr.with_texture(level.first)) } else { None };
         }
         self.corr = Some(corr);
     }
