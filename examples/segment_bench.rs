@@ -13,7 +13,9 @@ use epiflow::solver::{refine, RefineConfig};
 
 fn main() {
     let model = default_model().expect("built-in model");
-    let cfg = RefineConfig { backward: true, ..Default::default() };
+    // As `epiflow segment` does: no epipolar term (it looks for several motions).
+    let mut cfg = RefineConfig { backward: true, ..Default::default() };
+    cfg.energy.epipolar = epiflow::energy::epipolar::EpipolarParams::default();
     let (w, h) = (256, 192);
     // SEEDS=a,b: the seeds of the 2- and 3-motion scenes (default 61,62).
     let seeds: Vec<u64> = std::env::var("SEEDS").unwrap_or_else(|_| "61,62".into()).split(',').map(|x| x.trim().parse().expect("SEEDS=a,b")).collect();

@@ -6,6 +6,7 @@ use super::init_args::InitArgs;
 use super::solver_args::SolverArgs;
 use anyhow::{Context, Result};
 use clap::Args;
+use epiflow::energy::epipolar::EpipolarParams;
 use epiflow::io::{self, atomic};
 use epiflow::segment::{segment, SegmentParams};
 use epiflow::solver;
@@ -55,6 +56,10 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     anyhow::ensure!(a.lambda.is_finite() && a.lambda > 0.0, "--lambda must be positive");
     let mut cfg = a.solver.config()?;
     cfg.backward = true; // the forward-backward check decides which pixels to segment
+    if a.solver.epipolar.is_none() {
+        // Segmentation looks for several motions: no camera F pulls the flow unless asked.
+        cfg.energy.epipolar = EpipolarParams::default();
+    }
     let first = io::image::load_gray(&a.pair[0])?;
     let second = io::image::load_gray(&a.pair[1])?;
     let init = match &a.flow {

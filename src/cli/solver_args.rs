@@ -2,23 +2,20 @@
 
 use clap::{Args, ValueEnum};
 use epiflow::energy::occlusion::OcclusionCheck;
-use epiflow::energy::epipolar::{calib, EpipolarMode};
+use epiflow::energy::epipolar::{calib, EpipolarMode, EpipolarParams};
 use epiflow::solver::{Optimizer, RefineConfig};
 
 /// Weight μ₂ used when `--epipolar` is given without `--epipolar-weight` (chosen by measurement,
 /// see the README's benchmark section).
 fn default_epipolar_weight(mode: EpipolarMode) -> f32 {
     match mode {
-        EpipolarMode::F | EpipolarMode::Auto => 0.1,
-        EpipolarMode::GtF(_) => 0.1,
+        EpipolarMode::F | EpipolarMode::GtF(_) => 0.1,
+        EpipolarMode::Auto => EpipolarParams::auto().weight,
         EpipolarMode::LowRank => 0.001,
         EpipolarMode::Subspace => 0.03,
         EpipolarMode::None => 0.0,
     }
 }
-
-/// First level (fraction of full resolution) of `--epipolar auto`: its rigidity test and then F.
-const AUTO_MIN_SCALE: f64 = 0.7;
 
 /// Forward-backward occlusion test.
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -38,7 +35,7 @@ pub enum EpipolarArg {
     None,
     /// Sampson distance to F refitted from the flow every stage (robust 8-point).
     F,
-    /// F where the scene looks rigid (decided once per pair, from level 0.7 on by default).
+    /// F where the scene looks rigid (the default; decided once per pair, F from level 0.7 on).
     Auto,
     /// Sampson distance to the F of --calib.
     Gtf,
@@ -157,6 +154,10 @@ pub struct SolverArgs {
     /// Weight μ₂ of the epipolar term.
     #[arg(long)]
     pub epipolar_weight: Option<f32>,
+    /// Cut-off (px) beyond which the Sampson penalty of f, auto and gtf lets go of a pixel (log
+    /// penalty; 0: Charbonnier).
+    #[arg(long)]
+    pub sampson_cut: Option<f64>,
     /// λ of the subspace loss.
     #[arg(long)]
     pub subspace_lambda: Option<f64>,
@@ -259,30 +260,28 @@ impl SolverArgs {
         }
         let ep = &mut c.energy.epipolar;
         if let Some(mode) = self.epipolar {
-            ep.mode = match mode {
-                EpipolarArg::None => EpipolarMode::None,
-                EpipolarArg::F => EpipolarMode::F,
-                EpipolarArg::Auto => {
-                    // The verdict needs a flow near full resolution: at level 0.3, Middlebury's
-                    // moving Dimetrodon and RubberWhale looked as rigid as KITTI (README).
-                    ep.min_scale = AUTO_MIN_SCALE;
-                    EpipolarMode::Auto
-                }
-                EpipolarArg::Lowrank => EpipolarMode::LowRank,
-                EpipolarArg::Subspace => EpipolarMode::Subspace,
+            // A mode given replaces the default (auto) whole: its weight, levels and penalty.
+            let fixed = |mode: EpipolarMode| EpipolarParams { mode, weight: default_epipolar_weight(mode), ..EpipolarParams::default() };
+            *ep = match mode {
+                EpipolarArg::Auto => EpipolarParams::auto(),
+                EpipolarArg::None => fixed(EpipolarMode::None),
+                EpipolarArg::F => fixed(EpipolarMode::F),
+                EpipolarArg::Lowrank => fixed(EpipolarMode::LowRank),
+                EpipolarArg::Subspace => fixed(EpipolarMode::Subspace),
                 EpipolarArg::Gtf => {
                     let spec = self.calib.as_deref().ok_or_else(|| anyhow::anyhow!("--epipolar gtf needs --calib"))?;
-                    EpipolarMode::GtF(calib::load(spec)?)
+                    fixed(EpipolarMode::GtF(calib::load(spec)?))
                 }
             };
-            if ep.weight == 0.0 && mode != EpipolarArg::None {
-                ep.weight = default_epipolar_weight(ep.mode);
-            }
         } else if self.calib.is_some() {
             anyhow::bail!("--calib is used only with --epipolar gtf");
         }
         if let Some(w) = self.epipolar_weight {
             ep.weight = w;
+        }
+        if let Some(c) = self.sampson_cut {
+            anyhow::ensure!(c.is_finite() && c >= 0.0, "--sampson-cut must be a finite number of pixels ≥ 0, got {c}");
+            ep.sampson_cut = c;
         }
         if let Some(l) = self.subspace_lambda {
             ep.lambda = l;

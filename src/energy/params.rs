@@ -51,7 +51,7 @@ impl Default for EnergyParams {
             alpha1: 10.0,
             alpha2: 10.0,
             smooth_penalty: Charbonnier::new(0.01, 0.5),
-            epipolar: EpipolarParams::default(),
+            epipolar: EpipolarParams::auto(),
         }
     }
 }

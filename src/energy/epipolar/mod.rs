@@ -52,6 +52,10 @@ pub struct EpipolarParams {
     pub lambda: f64,
     /// Charbonnier ε (px) of the robust Sampson penalty.
     pub sampson_eps: f64,
+    /// Cut-off (full-resolution px) beyond which the Sampson penalty's pull fades (log penalty,
+    /// [`sampson::Sampson::with_cut`]); 0: the Charbonnier alone.
+    #[serde(default)]
+    pub sampson_cut: f64,
     /// The models estimated from the flow (`f`, `lowrank`, `subspace`) act only on levels of at
     /// least this fraction of full resolution: a coarse level's flow is too blurred to fit F
     /// to, and a wrong F there locks the finer levels onto it (KITTI 2012 000045: 0.81 px
@@ -62,11 +66,27 @@ pub struct EpipolarParams {
 
 impl Default for EpipolarParams {
     fn default() -> Self {
-        EpipolarParams { mode: EpipolarMode::None, weight: 0.0, lambda: 10.0, sampson_eps: 0.5, min_scale: 0.3 }
+        EpipolarParams { mode: EpipolarMode::None, weight: 0.0, lambda: 10.0, sampson_eps: 0.5, sampson_cut: 0.0, min_scale: 0.3 }
     }
 }
 
+/// First level (fraction of full resolution) of mode `auto`: its rigidity test, then F. The
+/// verdict needs a flow near full resolution: at level 0.3, Middlebury's moving Dimetrodon and
+/// RubberWhale looked as rigid as KITTI (README, "Epipolar terms").
+pub const AUTO_MIN_SCALE: f64 = 0.7;
+
+/// Cut-off (px) of mode `auto`'s Sampson penalty: a small moving object that the rigidity test
+/// cannot see is let go rather than dragged onto the camera's epipolar lines (dynamic data_synth
+/// scenes: 3.572 with the Charbonnier, 3.216 with the cut-off, 3.193 without F; README).
+pub const AUTO_SAMPSON_CUT_PX: f64 = 0.25;
+
 impl EpipolarParams {
+    /// Mode `auto` (the default): F at weight 0.1 from level [`AUTO_MIN_SCALE`] on where the scene
+    /// looks rigid, with the cut-off penalty.
+    pub fn auto() -> Self {
+        EpipolarParams { mode: EpipolarMode::Auto, weight: 0.1, min_scale: AUTO_MIN_SCALE, sampson_cut: AUTO_SAMPSON_CUT_PX, ..Default::default() }
+    }
+
     /// The same settings for the backward flow (frame 2 onto frame 1): a given F becomes Fᵀ,
     /// since x₂ᵀFx₁ = 0 is x₁ᵀFᵀx₂ = 0. The fitted and subspace terms fit their own model.
     pub fn reversed(&self) -> Self {
@@ -89,8 +109,8 @@ pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
     }
     match p.mode {
         EpipolarMode::None | EpipolarMode::Auto => None,
-        EpipolarMode::F => Some(Box::new(sampson::Sampson::fitted(p.weight as f64, p.sampson_eps))),
-        EpipolarMode::GtF(f) => Some(Box::new(sampson::Sampson::given(p.weight as f64, p.sampson_eps, calib::to_level(&f, level.scale)))),
+        EpipolarMode::F => Some(Box::new(sampson::Sampson::fitted(p.weight as f64, p.sampson_eps).with_cut(p.sampson_cut * level.scale))),
+        EpipolarMode::GtF(f) => Some(Box::new(sampson::Sampson::given(p.weight as f64, p.sampson_eps, calib::to_level(&f, level.scale)).with_cut(p.sampson_cut * level.scale))),
         EpipolarMode::LowRank => Some(Box::new(lowrank::term(p.weight as f64))),
         EpipolarMode::Subspace => Some(Box::new(subspace::term(p.weight as f64, p.lambda))),
     }

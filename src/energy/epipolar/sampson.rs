@@ -1,6 +1,7 @@
 //! Sampson distance to a fundamental matrix (paper Eq. 2), robustly penalised:
 //!   rᵢ = x'ᵢᵀFxᵢ / √((Fxᵢ)₁² + (Fxᵢ)₂² + (Fᵀx'ᵢ)₁² + (Fᵀx'ᵢ)₂²)      (pixels, signed),
-//!   E_F = μ/Σw Σᵢ wᵢ ρ(rᵢ),   ρ(r) = √(r² + ε²)  (Charbonnier),
+//!   E_F = μ/Σw Σᵢ wᵢ ρ(rᵢ),   ρ(r) = √(r² + ε²)  (Charbonnier), or c·ln(1 + ρ/c) with a cut-off c
+//!   ([`Sampson::with_cut`], mode `auto`'s default),
 //! with F either refitted to the flow at every stage (mode `f`, [`super::eight_point`]) or given
 //! (mode `gtf`). The refit weighs each pixel by its texture as well
 //! (`Correspondences::with_texture`): in flat regions the flow is the smoothness term's
@@ -59,6 +60,8 @@ pub fn residual(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f64) -> (f64, f64
 pub struct Sampson {
     weight: f64,
     eps: f64,
+    /// Cut-off c (level px) of the log penalty; 0: the Charbonnier alone.
+    cut: f64,
     /// Refit F at every stage (mode `f`) or keep the given one.
     refit: bool,
     f: Option<Matrix3<f64>>,
@@ -68,12 +71,21 @@ pub struct Sampson {
 impl Sampson {
     /// Mode `f`: F refitted to the flow at every stage.
     pub fn fitted(weight: f64, eps: f64) -> Self {
-        Sampson { weight, eps, refit: true, f: None, corr: None }
+        Sampson { weight, eps, cut: 0.0, refit: true, f: None, corr: None }
     }
 
     /// Mode `gtf`: a given F (level pixel coordinates).
     pub fn given(weight: f64, eps: f64, f: Matrix3<f64>) -> Self {
-        Sampson { weight, eps, refit: false, f: Some(f), corr: None }
+        Sampson { weight, eps, cut: 0.0, refit: false, f: Some(f), corr: None }
+    }
+
+    /// The same term with the log penalty of cut-off `cut` (level px; 0 keeps the Charbonnier):
+    /// ρ(r) = c ln(1 + s/c), s = √(r² + ε²), ρ'(r) = (r/s) · c/(c + s). It is the Charbonnier
+    /// s where s ≪ c, and its pull falls as c/s beyond c: a pixel far off the epipolar lines (a
+    /// small moving object the rigidity test did not see) is let go rather than dragged onto them.
+    pub fn with_cut(mut self, cut: f64) -> Self {
+        self.cut = cut.max(0.0);
+        self
     }
 
     /// The F in use.
@@ -107,6 +119,7 @@ impl Term for Sampson {
         let width = flow.width;
         let k = self.weight / corr.w_sum;
         let eps2 = self.eps * self.eps;
+        let cut = self.cut;
         let (u, v) = (flow.u(), flow.v());
         let total = sum_rows(grad, |y, gu, gv| {
             let mut acc = 0.0;
@@ -118,9 +131,10 @@ impl Term for Sampson {
                 }
                 let (xf, yf) = (x as f64, y as f64);
                 let (r, dx, dy) = residual(f, xf, yf, xf + u[i] as f64, yf + v[i] as f64);
-                let rho = (r * r + eps2).sqrt();
+                let s = (r * r + eps2).sqrt();
+                let (rho, drho) = if cut > 0.0 { (cut * (s / cut).ln_1p(), (r / s) * cut / (cut + s)) } else { (s, r / s) };
                 acc += wi * rho;
-                let dr = k * wi * r / rho;
+                let dr = k * wi * drho;
                 gu[x] += (dr * dx) as f32;
                 gv[x] += (dr * dy) as f32;
             }
@@ -141,6 +155,8 @@ mod tests {
         for (name, make) in [
             ("gtF", Box::new(move |_: &Level| Box::new(Sampson::given(1.0, 0.5, f)) as Box<dyn Term>) as Box<dyn Fn(&Level) -> Box<dyn Term>>),
             ("F (refitted)", Box::new(|_: &Level| Box::new(Sampson::fitted(1.0, 0.5)) as Box<dyn Term>)),
+            ("gtF, log penalty", Box::new(move |_: &Level| Box::new(Sampson::given(1.0, 0.5, f).with_cut(0.7)) as Box<dyn Term>)),
+            ("F (refitted), log penalty", Box::new(|_: &Level| Box::new(Sampson::fitted(1.0, 0.5).with_cut(0.7)) as Box<dyn Term>)),
         ] {
             let err = check::term_gradient_error(&*make, 33);
             println!("sampson {name}: relative gradient error {err:.2e}");
