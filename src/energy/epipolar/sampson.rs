@@ -83,6 +83,9 @@ impl Sampson {
     /// ρ(r) = c ln(1 + s/c), s = √(r² + ε²), ρ'(r) = (r/s) · c/(c + s). It is the Charbonnier
     /// s where s ≪ c, and its pull falls as c/s beyond c: a pixel far off the epipolar lines (a
     /// small moving object the rigidity test did not see) is let go rather than dragged onto them.
+    /// With `auto`'s c = 0.25 px below ε = 0.5 px, every pixel is on the second branch: the pull
+    /// near the lines is c/(c + ε) = ⅓ of the Charbonnier's, and it fades from there (measured
+    /// against the Charbonnier at a third of the weight in the README).
     pub fn with_cut(mut self, cut: f64) -> Self {
         self.cut = cut.max(0.0);
         self
