@@ -148,7 +148,7 @@ pub struct SolverArgs {
     /// Optimiser.
     #[arg(long, value_enum)]
     pub optimizer: Option<OptimizerArg>,
-    /// Epipolar term.
+    /// Epipolar term (default: auto, F where the scene looks rigid; `segment`: none).
     #[arg(long, value_enum)]
     pub epipolar: Option<EpipolarArg>,
     /// Weight μ₂ of the epipolar term.
