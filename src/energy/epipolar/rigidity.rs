@@ -4,7 +4,7 @@
 //! The fitted F helps where the scene is stationary and hurts where something moves (the paper's
 //! finding, and ours: with F, Middlebury's static Venus, Grove2 and Urban2 gain 11–14 %, while
 //! Hydrangea, whose flower moves, loses 322 %). So F is fitted to the flow as the term would fit it
-//! (texture-weighted robust 8-point, [`super::eight_point`]) and the scene counts as rigid when
+//! (texture-weighted robust 8-point, `sampson::fit_textured`) and the scene counts as rigid when
 //! 90 % of the texture weight lies within [`RIGID_P90_PX`] of its epipolar lines:
 //!   q₀.₉ = min { r : Σ_{|rᵢ| ≤ r} wᵢ ≥ 0.9 Σ wᵢ },   rᵢ = Sampson distance / scale (full-res px).
 //! A moving object is an outlier to the camera's F wherever its motion leaves the epipolar lines;
@@ -13,9 +13,8 @@
 //! 0.07–0.35 px; moving parts: 0.41 px and up, measured on the first level of at least 0.7 of
 //! full resolution; see the README).
 
-use super::eight_point;
 use super::gram::Correspondences;
-use super::sampson::{moving, residual};
+use super::sampson::{fit_textured, residual};
 use crate::energy::Frame;
 use crate::flow::Flow;
 
@@ -26,11 +25,7 @@ pub const RIGID_P90_PX: f64 = 0.38;
 /// The weighted `q`-quantile of |Sampson distance| (full-resolution px) of `flow` (on a level of
 /// `scale`) to the F fitted to it; None when nothing moves or nothing can be fitted.
 pub fn residual_quantile(flow: &Flow, first: &Frame, visible: &[f32], scale: f64, q: f64) -> Option<f64> {
-    if !moving(flow) {
-        return None; // every skew-symmetric F fits a still flow
-    }
-    let corr = Correspondences::new(flow, visible).with_texture(first);
-    let f = eight_point::fit(flow, &corr)?;
+    let (f, corr) = fit_textured(flow, first, &Correspondences::new(flow, visible))?;
     let w = flow.width;
     let mut r: Vec<(f64, f64)> = (0..flow.pixels())
         .filter(|&i| corr.w[i] > 0.0)

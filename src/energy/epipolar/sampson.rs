@@ -9,16 +9,23 @@
 
 use super::eight_point;
 use super::gram::Correspondences;
-use crate::energy::{sum_rows, Level, Term};
+use crate::energy::{sum_rows, Frame, Level, Term};
 use crate::flow::Flow;
 use nalgebra::{Matrix3, Vector3};
 
 /// Largest |flow| component below which mode `f` does not fit F (the fit would be arbitrary).
 const MIN_FLOW_PX: f32 = 0.5;
 
-/// Whether some pixel moves enough to fit F to: a (nearly) zero flow fits every skew-symmetric F.
-pub(crate) fn moving(flow: &Flow) -> bool {
-    flow.data.iter().any(|x| x.abs() > MIN_FLOW_PX)
+/// F fitted to `flow` as mode `f` fits it (robust 8-point on `corr`'s pixels, each also weighted
+/// by its texture), with the texture-weighted correspondences it was fitted to; None when no
+/// pixel moves more than [`MIN_FLOW_PX`] (a still flow fits every skew-symmetric F) or nothing
+/// can be fitted. The term and the rigidity test of mode `auto` share it.
+pub(crate) fn fit_textured(flow: &Flow, first: &Frame, corr: &Correspondences) -> Option<(Matrix3<f64>, Correspondences)> {
+    if !flow.data.iter().any(|x| x.abs() > MIN_FLOW_PX) {
+        return None;
+    }
+    let textured = corr.with_texture(first);
+    eight_point::fit(flow, &textured).map(|f| (f, textured))
 }
 
 /// Keeps the denominator positive at the epipoles and for F = 0.
@@ -105,8 +112,7 @@ impl Term for Sampson {
     fn restage(&mut self, level: &Level, flow: &Flow) {
         let corr = Correspondences::new(flow, &level.visible);
         if self.refit {
-            // A flow of (nearly) zero fits every skew-symmetric F: nothing to constrain yet.
-            self.f = if moving(flow) { eight_point::fit(flow, &corr.with_texture(level.first)) } else { None };
+            self.f = fit_textured(flow, level.first, &corr).map(|(f, _)| f);
         }
         self.corr = Some(corr);
     }
