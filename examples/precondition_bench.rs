@@ -1,7 +1,10 @@
 //! Time of one application of the red-black Gauss–Seidel preconditioner (16 iterations) and of
 //! one energy evaluation at 584×388 on random frames, medians of 15 runs (`REPS=N` for the
 //! energy, e.g. under `perf record`): `cargo run --release --example precondition_bench`.
-use epiflow::energy::{Curvature, Energy, EnergyParams, Frame, Level};
+use epiflow::energy::gradient::GradientConstancy;
+use epiflow::energy::intensity::Intensity;
+use epiflow::energy::smoothness::Smoothness;
+use epiflow::energy::{Curvature, Energy, EnergyParams, Frame, Level, Term};
 use epiflow::flow::Flow;
 use epiflow::plane::Plane;
 use epiflow::solver::precondition::Preconditioner;
@@ -34,4 +37,15 @@ fn main() {
     let reps = std::env::var("REPS").ok().and_then(|r| r.parse().ok()).unwrap_or(15);
     let t_energy = median((0..reps).map(|_| time(&mut || { energy.eval(&level, &flow, &mut grad); })).collect());
     println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);
+    // Each term alone, to see where an evaluation goes.
+    let params = EnergyParams::default();
+    let terms: Vec<Box<dyn Term>> = vec![
+        Box::new(Intensity::normalised(params.intensity, params.data_penalty, params.zeta)),
+        Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta)),
+        Box::new(Smoothness::new(&level, &params)),
+    ];
+    for t in &terms {
+        let ms = median((0..reps).map(|_| time(&mut || { grad.clear(); t.eval(&level, &flow, &mut grad); })).collect());
+        println!("  {:<12} {:.2} ms", t.name(), ms * 1e3);
+    }
 }

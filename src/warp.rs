@@ -77,6 +77,20 @@ impl Stencil {
         Some(Stencil { index: y0 * w + x0, stride: w, fx: x - x0 as f32, fy: y - y0 as f32 })
     }
 
+    /// The branch-free form of [`Stencil::locate`] for loops that should vectorise: whether
+    /// (x, y) is inside, and the stencil of the point clamped into the frame (NaN goes to 0), which
+    /// for an inside point is exactly the one `locate` returns. The caller masks outside points.
+    #[inline]
+    pub fn locate_clamped(w: usize, h: usize, x: f32, y: f32) -> (bool, Stencil) {
+        let (xmax, ymax) = ((w - 1) as f32, (h - 1) as f32);
+        let inside = x >= 0.0 && y >= 0.0 && x <= xmax && y <= ymax;
+        // `max` returns the non-NaN operand, so a NaN coordinate lands on 0.
+        let (xc, yc) = (x.max(0.0).min(xmax), y.max(0.0).min(ymax));
+        let x0 = (xc as usize).min(w - 2);
+        let y0 = (yc as usize).min(h - 2);
+        (inside, Stencil { index: y0 * w + x0, stride: w, fx: xc - x0 as f32, fy: yc - y0 as f32 })
+    }
+
     /// (value, ∂/∂x, ∂/∂y) of `data` (a plane of the stencil's size) — the same formulas as
     /// [`sample`] for in-frame points.
     #[inline]
@@ -194,6 +208,16 @@ mod tests {
             let s = sample(&img, x, y);
             let (v, dx, dy) = Stencil::locate(6, 5, x, y).unwrap().sample(&img.data);
             assert_eq!((v, dx, dy), (s.value, s.dx, s.dy));
+        }
+        for &(x, y) in &[(0.0, 0.0), (1.25, 2.5), (4.9, 3.99), (5.0, 4.0)] {
+            let (inside, st) = Stencil::locate_clamped(6, 5, x, y);
+            assert!(inside);
+            assert_eq!(st.sample(&img.data), Stencil::locate(6, 5, x, y).unwrap().sample(&img.data));
+        }
+        for &(x, y) in &[(-0.1, 1.0), (1.0, f32::NAN), (7.0, 9.0), (f32::NEG_INFINITY, 2.0)] {
+            let (inside, st) = Stencil::locate_clamped(6, 5, x, y);
+            assert!(!inside);
+            assert!(st.index + st.stride + 1 < img.data.len() && st.sample(&img.data).0.is_finite());
         }
         assert!(Stencil::locate(6, 5, -0.1, 1.0).is_none());
         assert!(Stencil::locate(6, 5, 1.0, f32::NAN).is_none());

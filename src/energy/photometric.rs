@@ -49,30 +49,49 @@ pub(super) struct Data {
     pub zeta: f32,
 }
 
+/// Pixels per branch-free run (a stack buffer of values, no allocation).
+const RUN: usize = 64;
+
 /// Evaluates the pointwise term over the channel pairs `(reference, warped)`.
-pub(super) fn eval(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
+///
+/// Each row goes in runs without branches, so that the loop vectorises: a pixel that does not
+/// contribute (occluded, or its target outside the frame) is sampled at the clamped target and
+/// weighted 0, which adds exactly 0 — the value is the one of summing contributing pixels only.
+pub(super) fn eval<const C: usize>(level: &Level, channels: &[(&Plane, &Plane); C], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
     let Data { penalty, weight, zeta } = data;
-    let w = level.width();
+    let (w, h) = (level.width(), level.height());
     let scale = weight as f64 / level.visible_count;
     let (u, v) = (flow.u(), flow.v());
     let s = scale as f32;
     let total = sum_rows(grad, |y, gu, gv| {
+        let row = y * w;
         let mut acc = 0.0f64;
-        for x in 0..w {
-            let i = y * w + x;
-            let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
-            let mut row_val = 0.0f32;
-            let (mut du, mut dv) = (0.0f32, 0.0f32);
-            for (reference, warped) in channels {
-                let (value, sx, sy) = st.sample(&warped.data);
-                let (r, d) = penalty.value_derivative(nrm * (value - reference.data[i]));
-                row_val += r;
-                du += nrm * d * sx;
-                dv += nrm * d * sy;
+        let mut values = [0.0f32; RUN];
+        let mut x0 = 0;
+        while x0 < w {
+            let n = RUN.min(w - x0);
+            for (k, value_out) in values[..n].iter_mut().enumerate() {
+                let (x, i) = (x0 + k, row + x0 + k);
+                let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
+                let vis = if inside { level.visible[i] } else { 0.0 };
+                let nrm = normalisation(level, zeta, i);
+                let mut pixel_value = 0.0f32;
+                let (mut du, mut dv) = (0.0f32, 0.0f32);
+                for (reference, warped) in channels {
+                    let (value, sx, sy) = st.sample(&warped.data);
+                    let (r, d) = penalty.value_derivative(nrm * (value - reference.data[i]));
+                    pixel_value += r;
+                    du += nrm * d * sx;
+                    dv += nrm * d * sy;
+                }
+                *value_out = vis * pixel_value;
+                gu[x] += s * vis * du;
+                gv[x] += s * vis * dv;
             }
-            acc += (vis * row_val) as f64;
-            gu[x] += s * vis * du;
-            gv[x] += s * vis * dv;
+            for &value in &values[..n] {
+                acc += value as f64;
+            }
+            x0 += n;
         }
         acc
     });

@@ -109,7 +109,39 @@ impl Smoothness {
     }
 }
 
+/// Pixels per branch-free run of the first-order stencil (stack buffers, no allocation).
+const RUN: usize = 64;
+
 impl Smoothness {
+    /// `pixel` with λ₂ = 0 over the run of `val.len()` pixels from index `i0`, all of whose four
+    /// neighbours exist (1 ≤ x < w−1, 1 ≤ y < h−1): value and gradient of one channel per pixel.
+    #[inline]
+    fn first_order_run(&self, c: &[f32], w: usize, i0: usize, val: &mut [f32], grad: &mut [f32]) {
+        let n = val.len();
+        let (rho, l1) = (self.penalty, self.lambda1);
+        let (centre, right, left) = (&c[i0..i0 + n], &c[i0 + 1..i0 + 1 + n], &c[i0 - 1..i0 - 1 + n]);
+        let (down, up) = (&c[i0 + w..i0 + w + n], &c[i0 - w..i0 - w + n]);
+        let (wx, wx_left) = (&self.wx1[i0..i0 + n], &self.wx1[i0 - 1..i0 - 1 + n]);
+        let (wy, wy_up) = (&self.wy1[i0..i0 + n], &self.wy1[i0 - w..i0 - w + n]);
+        let grad = &mut grad[..n];
+        for k in 0..n {
+            let (r_right, d_right) = rho.value_derivative(right[k] - centre[k]);
+            let d_left = rho.derivative(centre[k] - left[k]);
+            let (r_down, d_down) = rho.value_derivative(down[k] - centre[k]);
+            let d_up = rho.derivative(centre[k] - up[k]);
+            let mut v = 0.0;
+            v += l1 * wx[k] * r_right;
+            v += l1 * wy[k] * r_down;
+            let mut g = 0.0;
+            g -= l1 * wx[k] * d_right;
+            g += l1 * wx_left[k] * d_left;
+            g -= l1 * wy[k] * d_down;
+            g += l1 * wy_up[k] * d_up;
+            val[k] = v;
+            grad[k] = g;
+        }
+    }
+
     /// IRLS diagonal of the second-order stencils of one channel at pixel (x, y): Σ over the
     /// stencils touching it of λ₂ w ρ'(d)/d times the squared stencil coefficient (4 at the
     /// centre, 1 at either end). The first-order part is exact as a Laplacian (`Curvature`).
@@ -154,13 +186,39 @@ impl Term for Smoothness {
         let s = scale as f32;
         sum_rows(grad, |y, gu, gv| {
             let mut acc = 0.0f64;
-            for x in 0..w {
+            let at = |x: usize, acc: &mut f64, gu: &mut [f32], gv: &mut [f32]| {
                 let (vu, du) = self.pixel(u, w, h, x, y);
                 let (vv, dv) = self.pixel(v, w, h, x, y);
-                acc += (vu + vv) as f64;
+                *acc += (vu + vv) as f64;
                 gu[x] += s * du;
                 gv[x] += s * dv;
+            };
+            if self.lambda2 != 0.0 || y == 0 || y + 1 >= h || w < 3 {
+                (0..w).for_each(|x| at(x, &mut acc, gu, gv));
+                return acc;
             }
+            // Interior of an interior row: every neighbour exists, so the stencil runs without
+            // branches (and vectorises); the sums keep `pixel`'s order, so the value is the same
+            // to the bit.
+            at(0, &mut acc, gu, gv);
+            let mut x0 = 1;
+            while x0 + 1 < w {
+                let n = RUN.min(w - 1 - x0);
+                let (mut vu, mut du, mut vv, mut dv) = ([0.0f32; RUN], [0.0f32; RUN], [0.0f32; RUN], [0.0f32; RUN]);
+                self.first_order_run(u, w, y * w + x0, &mut vu[..n], &mut du[..n]);
+                self.first_order_run(v, w, y * w + x0, &mut vv[..n], &mut dv[..n]);
+                for k in 0..n {
+                    acc += (vu[k] + vv[k]) as f64;
+                }
+                for (g, d) in gu[x0..x0 + n].iter_mut().zip(&du[..n]) {
+                    *g += s * d;
+                }
+                for (g, d) in gv[x0..x0 + n].iter_mut().zip(&dv[..n]) {
+                    *g += s * d;
+                }
+                x0 += n;
+            }
+            at(w - 1, &mut acc, gu, gv);
             acc
         }) * scale
     }
