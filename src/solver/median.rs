@@ -153,7 +153,7 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
     let (du, dv) = flow.data.split_at_mut(n);
     du.par_chunks_mut(w).zip(dv.par_chunks_mut(w)).enumerate().for_each_init(
         || (Vec::with_capacity(side * side), Vec::with_capacity(side * side)),
-        |(bu, bv): &mut (Vec<(f32, f32)>, Vec<(f32, f32)>), (y, (ru, rv))| {
+        |(bu, bv): &mut (Vec<u64>, Vec<u64>), (y, (ru, rv))| {
             for x in 0..w {
                 let i = y * w + x;
                 if near[i] == 0.0 {
@@ -179,8 +179,8 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
                         if wt < NEGLIGIBLE {
                             continue;
                         }
-                        bu.push((su[j], wt));
-                        bv.push((sv[j], wt));
+                        bu.push(pack(su[j], wt));
+                        bv.push(pack(sv[j], wt));
                     }
                 }
                 ru[x] = weighted_median(bu);
@@ -190,33 +190,53 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
     );
 }
 
-/// The smallest value at which the cumulative weight of the (value, weight) pairs, in value
-/// order, reaches half the total: a weighted quickselect (expected O(n), no full sort).
-fn weighted_median(pairs: &mut [(f32, f32)]) -> f32 {
-    let mut target = 0.5 * pairs.iter().map(|p| p.1 as f64).sum::<f64>();
-    let (mut lo, mut hi) = (0, pairs.len());
+/// A (value, weight) pair as one integer whose order is `f32::total_cmp`'s order of the value
+/// (the high half: the ordered bits with the sign bit flipped, so that unsigned order matches),
+/// the weight's bits below: the selection then compares plain integers.
+#[inline]
+fn pack(value: f32, weight: f32) -> u64 {
+    ((((ordered(value) as u32) ^ 0x8000_0000) as u64) << 32) | weight.to_bits() as u64
+}
+
+#[inline]
+fn unpack_value(k: u64) -> f32 {
+    from_ordered((((k >> 32) as u32) ^ 0x8000_0000) as i32)
+}
+
+#[inline]
+fn unpack_weight(k: u64) -> f64 {
+    f32::from_bits(k as u32) as f64
+}
+
+/// The smallest value at which the cumulative weight of the packed (value, weight) pairs (see
+/// [`pack`]), in value order, reaches half the total: a weighted quickselect (expected O(n), no
+/// full sort). Ties of value are ordered by weight, which leaves the value returned unchanged.
+fn weighted_median(keys: &mut [u64]) -> f32 {
+    let mut target = 0.5 * keys.iter().map(|&k| unpack_weight(k)).sum::<f64>();
+    let (mut lo, mut hi) = (0, keys.len());
     loop {
-        let s = &mut pairs[lo..hi];
+        let s = &mut keys[lo..hi];
         if s.len() <= 12 {
-            s.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            s.sort_unstable();
             let mut acc = 0.0f64;
-            for &(v, wt) in s.iter() {
-                acc += wt as f64;
+            for &k in s.iter() {
+                acc += unpack_weight(k);
                 if acc >= target {
-                    return v;
+                    return unpack_value(k);
                 }
             }
-            return s.last().map_or(0.0, |p| p.0);
+            return s.last().map_or(0.0, |&k| unpack_value(k));
         }
         let mid = s.len() / 2;
-        s.select_nth_unstable_by(mid, |a, b| a.0.total_cmp(&b.0));
-        let left: f64 = s[..mid].iter().map(|p| p.1 as f64).sum();
+        s.select_nth_unstable(mid);
+        let left: f64 = s[..mid].iter().map(|&k| unpack_weight(k)).sum();
+        let at = unpack_weight(s[mid]);
         if left >= target {
             hi = lo + mid;
-        } else if left + s[mid].1 as f64 >= target {
-            return s[mid].0;
+        } else if left + at >= target {
+            return unpack_value(s[mid]);
         } else {
-            target -= left + s[mid].1 as f64;
+            target -= left + at;
             lo += mid + 1;
         }
     }
@@ -258,6 +278,19 @@ mod tests {
         }
     }
 
+    /// Packed pairs order as `total_cmp` orders their values, and unpack to the same bits.
+    #[test]
+    fn packed_pairs_keep_the_value_order_and_bits() {
+        let vals = [f32::NEG_INFINITY, -3.5, -1e-30, -0.0, 0.0, 1e-30, 0.25, 7.0, f32::INFINITY];
+        for &a in &vals {
+            for &b in &vals {
+                assert_eq!((pack(a, 0.3) >> 32).cmp(&(pack(b, 2.0) >> 32)), a.total_cmp(&b), "{a} vs {b}");
+            }
+            let k = pack(a, 0.125);
+            assert_eq!((unpack_value(k).to_bits(), unpack_weight(k)), (a.to_bits(), 0.125));
+        }
+    }
+
     /// The quickselect agrees with the definition: sort, accumulate, stop at half the weight.
     #[test]
     fn weighted_median_matches_the_sorted_definition() {
@@ -265,7 +298,7 @@ mod tests {
         for n in [1usize, 2, 5, 13, 49, 121] {
             for _ in 0..50 {
                 // Values with ties (rounded) and weights spanning four decades.
-                let mut pairs: Vec<(f32, f32)> = (0..n).map(|_| (((rng.normal() * 3.0) as f32).round() * 0.5, 10f32.powf(rng.uniform() as f32 * 4.0 - 2.0))).collect();
+                let pairs: Vec<(f32, f32)> = (0..n).map(|_| (((rng.normal() * 3.0) as f32).round() * 0.5, 10f32.powf(rng.uniform() as f32 * 4.0 - 2.0))).collect();
                 let mut sorted = pairs.clone();
                 sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
                 let half = 0.5 * sorted.iter().map(|p| p.1 as f64).sum::<f64>();
@@ -274,7 +307,8 @@ mod tests {
                     acc += p.1 as f64;
                     acc >= half
                 }).expect("non-empty").0;
-                assert_eq!(weighted_median(&mut pairs), expect, "n = {n}");
+                let mut keys: Vec<u64> = pairs.iter().map(|&(v, wt)| pack(v, wt)).collect();
+                assert_eq!(weighted_median(&mut keys), expect, "n = {n}");
             }
         }
     }
