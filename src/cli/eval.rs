@@ -7,10 +7,11 @@ use super::solver_args::SolverArgs;
 use anyhow::{bail, Result};
 use clap::Args;
 use epiflow::eval::datasets::{self, Pair};
-use epiflow::eval::metrics::{score, Scores};
+use epiflow::eval::metrics::{score, sparsification, Scores, Sparsification};
 use epiflow::io::{atomic, flo};
 use epiflow::solver;
 use epiflow::train::adapt::{adapt, AdaptConfig};
+use epiflow::train::teacher::confidence;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -47,6 +48,11 @@ pub struct EvalArgs {
     /// Learning rate of the adaptation.
     #[arg(long, default_value_t = 1e-3)]
     pub adapt_lr: f64,
+    /// Also score the teacher's confidence map (`distill-data`'s confidence.png) by its
+    /// sparsification curve: AUSE, and the EPE of the most confident half against the oracle's.
+    /// Solves the backward flow at the finest level too, so the times include it.
+    #[arg(long)]
+    pub confidence: bool,
     #[command(flatten)]
     pub solver: SolverArgs,
 }
@@ -65,6 +71,9 @@ struct Row {
     init: Option<Scores>,
     /// Seconds spent on the starting flow (network and adaptation).
     init_seconds: f64,
+    /// How the teacher's confidence ranks the errors (with `--confidence`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    confidence: Option<Sparsification>,
 }
 
 /// `*`/`?` wildcard match.
@@ -130,6 +139,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     }
     let cfg = probe.config()?;
     cfg.validate()?;
+    if a.confidence && a.no_refine {
+        bail!("--confidence scores the solver's confidence map; it needs the solver (drop --no-refine)");
+    }
     let pairs = selected(datasets::discover(&a.data)?, &a.pairs);
     if pairs.is_empty() {
         bail!("no pairs found under {} (pattern {:?})", a.data.display(), a.pairs);
@@ -152,7 +164,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         bar.set_message(p.id.clone());
         let l = datasets::load(p)?;
         let t = Instant::now();
-        let cfg = pair_config(a, p)?;
+        let mut cfg = pair_config(a, p)?;
+        cfg.backward |= a.confidence;
         let start = match (&init, a.adapt_steps) {
             (Init::Net(m), k) if k > 0 => {
                 let ac = AdaptConfig { steps: k, lr: a.adapt_lr, energy: cfg.energy.clone() };
@@ -163,18 +176,25 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         };
         let init_seconds = t.elapsed().as_secs_f64();
         let init_scores = start.as_ref().and_then(|f| score(f, &l.gt, &l.valid, l.noc.as_deref()).0);
-        let flow = match (a.no_refine, start) {
-            (true, Some(f)) => f,
-            (true, None) => epiflow::flow::Flow::zeros(l.first.width, l.first.height),
-            (false, s) => solver::refine(&l.first, &l.second, &cfg, s.as_ref())?.forward,
+        let (flow, backward) = match (a.no_refine, start) {
+            (true, Some(f)) => (f, None),
+            (true, None) => (epiflow::flow::Flow::zeros(l.first.width, l.first.height), None),
+            (false, s) => {
+                let r = solver::refine(&l.first, &l.second, &cfg, s.as_ref())?;
+                (r.forward, Some(r.backward))
+            }
         };
         let seconds = t.elapsed().as_secs_f64();
+        let confidence = match (a.confidence, &backward) {
+            (true, Some(b)) => sparsification(&flow, &l.gt, &l.valid, &confidence(&l.first, &l.second, &flow, b)),
+            _ => None,
+        };
         let (all, noc) = score(&flow, &l.gt, &l.valid, l.noc.as_deref());
         if let Some(d) = &a.out_dir {
             flo::write(&d.join(format!("{}.flo", p.stem())), &flow)?;
         }
         times.insert(p.stem(), seconds);
-        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds, init: init_scores, init_seconds });
+        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds, init: init_scores, init_seconds, confidence });
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -219,6 +239,17 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let imed = isecs[isecs.len() / 2];
         println!("| {g} | {} | {} | {} | {} | {med:.3} | {} | {imed:.3} |", rs.len(), fmt(epe), fmt(noc), fmt(fl), fmt(init_epe));
         summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med, "start_epe": init_epe, "start_median_seconds": imed}));
+    }
+    if a.confidence {
+        println!("\n| group | pairs | AUSE | EPE of the most confident half | oracle's half | EPE |\n|---|---|---|---|---|---|");
+        for (g, rs) in &groups {
+            let c: Vec<Sparsification> = rs.iter().filter_map(|r| r.confidence).collect();
+            let mean = |f: fn(&Sparsification) -> f64| (!c.is_empty()).then(|| c.iter().map(f).sum::<f64>() / c.len() as f64);
+            println!("| {g} | {} | {} | {} | {} | {} |", c.len(), fmt(mean(|s| s.ause)), fmt(mean(|s| s.epe_half)), fmt(mean(|s| s.oracle_half)), fmt(mean(|s| s.epe)));
+            if let Some(e) = summary.get_mut(g) {
+                e["confidence"] = serde_json::json!({"ause": mean(|s| s.ause), "epe_half": mean(|s| s.epe_half), "oracle_half": mean(|s| s.oracle_half)});
+            }
+        }
     }
     if let Some(d) = &a.out_dir {
         atomic::write_bytes(&d.join("times.json"), serde_json::to_string_pretty(&times)?.as_bytes())?;

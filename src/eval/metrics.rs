@@ -45,6 +45,69 @@ pub fn score(pred: &Flow, gt: &Flow, valid: &[bool], noc: Option<&[bool]>) -> (O
     (all.finish(), if noc.is_some() { nocc.finish() } else { None })
 }
 
+/// How well a per-pixel confidence ranks the errors (the sparsification curves of Ilg et al.,
+/// "Uncertainty estimates and multi-hypotheses networks for optical flow", ECCV 2018): the mean
+/// EPE of the pixels left after removing the fraction f of them, least confident first, against
+/// the oracle that removes the largest errors first, for f = 0, 0.05, …, 0.95.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct Sparsification {
+    /// Area between the confidence's curve and the oracle's (mean over the 20 fractions, px):
+    /// 0 for a confidence that orders the errors exactly.
+    pub ause: f64,
+    /// Mean EPE of the most confident half of the pixels.
+    pub epe_half: f64,
+    /// The oracle's: mean EPE of the half with the smallest errors.
+    pub oracle_half: f64,
+    /// Mean EPE of all the pixels scored (the curves' start).
+    pub epe: f64,
+}
+
+/// Fractions of the sparsification curves.
+const SPARSIFICATION_STEPS: usize = 20;
+
+/// Sparsification of `pred` against `gt` over `valid`, ranked by `confidence` (higher = more
+/// trusted; ties keep pixel order, so the result is deterministic). None without valid pixels.
+pub fn sparsification(pred: &Flow, gt: &Flow, valid: &[bool], confidence: &[f32]) -> Option<Sparsification> {
+    let (pu, pv, gu, gv) = (pred.u(), pred.v(), gt.u(), gt.v());
+    let mut px: Vec<(f32, f64)> = (0..gt.pixels())
+        .filter(|&i| valid[i])
+        .map(|i| {
+            let ok = pu[i].is_finite() && pv[i].is_finite() && pu[i].abs() <= 1e9 && pv[i].abs() <= 1e9;
+            let (a, b) = if ok { (pu[i] as f64, pv[i] as f64) } else { (0.0, 0.0) };
+            let epe = ((a - gu[i] as f64).powi(2) + (b - gv[i] as f64).powi(2)).sqrt();
+            (if confidence[i].is_nan() { f32::NEG_INFINITY } else { confidence[i] }, epe)
+        })
+        .collect();
+    if px.is_empty() {
+        return None;
+    }
+    let n = px.len();
+    // Most trusted first: the curve at fraction f is the mean over the first n(1 − f).
+    px.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let by_conf: Vec<f64> = px.iter().map(|p| p.1).collect();
+    let mut oracle = by_conf.clone();
+    oracle.sort_by(f64::total_cmp);
+    let prefix = |v: &[f64]| -> Vec<f64> {
+        let mut acc = vec![0.0; v.len() + 1];
+        for (k, &e) in v.iter().enumerate() {
+            acc[k + 1] = acc[k] + e;
+        }
+        acc
+    };
+    let (pc, po) = (prefix(&by_conf), prefix(&oracle));
+    let kept = |f: f64| ((n as f64 * (1.0 - f)).round() as usize).clamp(1, n);
+    let mean = |p: &[f64], k: usize| p[k] / k as f64;
+    let ause = (0..SPARSIFICATION_STEPS)
+        .map(|s| {
+            let k = kept(s as f64 / SPARSIFICATION_STEPS as f64);
+            mean(&pc, k) - mean(&po, k)
+        })
+        .sum::<f64>()
+        / SPARSIFICATION_STEPS as f64;
+    let half = kept(0.5);
+    Some(Sparsification { ause, epe_half: mean(&pc, half), oracle_half: mean(&po, half), epe: mean(&pc, n) })
+}
+
 #[derive(Default)]
 struct Acc {
     epe: f64,
@@ -89,5 +152,27 @@ mod tests {
         let noc = noc.unwrap();
         assert_eq!(noc.count, 2);
         assert!((noc.epe - 3.0).abs() < 1e-9);
+    }
+
+    /// A confidence that orders the errors exactly has AUSE 0 and its best half is the oracle's;
+    /// the reversed order has a positive AUSE and keeps the worst half.
+    #[test]
+    fn sparsification_of_exact_and_reversed_rankings() {
+        let n = 40;
+        let gt = Flow::zeros(n, 1);
+        let mut pred = Flow::zeros(n, 1);
+        for i in 0..n {
+            pred.data[i] = i as f32 * 0.25; // EPE 0.25·i
+        }
+        let valid = vec![true; n];
+        let exact: Vec<f32> = (0..n).map(|i| -(i as f32)).collect();
+        let s = sparsification(&pred, &gt, &valid, &exact).unwrap();
+        assert!(s.ause.abs() < 1e-12 && (s.epe_half - s.oracle_half).abs() < 1e-12, "{s:?}");
+        assert!((s.epe - 0.25 * 19.5).abs() < 1e-12);
+        assert!((s.oracle_half - 0.25 * 9.5).abs() < 1e-12);
+        let reversed: Vec<f32> = (0..n).map(|i| i as f32).collect();
+        let r = sparsification(&pred, &gt, &valid, &reversed).unwrap();
+        assert!(r.ause > 1.0 && (r.epe_half - 0.25 * 29.5).abs() < 1e-12, "{r:?}");
+        assert!(sparsification(&pred, &gt, &vec![false; n], &exact).is_none());
     }
 }
