@@ -8,9 +8,13 @@
 //! takes the pairs whose position in the sorted list is ≡ i (mod n): any scheduler's array index
 //! can be the shard, and the union of all shards is every pair exactly once.
 //!
-//! Confidence, per pixel of the first frame: c = exp(−|δ|²/2σ²) · exp(−r/ρ) · inside, with δ the
-//! forward-backward residual (σ = 1 px), r the final photometric residual |I₂(x + V) − I₁(x)|
-//! (ρ = 0.05) and inside = 0 where x + V leaves the frame.
+//! Confidence, per pixel of the first frame: the mean over the 7×7 window around it of
+//!   k(y) = exp(−|δ(y)|²/2σ²) · exp(−r(y)/ρ),
+//! times inside(x), with δ the forward-backward residual (σ = 1 px), r the final photometric
+//! residual |I₂(y + V) − I₁(y)| (ρ = CONFIDENCE_RHO) and inside = 0 where x + V leaves the frame.
+//! The window mean is what ranks the errors best (`epiflow eval --confidence`, sparsification
+//! AUSE over all of ../shared/data): a wrong flow is rarely wrong at one pixel alone, while a
+//! single pixel's consistency can be good by chance; see `CONFIDENCE_RADIUS`.
 
 use super::source::ManifestEntry;
 use crate::energy::occlusion::{consistency, visibility, OcclusionCheck};
@@ -18,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::eval::datasets::{is_image, natural_key};
 use crate::flow::Flow;
 use crate::io;
-use crate::plane::Plane;
+use crate::plane::{box_sum, Plane};
 use crate::solver::{refine, RefineConfig};
 use crate::warp::Warped;
 use std::path::{Path, PathBuf};
@@ -86,17 +90,36 @@ pub fn shard(pairs: Vec<PairPaths>, index: usize, count: usize) -> Vec<PairPaths
     pairs.into_iter().enumerate().filter(|(k, _)| k % count == index).map(|(_, p)| p).collect()
 }
 
+/// ρ of the photometric factor (intensities in [0, 1]). Measured with the 7×7 window, mean AUSE
+/// ratio to the old pointwise confidence (ρ 0.05, no window) over the 7 data groups: ρ 0.05 0.961
+/// (Yosemite +27 %), 0.1 0.921, 0.2 0.884, 0.3 0.862, 0.5 0.837 (no group worse), ∞ (forward-
+/// backward alone) 0.763 but the KITTI stereo pair +18 %.
+pub const CONFIDENCE_RHO: f32 = 0.5;
+
+/// Radius of the window the per-pixel consistency is averaged over (ρ 0.2: radius 2 / 3 / 5 gave
+/// mean AUSE ratios 0.892 / 0.884 / 0.875, 5 worse on Chairs; 3 kept).
+pub const CONFIDENCE_RADIUS: usize = 3;
+
 /// Per-pixel confidence of a forward flow (see the module notes).
 pub fn confidence(first: &Plane, second: &Plane, fwd: &Flow, bwd: &Flow) -> Vec<f32> {
+    confidence_with(first, second, fwd, bwd, CONFIDENCE_RHO, CONFIDENCE_RADIUS)
+}
+
+/// [`confidence`] with its photometric ρ (∞: forward-backward consistency alone) and window radius.
+pub fn confidence_with(first: &Plane, second: &Plane, fwd: &Flow, bwd: &Flow, rho: f32, radius: usize) -> Vec<f32> {
+    let (w, h) = (first.width, first.height);
     let warped = Warped::new(second, fwd);
-    consistency(fwd, bwd)
+    let k: Vec<f64> = consistency(fwd, bwd)
         .iter()
         .enumerate()
         .map(|(i, &(d2, _))| {
             let r = (warped.value[i] - first.data[i]).abs();
-            warped.inside[i] * (-d2 / 2.0).exp() * (-r / 0.05).exp()
+            ((-d2 / 2.0).exp() * (-r / rho).exp()) as f64
         })
-        .collect()
+        .collect();
+    let sum = box_sum(&k, w, h, radius);
+    let count = box_sum(&vec![1.0; w * h], w, h, radius);
+    (0..w * h).map(|i| warped.inside[i] * (sum[i] / count[i]) as f32).collect()
 }
 
 /// The solver's initial flow for a pair (None: zero).
@@ -160,5 +183,26 @@ mod tests {
         let inner = |c: &[f32]| (2..h - 2).flat_map(|y| (2..w - 2).map(move |x| y * w + x)).map(|i| c[i]).fold(f32::MAX, f32::min);
         assert!(inner(&good) > 0.95, "{}", inner(&good));
         assert!(bad.iter().all(|&c| c < 0.01));
+    }
+
+    /// The window: a pixel whose own flow is consistent but whose neighbours' are not is not
+    /// trusted; radius 0 is the pointwise formula; pixels whose target leaves the frame get 0.
+    #[test]
+    fn confidence_averages_over_the_window_and_is_zero_out_of_frame() {
+        let (w, h) = (24, 20);
+        let img = |dx: f32| Plane::from_vec(w, h, (0..w * h).map(|i| (((i % w) as f32 - dx) * 0.4).sin() * 0.4 + 0.5).collect());
+        let (a, b) = (img(0.0), img(1.0));
+        let fwd = Flow::constant(w, h, 1.0, 0.0);
+        let mut bwd = Flow::constant(w, h, 3.0, 0.0);
+        let lone = 10 * w + 12;
+        // The backward flow is right only at the target of pixel `lone`: x + 1.
+        bwd.data[lone + 1] = -1.0;
+        let c = confidence(&a, &b, &fwd, &bwd);
+        let pointwise = confidence_with(&a, &b, &fwd, &bwd, CONFIDENCE_RHO, 0);
+        assert!(pointwise[lone] > 0.5, "pointwise {}", pointwise[lone]);
+        assert!(c[lone] < 0.1, "windowed {}", c[lone]);
+        let good = confidence(&a, &b, &fwd, &Flow::constant(w, h, -1.0, 0.0));
+        assert!((0..h).all(|y| good[y * w + w - 1] == 0.0), "the last column's targets leave the frame");
+        assert!(good[10 * w + 5] > 0.9);
     }
 }
