@@ -142,14 +142,21 @@ fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
 /// finest) and carried up on the others; the finest level's last backward solve is made only
 /// when the caller asks for the backward flow: the forward flow is bit-identical either way,
 /// and only the finest level's solve list differs.
+/// Asking for the backward flow solves it at the finest level too, and leaves the forward flow
+/// unchanged to the bit — also where the occlusion mask and the guided median act, at a motion
+/// boundary where the left part (moving by (4, −1)) and the right one (by (−4, 0)) converge.
+/// Before the finest backward solve came after the forward flow's filtering, this failed.
 #[test]
 fn backward_solves_are_made_only_where_needed() {
     let tex = texture(5);
     let f1 = render(&tex, 96, 72, |x, y| (x, y));
-    let f2 = render(&tex, 96, 72, |x, y| (x - 2.0, y + 1.0));
+    let f2 = render(&tex, 96, 72, |x, y| if x < 50.0 { (x - 4.0, y + 1.0) } else { (x + 4.0, y) });
     let lean = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
     let full = refine(&f1, &f2, &RefineConfig { backward: true, ..Default::default() }, None).unwrap();
     assert!(bit_identical(&lean.forward.data, &full.forward.data));
+    let unguided = RefineConfig { guided_median: epiflow::solver::median::GuidedMedian { radius: 0, ..Default::default() }, ..Default::default() };
+    let plain = refine(&f1, &f2, &unguided, None).unwrap();
+    assert!(!bit_identical(&lean.forward.data, &plain.forward.data), "the guided median must act on this pair");
     let directions = |r: &epiflow::solver::Refined, i: usize| r.report.levels[i].solves.iter().map(|s| s.direction).collect::<Vec<_>>();
     let last = full.report.levels.len() - 1;
     assert_eq!(lean.report.levels.len(), full.report.levels.len());

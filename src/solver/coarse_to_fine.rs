@@ -127,7 +127,7 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
         // solved only when the caller wants it (`cfg.backward`).
         let deciding = alt.is_some() && !(scale < cfg.init_fallback_scale && l > finest);
         let backward = match (l == finest, cfg.backward) {
-            (true, true) => Backward::Solve,
+            (true, true) => Backward::Output,
             (true, false) => Backward::Drop,
             (false, _) if deciding || (l - finest) % cfg.backward_every == 0 => Backward::Solve,
             (false, _) => Backward::Carry,
@@ -274,6 +274,10 @@ enum Backward {
     Carry,
     /// Leave it unsolved and skip its guided median: nothing uses it after this level.
     Drop,
+    /// The finest level, when the caller wants the backward flow: solve it after the forward
+    /// flow's filtering, so that the forward flow is the one `Drop` gives, bit for bit (asking
+    /// for more outputs must not change the forward flow: `refine --backward`, `distill-data`).
+    Output,
 }
 
 /// The warping stages of one level (the masks are recomputed between stages).
@@ -286,6 +290,33 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, false)?;
         lr.solves.push(rep);
         let last = stage + 1 == cfg.stages;
+        if last && backward == Backward::Output {
+            // The forward flow is filtered as `Drop` filters it, against the carried backward
+            // flow; then the backward flow is solved from it and filtered (see `Output`).
+            let guided = cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale;
+            let tm = Instant::now();
+            let mut carried = bwd.clone();
+            median_filter(&mut fwd, cfg.median_radius);
+            median_filter(&mut carried, cfg.median_radius);
+            if guided {
+                let vf = visibility(&fwd, &carried, cfg.occlusion, 1.0);
+                guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);
+            }
+            lr.median_seconds += tm.elapsed().as_secs_f64();
+            if cfg.solves_backward() {
+                let rep;
+                (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, true)?;
+                lr.solves.push(rep);
+            }
+            let tm = Instant::now();
+            median_filter(&mut bwd, cfg.median_radius);
+            if guided {
+                let vb = visibility(&bwd, &fwd, cfg.occlusion, 1.0);
+                guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
+            }
+            lr.median_seconds += tm.elapsed().as_secs_f64();
+            continue;
+        }
         if cfg.solves_backward() && (backward == Backward::Solve || !last) {
             let rep;
             (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, true)?;
