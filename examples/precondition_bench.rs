@@ -40,8 +40,8 @@ fn main() {
     // Each term alone, to see where an evaluation goes.
     let params = EnergyParams::default();
     let terms: Vec<Box<dyn Term>> = vec![
-        Box::new(Intensity::normalised(&level, params.intensity, params.data_penalty, params.zeta)),
-        Box::new(GradientConstancy::normalised(&level, params.gradient, params.data_penalty, params.zeta)),
+        Box::new(Intensity::normalised(params.intensity, params.data_penalty, params.zeta)),
+        Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta)),
         Box::new(Smoothness::new(&level, &params)),
     ];
     for t in &terms {

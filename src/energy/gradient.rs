@@ -13,13 +13,12 @@ pub struct GradientConstancy {
 impl GradientConstancy {
     /// A term with the given weight and penalty, without data normalisation.
     pub fn new(weight: f32, penalty: Charbonnier) -> Self {
-        GradientConstancy { data: photometric::Data { penalty, weight, norm: Vec::new() } }
+        Self::normalised(weight, penalty, 0.0)
     }
 
-    /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see `photometric`), for
-    /// `level` (n is computed once, from its reference frame).
-    pub fn normalised(level: &Level, weight: f32, penalty: Charbonnier, zeta: f32) -> Self {
-        GradientConstancy { data: photometric::Data { penalty, weight, norm: photometric::normalisation(level.first, zeta) } }
+    /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see `photometric`).
+    pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32) -> Self {
+        GradientConstancy { data: photometric::Data { penalty, weight, zeta } }
     }
 }
 
@@ -30,12 +29,12 @@ impl Term for GradientConstancy {
 
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
         let ch = [(&level.first.gx, &level.second.gx), (&level.first.gy, &level.second.gy)];
-        photometric::eval(level, &ch, &self.data, flow, grad)
+        photometric::eval(level, &ch, self.data, flow, grad)
     }
 
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
         let ch = [(&level.first.gx, &level.second.gx), (&level.first.gy, &level.second.gy)];
-        photometric::curvature(level, &ch, &self.data, flow, c);
+        photometric::curvature(level, &ch, self.data, flow, c);
     }
 }
 
@@ -47,7 +46,7 @@ mod tests {
     #[test]
     fn gradient_matches_finite_differences() {
         for zeta in [0.0, 0.05] {
-            let err = check::term_gradient_error(&|l| Box::new(GradientConstancy::normalised(l, 1.0, Charbonnier::new(0.01, 0.45), zeta)), 12);
+            let err = check::term_gradient_error(&|_| Box::new(GradientConstancy::normalised(1.0, Charbonnier::new(0.01, 0.45), zeta)), 12);
             println!("gradient constancy (ζ = {zeta}): relative gradient error {err:.2e}");
             assert!(err < 1e-3, "relative error {err}");
         }

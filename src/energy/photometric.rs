@@ -7,26 +7,27 @@
 //! the same channel of the second. ∂E/∂V(x) = w/|Ω_v| o·in Σ_c ρ'(r_c) ∇S_c(x + V(x)).
 
 use super::penalty::Charbonnier;
-use super::{sum_rows, Curvature, Frame, Level};
+use super::{sum_rows, Curvature, Level};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
 use crate::warp::Stencil;
 
-/// n(x) = ζ/√(|∇I₁(x)|² + ζ²) of the data normalisation over `first`'s pixels (empty when
-/// ζ = 0: n = 1). It depends on the reference frame only, so a term computes it once, for the
-/// level it is built for, rather than at every evaluation.
-pub(super) fn normalisation(first: &Frame, zeta: f32) -> Vec<f32> {
-    if zeta <= 0.0 {
-        return Vec::new();
+/// n(x) of the data normalisation at pixel i (1 when ζ = 0).
+#[inline]
+fn normalisation(level: &Level, zeta: f32, i: usize) -> f32 {
+    if zeta > 0.0 {
+        let (gx, gy) = (level.first.gx.data[i], level.first.gy.data[i]);
+        zeta / (gx * gx + gy * gy + zeta * zeta).sqrt()
+    } else {
+        1.0
     }
-    first.gx.data.iter().zip(&first.gy.data).map(|(&gx, &gy)| zeta / (gx * gx + gy * gy + zeta * zeta).sqrt()).collect()
 }
 
 /// A pixel that contributes — visible, with its target x + V(x) inside the second frame (pixels
 /// that leave the frame are masked) — as (visibility, stencil at the target, n(x)).
 #[inline]
-fn contributing(level: &Level, data: &Data, u: &[f32], v: &[f32], x: usize, y: usize) -> Option<(f32, Stencil, f32)> {
+fn contributing(level: &Level, zeta: f32, u: &[f32], v: &[f32], x: usize, y: usize) -> Option<(f32, Stencil, f32)> {
     let (w, h) = (level.width(), level.height());
     let i = y * w + x;
     let vis = level.visible[i];
@@ -34,34 +35,18 @@ fn contributing(level: &Level, data: &Data, u: &[f32], v: &[f32], x: usize, y: u
         return None;
     }
     let st = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i])?;
-    Some((vis, st, data.norm_at(i)))
+    Some((vis, st, normalisation(level, zeta, i)))
 }
 
 /// How a constancy term compares the frames.
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 pub(super) struct Data {
     /// Robust penalty.
     pub penalty: Charbonnier,
     /// Term weight.
     pub weight: f32,
-    /// n(x) of the level's reference frame ([`normalisation`]; empty: n = 1).
-    pub norm: Vec<f32>,
-}
-
-impl Data {
-    #[inline]
-    fn norm_at(&self, i: usize) -> f32 {
-        if self.norm.is_empty() {
-            1.0
-        } else {
-            self.norm[i]
-        }
-    }
-
-    /// Checks that the term was built for a level of this size.
-    fn check(&self, level: &Level) {
-        assert!(self.norm.is_empty() || self.norm.len() == level.first.image.len(), "a photometric term evaluated on a level of another size than the one it was built for");
-    }
+    /// ζ of the data normalisation (0 = off).
+    pub zeta: f32,
 }
 
 /// Pixels per branch-free run (a stack buffer of values, no allocation).
@@ -72,9 +57,8 @@ const RUN: usize = 64;
 /// Each row goes in runs without branches, so that the loop vectorises: a pixel that does not
 /// contribute (occluded, or its target outside the frame) is sampled at the clamped target and
 /// weighted 0, which adds exactly 0 — the value is the one of summing contributing pixels only.
-pub(super) fn eval<const C: usize>(level: &Level, channels: &[(&Plane, &Plane); C], data: &Data, flow: &Flow, grad: &mut Flow) -> f64 {
-    data.check(level);
-    let (penalty, weight) = (data.penalty, data.weight);
+pub(super) fn eval<const C: usize>(level: &Level, channels: &[(&Plane, &Plane); C], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
+    let Data { penalty, weight, zeta } = data;
     let (w, h) = (level.width(), level.height());
     let scale = weight as f64 / level.visible_count;
     let (u, v) = (flow.u(), flow.v());
@@ -90,7 +74,7 @@ pub(super) fn eval<const C: usize>(level: &Level, channels: &[(&Plane, &Plane); 
                 let (x, i) = (x0 + k, row + x0 + k);
                 let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
                 let vis = if inside { level.visible[i] } else { 0.0 };
-                let nrm = data.norm_at(i);
+                let nrm = normalisation(level, zeta, i);
                 let mut pixel_value = 0.0f32;
                 let (mut du, mut dv) = (0.0f32, 0.0f32);
                 for (reference, warped) in channels {
@@ -119,9 +103,8 @@ const PRECOND_RESIDUAL: f32 = 0.02;
 
 /// Gauss–Newton blocks of the pointwise term: w/|Ω_v| o·in Σ_c n² ρ'(n r_c)/(n r_c) ∇S_c ∇S_cᵀ
 /// (the IRLS weight floored, see `PRECOND_RESIDUAL`), added into `c.diag` (uu, vv) and `c.cross` (uv).
-pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: &Data, flow: &Flow, c: &mut Curvature) {
-    data.check(level);
-    let (penalty, weight) = (data.penalty, data.weight);
+pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, c: &mut Curvature) {
+    let Data { penalty, weight, zeta } = data;
     let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
@@ -129,7 +112,7 @@ pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: &Dat
     duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)).enumerate().for_each(|(y, ((duu, dvv), duv))| {
         for x in 0..w {
             let i = y * w + x;
-            let Some((vis, st, nrm)) = contributing(level, data, u, v, x, y) else { continue };
+            let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
             for (reference, warped) in channels {
                 let (value, sx, sy) = st.sample(&warped.data);
                 let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - reference.data[i]), PRECOND_RESIDUAL);
