@@ -264,6 +264,39 @@ mod tests {
         assert!(err < 1e-3, "relative error {err}");
     }
 
+    /// First order alone takes the branch-free runs: its gradient against finite differences,
+    /// and its value and gradient against `pixel` at every pixel, to the bit, on a level wide
+    /// enough for several runs per row (64 + 64 + 20 interior pixels).
+    #[test]
+    fn first_order_runs_match_finite_differences_and_the_pixel_stencil() {
+        let p = EnergyParams { smooth1: 0.7, smooth2: 0.0, smooth_penalty: Charbonnier::new(0.1, 0.5), ..Default::default() };
+        let err = check::term_gradient_error(&|l| Box::new(Smoothness::new(l, &p)), 15);
+        println!("smoothness (1st order, branch-free runs): relative gradient error {err:.2e}");
+        assert!(err < 1e-3, "relative error {err}");
+        let mut rng = data_synth::rng::Rng::new(6);
+        let (w, h) = (150, 7);
+        let f = check::random_frame(&mut rng, w, h);
+        let level = Level::new(&f, &f);
+        let t = Smoothness::new(&level, &p);
+        let flow = check::random_flow(&mut rng, w, h, 2.0);
+        let mut grad = Flow::zeros(w, h);
+        let value = t.eval(&level, &flow, &mut grad);
+        let s = 1.0 / (w * h) as f64;
+        let (mut want, mut want_u, mut want_v) = (0.0f64, vec![0.0f32; w * h], vec![0.0f32; w * h]);
+        for y in 0..h {
+            let mut row = 0.0f64;
+            for x in 0..w {
+                let ((vu, du), (vv, dv)) = (t.pixel(flow.u(), w, h, x, y), t.pixel(flow.v(), w, h, x, y));
+                row += (vu + vv) as f64;
+                want_u[y * w + x] += s as f32 * du;
+                want_v[y * w + x] += s as f32 * dv;
+            }
+            want += row;
+        }
+        assert_eq!(value.to_bits(), (want * s).to_bits());
+        assert!(grad.u().iter().zip(&want_u).chain(grad.v().iter().zip(&want_v)).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
     #[test]
     fn constant_flow_costs_only_the_epsilon_floor() {
         let mut rng = data_synth::rng::Rng::new(3);
