@@ -255,7 +255,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         atomic::write_bytes(&d.join("times.json"), serde_json::to_string_pretty(&times)?.as_bytes())?;
     }
     if let Some(j) = &a.json {
-        let doc = serde_json::json!({"config": cfg, "init": a.init.init, "no_refine": a.no_refine, "adapt_steps": a.adapt_steps, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
+        let doc = serde_json::json!({"config": cfg, "init": a.init.init, "no_refine": a.no_refine, "confidence": a.confidence, "adapt_steps": a.adapt_steps, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
         atomic::write_bytes(j, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     Ok(())
