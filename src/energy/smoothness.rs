@@ -256,23 +256,23 @@ mod tests {
     use super::*;
     use crate::energy::check;
 
+    /// Both paths: first + second order (per pixel) and first order alone (the branch-free runs).
     #[test]
     fn gradient_matches_finite_differences() {
-        let p = EnergyParams { smooth1: 0.7, smooth2: 0.3, smooth_penalty: Charbonnier::new(0.1, 0.5), ..Default::default() };
-        let err = check::term_gradient_error(&|l| Box::new(Smoothness::new(l, &p)), 14);
-        println!("smoothness (1st+2nd order): relative gradient error {err:.2e}");
-        assert!(err < 1e-3, "relative error {err}");
+        for (smooth2, seed, path) in [(0.3, 14, "1st+2nd order"), (0.0, 15, "1st order, branch-free runs")] {
+            let p = EnergyParams { smooth1: 0.7, smooth2, smooth_penalty: Charbonnier::new(0.1, 0.5), ..Default::default() };
+            let err = check::term_gradient_error(&|l| Box::new(Smoothness::new(l, &p)), seed);
+            println!("smoothness ({path}): relative gradient error {err:.2e}");
+            assert!(err < 1e-3, "relative error {err}");
+        }
     }
 
-    /// First order alone takes the branch-free runs: its gradient against finite differences,
-    /// and its value and gradient against `pixel` at every pixel, to the bit, on a level wide
-    /// enough for several runs per row (64 + 64 + 20 interior pixels).
+    /// First order alone takes the branch-free runs: their value and gradient equal `pixel`'s at
+    /// every pixel, to the bit, on a level wide enough for several runs per row (64 + 64 + 20
+    /// interior pixels).
     #[test]
-    fn first_order_runs_match_finite_differences_and_the_pixel_stencil() {
+    fn first_order_runs_match_the_pixel_stencil() {
         let p = EnergyParams { smooth1: 0.7, smooth2: 0.0, smooth_penalty: Charbonnier::new(0.1, 0.5), ..Default::default() };
-        let err = check::term_gradient_error(&|l| Box::new(Smoothness::new(l, &p)), 15);
-        println!("smoothness (1st order, branch-free runs): relative gradient error {err:.2e}");
-        assert!(err < 1e-3, "relative error {err}");
         let mut rng = data_synth::rng::Rng::new(6);
         let (w, h) = (150, 7);
         let f = check::random_frame(&mut rng, w, h);
