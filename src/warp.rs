@@ -69,12 +69,8 @@ impl Stencil {
     /// [0, w−1] × [0, h−1] (NaN included).
     #[inline]
     pub fn locate(w: usize, h: usize, x: f32, y: f32) -> Option<Stencil> {
-        if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32) {
-            return None;
-        }
-        let x0 = (x as usize).min(w - 2);
-        let y0 = (y as usize).min(h - 2);
-        Some(Stencil { index: y0 * w + x0, stride: w, fx: x - x0 as f32, fy: y - y0 as f32 })
+        let (inside, st) = Self::locate_clamped(w, h, x, y);
+        inside.then_some(st)
     }
 
     /// The branch-free form of [`Stencil::locate`] for loops that should vectorise: whether

@@ -19,6 +19,17 @@ pub struct Scores {
     pub count: usize,
 }
 
+/// A predicted vector as scored: non-finite (or absurdly large) predictions count as zero flow.
+#[inline]
+fn predicted(u: f32, v: f32) -> (f64, f64) {
+    let ok = u.is_finite() && v.is_finite() && u.abs() <= 1e9 && v.abs() <= 1e9;
+    if ok {
+        (u as f64, v as f64)
+    } else {
+        (0.0, 0.0)
+    }
+}
+
 /// Scores over `valid` (all) and over `valid ∩ noc` (if a non-occlusion mask is given).
 pub fn score(pred: &Flow, gt: &Flow, valid: &[bool], noc: Option<&[bool]>) -> (Option<Scores>, Option<Scores>) {
     let n = gt.pixels();
@@ -29,8 +40,7 @@ pub fn score(pred: &Flow, gt: &Flow, valid: &[bool], noc: Option<&[bool]>) -> (O
         if !valid[i] {
             continue;
         }
-        let ok = pu[i].is_finite() && pv[i].is_finite() && pu[i].abs() <= 1e9 && pv[i].abs() <= 1e9;
-        let (a, b) = if ok { (pu[i] as f64, pv[i] as f64) } else { (0.0, 0.0) };
+        let (a, b) = predicted(pu[i], pv[i]);
         let (c, d) = (gu[i] as f64, gv[i] as f64);
         let epe = ((a - c).powi(2) + (b - d).powi(2)).sqrt();
         let mag = (c * c + d * d).sqrt();
@@ -72,8 +82,7 @@ pub fn sparsification(pred: &Flow, gt: &Flow, valid: &[bool], confidence: &[f32]
     let mut px: Vec<(f32, f64)> = (0..gt.pixels())
         .filter(|&i| valid[i])
         .map(|i| {
-            let ok = pu[i].is_finite() && pv[i].is_finite() && pu[i].abs() <= 1e9 && pv[i].abs() <= 1e9;
-            let (a, b) = if ok { (pu[i] as f64, pv[i] as f64) } else { (0.0, 0.0) };
+            let (a, b) = predicted(pu[i], pv[i]);
             let epe = ((a - gu[i] as f64).powi(2) + (b - gv[i] as f64).powi(2)).sqrt();
             (if confidence[i].is_nan() { f32::NEG_INFINITY } else { confidence[i] }, epe)
         })

@@ -285,38 +285,16 @@ enum Backward {
 fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize, backward: Backward) -> Result<LevelResult> {
     let t0 = Instant::now();
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
+    let guided = cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale;
     for stage in 0..cfg.stages {
         let rep;
         (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, false)?;
         lr.solves.push(rep);
         let last = stage + 1 == cfg.stages;
-        if last && backward == Backward::Output {
-            // The forward flow is filtered as `Drop` filters it, against the carried backward
-            // flow; then the backward flow is solved from it and filtered (see `Output`).
-            let guided = cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale;
-            let tm = Instant::now();
-            let mut carried = bwd.clone();
-            median_filter(&mut fwd, cfg.median_radius);
-            median_filter(&mut carried, cfg.median_radius);
-            if guided {
-                let vf = visibility(&fwd, &carried, cfg.occlusion, 1.0);
-                guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);
-            }
-            lr.median_seconds += tm.elapsed().as_secs_f64();
-            if cfg.solves_backward() {
-                let rep;
-                (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, true)?;
-                lr.solves.push(rep);
-            }
-            let tm = Instant::now();
-            median_filter(&mut bwd, cfg.median_radius);
-            if guided {
-                let vb = visibility(&bwd, &fwd, cfg.occlusion, 1.0);
-                guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
-            }
-            lr.median_seconds += tm.elapsed().as_secs_f64();
-            continue;
-        }
+        // `Output`: the stage runs as `Drop` does, so the forward flow is Drop's to the bit; the
+        // backward flow is then solved from the level's carried one (see `Output`).
+        let output = (last && backward == Backward::Output && cfg.solves_backward()).then(|| bwd.clone());
+        let backward = if output.is_some() { Backward::Drop } else { backward };
         if cfg.solves_backward() && (backward == Backward::Solve || !last) {
             let rep;
             (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, true)?;
@@ -325,7 +303,7 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         let tm = Instant::now();
         median_filter(&mut fwd, cfg.median_radius);
         median_filter(&mut bwd, cfg.median_radius);
-        if cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale {
+        if guided {
             let vf = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
             let vb = (!(last && backward == Backward::Drop)).then(|| visibility(&bwd, &fwd, cfg.occlusion, 1.0));
             guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);
@@ -334,6 +312,18 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
             }
         }
         lr.median_seconds += tm.elapsed().as_secs_f64();
+        if let Some(carried) = output {
+            let rep;
+            (bwd, rep) = solve_direction(f2, f1, carried, &fwd, cfg, iterations, scale, stage, true)?;
+            lr.solves.push(rep);
+            let tm = Instant::now();
+            median_filter(&mut bwd, cfg.median_radius);
+            if guided {
+                let vb = visibility(&bwd, &fwd, cfg.occlusion, 1.0);
+                guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
+            }
+            lr.median_seconds += tm.elapsed().as_secs_f64();
+        }
     }
     let vis = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
     lr.occluded_fraction = occluded_fraction(&vis);
