@@ -66,6 +66,9 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     let other = d.join("other.png");
     image::GrayImage::new(50, 40).save(&other).unwrap();
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), other.as_os_str()], "differ in size");
+    // The same for test-time adaptation, which trains on the pair before any solve (it panicked
+    // in the crop before the check was shared).
+    fails_with(&["adapt".as_ref(), "--pair".as_ref(), a.as_os_str(), other.as_os_str(), "--steps".as_ref(), "2".as_ref()], "differ in size");
     let badflo = d.join("bad.flo");
     std::fs::write(&badflo, b"PIEH").unwrap();
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--init".as_ref(), badflo.as_os_str()], "bad.flo");

@@ -36,7 +36,9 @@ pub struct Refined {
     pub report: Report,
 }
 
-fn check_inputs(first: &Plane, second: &Plane, init: Option<&Flow>) -> Result<()> {
+/// The checks `refine` makes of its inputs (same size, large enough, finite; an initial flow of
+/// their size and finite), shared by everything else that works on a pair (`adapt`).
+pub fn check_inputs(first: &Plane, second: &Plane, init: Option<&Flow>) -> Result<()> {
     if (first.width, first.height) != (second.width, second.height) {
         return Err(Error::Invalid(format!(
             "frames differ in size: {}x{} and {}x{}",

@@ -43,6 +43,7 @@ impl Source for One {
 
 /// The adapted copy of `model` and the energy after each step.
 pub fn adapt(model: &Model, first: &Plane, second: &Plane, cfg: &AdaptConfig) -> Result<(Model, Vec<f64>)> {
+    crate::solver::check_inputs(first, second, None)?;
     let mut out = model.clone();
     if cfg.steps == 0 {
         return Ok((out, Vec::new()));
