@@ -1,6 +1,7 @@
 //! Time of one application of the red-black Gauss–Seidel preconditioner (16 iterations) and of
 //! one energy evaluation at 584×388 on random frames, medians of 15 runs (`REPS=N` for the
 //! energy, e.g. under `perf record`): `cargo run --release --example precondition_bench`.
+use epiflow::warp::Kernel;
 use epiflow::energy::gradient::GradientConstancy;
 use epiflow::energy::intensity::Intensity;
 use epiflow::energy::smoothness::Smoothness;
@@ -40,12 +41,14 @@ fn main() {
     // Each term alone, to see where an evaluation goes.
     let params = EnergyParams::default();
     let terms: Vec<Box<dyn Term>> = vec![
-        Box::new(Intensity::normalised(params.intensity, params.data_penalty, params.zeta)),
-        Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta)),
+        Box::new(Intensity::normalised(params.intensity, params.data_penalty, params.zeta, params.intensity_kernel)),
+        Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, params.gradient_kernel)),
         Box::new(Smoothness::new(&level, &params)),
+        Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, Kernel::Bilinear)),
     ];
-    for t in &terms {
+    let labels = ["", "", "", " (bilinear)"];
+    for (t, label) in terms.iter().zip(labels) {
         let ms = median((0..reps).map(|_| time(&mut || { grad.clear(); t.eval(&level, &flow, &mut grad); })).collect());
-        println!("  {:<12} {:.2} ms", t.name(), ms * 1e3);
+        println!("  {:<12} {:.2} ms{label}", t.name(), ms * 1e3);
     }
 }

@@ -1,8 +1,13 @@
-//! Bilinear sampling and its exact derivative — the only warp in the project.
+//! Bilinear sampling and its exact derivative — the only warp in the project — and, for the
+//! pointwise data terms, the bicubic kernel on the same stencil.
 //!
 //! For p = (x, y) with x0 = ⌊x⌋, fx = x − x0 (likewise y):
 //!   I(p) = (1−fy)[(1−fx) I00 + fx I10] + fy[(1−fx) I01 + fx I11]
 //!   ∂I/∂x = (1−fy)(I10 − I00) + fy(I11 − I01),   ∂I/∂y = (1−fx)(I01 − I00) + fx(I11 − I10).
+//! Bilinear ∂I/∂x jumps where x crosses a pixel column, so a data term's gradient is
+//! discontinuous there; Keys' cubic convolution (a = −½, Catmull–Rom) over the 4×4 neighbours,
+//!   I(p) = Σ_j Σ_i k_j(fy) k_i(fx) I[y0−1+j, x0−1+i],  ∂I/∂x = Σ_j Σ_i k_j(fy) k_i'(fx) I[…],
+//! is C¹, as Sun, Roth & Black ("Secrets of optical flow", 2010) warp (README, "Interpolation").
 //! Coordinates are clamped to [0, W−1] × [0, H−1]; along a clamped axis the derivative is 0, which
 //! is the exact derivative of the clamped sampler, so energies and gradients stay consistent for
 //! pixels that leave the frame (the photometric terms mask those pixels anyway).
@@ -10,6 +15,16 @@
 use crate::flow::Flow;
 use crate::plane::Plane;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How a data term interpolates the second frame at x + V(x).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Kernel {
+    /// 2×2 neighbours, piecewise-linear (C⁰).
+    Bilinear,
+    /// 4×4 neighbours, Keys' cubic convolution (C¹); taps beyond the border repeat the edge.
+    Bicubic,
+}
 
 /// One bilinear sample: value, ∂/∂x, ∂/∂y, and whether (x, y) was inside the frame.
 #[derive(Clone, Copy, Debug, Default)]
@@ -62,6 +77,23 @@ pub struct Stencil {
     pub fx: f32,
     /// Fractional offsets.
     pub fy: f32,
+    /// Column of the top-left sample.
+    pub x0: u32,
+    /// Row of the top-left sample.
+    pub y0: u32,
+    /// Plane height.
+    pub rows: u32,
+}
+
+/// Keys' cubic convolution weights (a = −½) of the taps −1, 0, 1, 2 at t ∈ [0, 1], and their
+/// derivatives with respect to t.
+#[inline]
+fn keys(t: f32) -> ([f32; 4], [f32; 4]) {
+    let (t2, t3) = (t * t, t * t * t);
+    (
+        [0.5 * (-t3 + 2.0 * t2 - t), 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0), 0.5 * (-3.0 * t3 + 4.0 * t2 + t), 0.5 * (t3 - t2)],
+        [0.5 * (-3.0 * t2 + 4.0 * t - 1.0), 0.5 * (9.0 * t2 - 10.0 * t), 0.5 * (-9.0 * t2 + 8.0 * t + 1.0), 0.5 * (3.0 * t2 - 2.0 * t)],
+    )
 }
 
 impl Stencil {
@@ -84,7 +116,7 @@ impl Stencil {
         let (xc, yc) = (x.max(0.0).min(xmax), y.max(0.0).min(ymax));
         let x0 = (xc as usize).min(w - 2);
         let y0 = (yc as usize).min(h - 2);
-        (inside, Stencil { index: y0 * w + x0, stride: w, fx: xc - x0 as f32, fy: yc - y0 as f32 })
+        (inside, Stencil { index: y0 * w + x0, stride: w, fx: xc - x0 as f32, fy: yc - y0 as f32, x0: x0 as u32, y0: y0 as u32, rows: h as u32 })
     }
 
     /// (value, ∂/∂x, ∂/∂y) of `data` (a plane of the stencil's size) — the same formulas as
@@ -96,6 +128,32 @@ impl Stencil {
         let top = i00 + self.fx * (i10 - i00);
         let bot = i01 + self.fx * (i11 - i01);
         (top + self.fy * (bot - top), (1.0 - self.fy) * (i10 - i00) + self.fy * (i11 - i01), bot - top)
+    }
+
+    /// (value, ∂/∂x, ∂/∂y) of `data` with Keys' cubic convolution. The tap indices are clamped
+    /// into the plane (the edge repeats), without branches.
+    #[inline]
+    pub fn sample_cubic(&self, data: &[f32]) -> (f32, f32, f32) {
+        let (w, h) = (self.stride, self.rows as usize);
+        let (x0, y0) = (self.x0 as usize, self.y0 as usize);
+        let cols = [x0.saturating_sub(1), x0, x0 + 1, (x0 + 2).min(w - 1)];
+        let rows = [y0.saturating_sub(1), y0, y0 + 1, (y0 + 2).min(h - 1)];
+        let (kx, dkx) = keys(self.fx);
+        let (ky, dky) = keys(self.fy);
+        let (mut value, mut dx, mut dy) = (0.0f32, 0.0f32, 0.0f32);
+        for j in 0..4 {
+            let row = &data[rows[j] * w..][..w];
+            let (mut along, mut slope) = (0.0f32, 0.0f32);
+            for i in 0..4 {
+                let p = row[cols[i]];
+                along += kx[i] * p;
+                slope += dkx[i] * p;
+            }
+            value += ky[j] * along;
+            dx += ky[j] * slope;
+            dy += dky[j] * along;
+        }
+        (value, dx, dy)
     }
 }
 
@@ -228,5 +286,44 @@ mod tests {
         assert!((s.value - sample(&img, 0.0, 2.0).value).abs() < 1e-6);
         let s = sample(&img, f32::NAN, 1.0);
         assert!(s.value.is_finite());
+    }
+
+    /// Keys' kernel reproduces quadratics exactly where all 16 taps are inside (Keys 1981), with
+    /// their exact derivatives; at the border the repeated edge is the clamped sampler's rule.
+    #[test]
+    fn bicubic_is_exact_on_quadratics_and_interpolates() {
+        let (w, h) = (9, 8);
+        let q = |x: f32, y: f32| 1.0 + 2.0 * x + 3.0 * y + 0.5 * x * x - 0.25 * x * y + 0.3 * y * y;
+        let img = Plane::from_vec(w, h, (0..w * h).map(|i| q((i % w) as f32, (i / w) as f32)).collect());
+        for &(x, y) in &[(1.0, 1.0), (2.25, 3.5), (5.9, 4.01), (3.5, 5.75), (6.0, 6.0)] {
+            let (v, dx, dy) = Stencil::locate(w, h, x, y).unwrap().sample_cubic(&img.data);
+            assert!((v - q(x, y)).abs() < 1e-4, "value at {x},{y}: {v} against {}", q(x, y));
+            assert!((dx - (2.0 + x - 0.25 * y)).abs() < 1e-4, "∂x at {x},{y}: {dx}");
+            assert!((dy - (3.0 - 0.25 * x + 0.6 * y)).abs() < 1e-4, "∂y at {x},{y}: {dy}");
+        }
+        // Every pixel centre, borders included, returns the pixel itself.
+        for i in 0..w * h {
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            assert!((Stencil::locate(w, h, x, y).unwrap().sample_cubic(&img.data).0 - img.data[i]).abs() < 1e-4);
+        }
+    }
+
+    /// The reason for the kernel: its derivative is continuous across pixel columns, where the
+    /// bilinear one jumps.
+    #[test]
+    fn bicubic_derivative_is_continuous_across_pixels() {
+        let (w, h) = (8, 6);
+        let mut rng = data_synth::rng::Rng::new(5);
+        let img = Plane::from_vec(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect());
+        let at = |x: f32| Stencil::locate(w, h, x, 2.5).unwrap();
+        let (mut cubic_jump, mut linear_jump) = (0.0f32, 0.0f32);
+        for x0 in 2..5 {
+            let (l, r) = (at(x0 as f32 - 1e-3), at(x0 as f32 + 1e-3));
+            cubic_jump = cubic_jump.max((l.sample_cubic(&img.data).1 - r.sample_cubic(&img.data).1).abs());
+            linear_jump = linear_jump.max((l.sample(&img.data).1 - r.sample(&img.data).1).abs());
+        }
+        println!("largest ∂x jump across a column: bicubic {cubic_jump:.1e}, bilinear {linear_jump:.1e}");
+        assert!(cubic_jump < 0.01, "bicubic ∂x jumps by {cubic_jump}");
+        assert!(linear_jump > 0.1, "the random plane should make bilinear ∂x jump ({linear_jump})");
     }
 }

@@ -4,6 +4,7 @@ use clap::{Args, ValueEnum};
 use epiflow::energy::occlusion::OcclusionCheck;
 use epiflow::energy::epipolar::{calib, EpipolarMode, EpipolarParams};
 use epiflow::solver::{Optimizer, RefineConfig};
+use epiflow::warp::Kernel;
 
 /// Weight μ₂ used when `--epipolar` is given without `--epipolar-weight` (chosen by measurement,
 /// see the README's benchmark section).
@@ -43,6 +44,24 @@ pub enum EpipolarArg {
     Lowrank,
     /// Union of subspaces.
     Subspace,
+}
+
+/// Interpolation of the second frame in a data term.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum KernelArg {
+    /// 2×2 neighbours (C⁰).
+    Bilinear,
+    /// 4×4 neighbours, Keys' cubic convolution (C¹).
+    Bicubic,
+}
+
+impl From<KernelArg> for Kernel {
+    fn from(k: KernelArg) -> Self {
+        match k {
+            KernelArg::Bilinear => Kernel::Bilinear,
+            KernelArg::Bicubic => Kernel::Bicubic,
+        }
+    }
 }
 
 /// Which L-BFGS runs.
@@ -90,6 +109,12 @@ pub struct SolverArgs {
     /// Exponent q of the smoothness penalty (x² + ε²)^q (½: Charbonnier; below ½: non-convex).
     #[arg(long)]
     pub smooth_q: Option<f32>,
+    /// Interpolation of the second frame in brightness constancy (default bilinear).
+    #[arg(long, value_enum)]
+    pub intensity_kernel: Option<KernelArg>,
+    /// Interpolation of the second frame's gradients in gradient constancy (default bicubic).
+    #[arg(long, value_enum)]
+    pub gradient_kernel: Option<KernelArg>,
     /// ε of the intensity and gradient constancy penalty.
     #[arg(long)]
     pub data_eps: Option<f32>,
@@ -214,6 +239,8 @@ impl SolverArgs {
         set!(e.smooth_penalty.q, self.smooth_q);
         set!(e.data_penalty.eps, self.data_eps);
         set!(e.data_penalty.q, self.data_q);
+        set!(e.intensity_kernel, self.intensity_kernel.map(Kernel::from));
+        set!(e.gradient_kernel, self.gradient_kernel.map(Kernel::from));
         set!(c.stages, self.stages);
         set!(c.iterations, self.iterations);
         set!(c.finest_iterations, self.finest_iterations);

@@ -4,6 +4,7 @@
 use super::penalty::Charbonnier;
 use super::{photometric, Curvature, Level, Term};
 use crate::flow::Flow;
+use crate::warp::Kernel;
 
 /// The gradient-constancy term.
 pub struct GradientConstancy {
@@ -13,12 +14,12 @@ pub struct GradientConstancy {
 impl GradientConstancy {
     /// A term with the given weight and penalty, without data normalisation.
     pub fn new(weight: f32, penalty: Charbonnier) -> Self {
-        Self::normalised(weight, penalty, 0.0)
+        Self::normalised(weight, penalty, 0.0, Kernel::Bilinear)
     }
 
     /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see `photometric`).
-    pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32) -> Self {
-        GradientConstancy { data: photometric::Data { penalty, weight, zeta } }
+    pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32, kernel: Kernel) -> Self {
+        GradientConstancy { data: photometric::Data { penalty, weight, zeta, kernel } }
     }
 }
 
@@ -45,10 +46,12 @@ mod tests {
 
     #[test]
     fn gradient_matches_finite_differences() {
-        for zeta in [0.0, 0.05] {
-            let err = check::term_gradient_error(&|_| Box::new(GradientConstancy::normalised(1.0, Charbonnier::new(0.01, 0.45), zeta)), 12);
-            println!("gradient constancy (ζ = {zeta}): relative gradient error {err:.2e}");
-            assert!(err < 1e-3, "relative error {err}");
+        for kernel in [Kernel::Bilinear, Kernel::Bicubic] {
+            for zeta in [0.0, 0.05] {
+                let err = check::term_gradient_error(&|_| Box::new(GradientConstancy::normalised(1.0, Charbonnier::new(0.01, 0.45), zeta, kernel)), 12);
+                println!("gradient constancy ({kernel:?}, ζ = {zeta}): relative gradient error {err:.2e}");
+                assert!(err < 1e-3, "{kernel:?}, ζ = {zeta}: relative error {err}");
+            }
         }
     }
 }

@@ -122,10 +122,10 @@ impl Energy {
     pub fn from_params(params: &EnergyParams, level: &Level) -> Self {
         let mut e = Energy::new();
         if params.intensity > 0.0 {
-            e.push(Box::new(intensity::Intensity::normalised(params.intensity, params.data_penalty, params.zeta)));
+            e.push(Box::new(intensity::Intensity::normalised(params.intensity, params.data_penalty, params.zeta, params.intensity_kernel)));
         }
         if params.gradient > 0.0 {
-            e.push(Box::new(gradient::GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta)));
+            e.push(Box::new(gradient::GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, params.gradient_kernel)));
         }
         if params.census > 0.0 {
             e.push(Box::new(census::Census::new(params.census, params.census_radius, params.census_penalty)));

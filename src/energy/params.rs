@@ -2,6 +2,7 @@
 
 use super::epipolar::EpipolarParams;
 use super::penalty::Charbonnier;
+use crate::warp::Kernel;
 use serde::{Deserialize, Serialize};
 
 /// Weights and constants of the photometric and smoothness terms.
@@ -20,6 +21,14 @@ pub struct EnergyParams {
     /// ζ of the data normalisation ζ/√(|∇I₁|² + ζ²) of the intensity and gradient residuals
     /// (0 = off).
     pub zeta: f32,
+    /// Interpolation of the second frame in brightness constancy.
+    #[serde(default = "bilinear")]
+    pub intensity_kernel: Kernel,
+    /// Interpolation of the second frame's gradient channels in gradient constancy. Bicubic by
+    /// measurement (README, "Interpolation"): Middlebury 0.268 → 0.255, Sintel clean 5.873 →
+    /// 5.291; bicubic brightness constancy as well gave 0.257 and 5.738.
+    #[serde(default = "bilinear")]
+    pub gradient_kernel: Kernel,
     /// Penalty on the soft Hamming distance of the census term.
     pub census_penalty: Charbonnier,
     /// Weight of first-order smoothness.
@@ -36,6 +45,10 @@ pub struct EnergyParams {
     pub epipolar: EpipolarParams,
 }
 
+fn bilinear() -> Kernel {
+    Kernel::Bilinear
+}
+
 impl Default for EnergyParams {
     fn default() -> Self {
         EnergyParams {
@@ -45,6 +58,8 @@ impl Default for EnergyParams {
             census_radius: 3,
             data_penalty: Charbonnier::new(0.001, 0.5),
             zeta: 0.01,
+            intensity_kernel: Kernel::Bilinear,
+            gradient_kernel: Kernel::Bicubic,
             census_penalty: Charbonnier::new(0.01, 0.45),
             smooth1: 0.01,
             smooth2: 0.0,

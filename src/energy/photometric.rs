@@ -4,14 +4,15 @@
 //! the same): without it, textured pixels dominate the data term and flat ones are left to the
 //! smoothness; ζ = 0 turns it off (n = 1).
 //! with o the non-occlusion mask, in the in-frame mask, R_c a channel of the first frame and S_c
-//! the same channel of the second. ∂E/∂V(x) = w/|Ω_v| o·in Σ_c ρ'(r_c) ∇S_c(x + V(x)).
+//! the same channel of the second. ∂E/∂V(x) = w/|Ω_v| o·in Σ_c ρ'(r_c) ∇S_c(x + V(x)), where
+//! S_c(x + V(x)) and its ∇ come from the term's interpolation kernel (`warp::Kernel`).
 
 use super::penalty::Charbonnier;
 use super::{sum_rows, Curvature, Level};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::warp::Stencil;
+use crate::warp::{Kernel, Stencil};
 
 /// n(x) of the data normalisation at pixel i (1 when ζ = 0).
 #[inline]
@@ -47,6 +48,8 @@ pub(super) struct Data {
     pub weight: f32,
     /// ζ of the data normalisation (0 = off).
     pub zeta: f32,
+    /// How the second frame's channels are interpolated at x + V(x).
+    pub kernel: Kernel,
 }
 
 /// Pixels per branch-free run (a stack buffer of values, no allocation).
@@ -58,7 +61,15 @@ const RUN: usize = 64;
 /// contribute (occluded, or its target outside the frame) is sampled at the clamped target and
 /// weighted 0, which adds exactly 0 — the value is the one of summing contributing pixels only.
 pub(super) fn eval<const C: usize>(level: &Level, channels: &[(&Plane, &Plane); C], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
-    let Data { penalty, weight, zeta } = data;
+    // One loop per kernel, so that neither carries the other's branch.
+    match data.kernel {
+        Kernel::Bilinear => eval_runs::<C, false>(level, channels, data, flow, grad),
+        Kernel::Bicubic => eval_runs::<C, true>(level, channels, data, flow, grad),
+    }
+}
+
+fn eval_runs<const C: usize, const CUBIC: bool>(level: &Level, channels: &[(&Plane, &Plane); C], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
+    let Data { penalty, weight, zeta, .. } = data;
     let (w, h) = (level.width(), level.height());
     let scale = weight as f64 / level.visible_count;
     let (u, v) = (flow.u(), flow.v());
@@ -78,7 +89,8 @@ pub(super) fn eval<const C: usize>(level: &Level, channels: &[(&Plane, &Plane); 
                 let mut pixel_value = 0.0f32;
                 let (mut du, mut dv) = (0.0f32, 0.0f32);
                 for (reference, warped) in channels {
-                    let (value, sx, sy) = st.sample(&warped.data);
+                    // CUBIC is a constant: each instance keeps one of the two samplers.
+                    let (value, sx, sy) = if CUBIC { st.sample_cubic(&warped.data) } else { st.sample(&warped.data) };
                     let (r, d) = penalty.value_derivative(nrm * (value - reference.data[i]));
                     pixel_value += r;
                     du += nrm * d * sx;
@@ -104,7 +116,7 @@ const PRECOND_RESIDUAL: f32 = 0.02;
 /// Gauss–Newton blocks of the pointwise term: w/|Ω_v| o·in Σ_c n² ρ'(n r_c)/(n r_c) ∇S_c ∇S_cᵀ
 /// (the IRLS weight floored, see `PRECOND_RESIDUAL`), added into `c.diag` (uu, vv) and `c.cross` (uv).
 pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, c: &mut Curvature) {
-    let Data { penalty, weight, zeta } = data;
+    let Data { penalty, weight, zeta, kernel } = data;
     let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
@@ -114,7 +126,10 @@ pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: Data
             let i = y * w + x;
             let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
             for (reference, warped) in channels {
-                let (value, sx, sy) = st.sample(&warped.data);
+                let (value, sx, sy) = match kernel {
+                    Kernel::Bilinear => st.sample(&warped.data),
+                    Kernel::Bicubic => st.sample_cubic(&warped.data),
+                };
                 let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - reference.data[i]), PRECOND_RESIDUAL);
                 duu[x] += k * sx * sx;
                 duv[x] += k * sx * sy;

@@ -100,7 +100,7 @@ impl Default for RefineConfig {
             skip_finest: 0,
             stages: 1,
             iterations: 10,
-            finest_iterations: 8,
+            finest_iterations: 6,
             memory: 5,
             tol_cost: 1e-6,
             occlusion: OcclusionCheck::Absolute { tau: 3.0 },
