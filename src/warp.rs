@@ -87,7 +87,7 @@ pub struct Stencil {
 
 /// Keys' cubic convolution weights (a = −½) of the taps −1, 0, 1, 2 at t ∈ [0, 1], and their
 /// derivatives with respect to t.
-#[inline]
+#[inline(always)]
 fn keys(t: f32) -> ([f32; 4], [f32; 4]) {
     let (t2, t3) = (t * t, t * t * t);
     (
@@ -130,28 +130,53 @@ impl Stencil {
         (top + self.fy * (bot - top), (1.0 - self.fy) * (i10 - i00) + self.fy * (i11 - i01), bot - top)
     }
 
-    /// (value, ∂/∂x, ∂/∂y) of `data` with Keys' cubic convolution. The tap indices are clamped
-    /// into the plane (the edge repeats), without branches.
-    #[inline]
-    pub fn sample_cubic(&self, data: &[f32]) -> (f32, f32, f32) {
+    /// The bicubic taps and weights of this stencil, shared by every channel sampled with it.
+    #[inline(always)]
+    pub fn cubic(&self) -> Cubic {
         let (w, h) = (self.stride, self.rows as usize);
         let (x0, y0) = (self.x0 as usize, self.y0 as usize);
+        // Tap indices clamped into the plane (the edge repeats), without branches.
         let cols = [x0.saturating_sub(1), x0, x0 + 1, (x0 + 2).min(w - 1)];
-        let rows = [y0.saturating_sub(1), y0, y0 + 1, (y0 + 2).min(h - 1)];
+        let rows = [y0.saturating_sub(1) * w, y0 * w, (y0 + 1) * w, (y0 + 2).min(h - 1) * w];
         let (kx, dkx) = keys(self.fx);
         let (ky, dky) = keys(self.fy);
+        Cubic { cols, rows, kx, dkx, ky, dky }
+    }
+
+    /// (value, ∂/∂x, ∂/∂y) of `data` with Keys' cubic convolution.
+    #[inline(always)]
+    pub fn sample_cubic(&self, data: &[f32]) -> (f32, f32, f32) {
+        self.cubic().sample(data)
+    }
+}
+
+/// The 4×4 taps of a bicubic sample (indices into the plane) and their weights.
+#[derive(Clone, Copy, Debug)]
+pub struct Cubic {
+    cols: [usize; 4],
+    rows: [usize; 4],
+    kx: [f32; 4],
+    dkx: [f32; 4],
+    ky: [f32; 4],
+    dky: [f32; 4],
+}
+
+impl Cubic {
+    /// (value, ∂/∂x, ∂/∂y) of `data` (a plane of the stencil's size).
+    #[inline(always)]
+    pub fn sample(&self, data: &[f32]) -> (f32, f32, f32) {
         let (mut value, mut dx, mut dy) = (0.0f32, 0.0f32, 0.0f32);
         for j in 0..4 {
-            let row = &data[rows[j] * w..][..w];
+            let row = &data[self.rows[j]..];
             let (mut along, mut slope) = (0.0f32, 0.0f32);
             for i in 0..4 {
-                let p = row[cols[i]];
-                along += kx[i] * p;
-                slope += dkx[i] * p;
+                let p = row[self.cols[i]];
+                along += self.kx[i] * p;
+                slope += self.dkx[i] * p;
             }
-            value += ky[j] * along;
-            dx += ky[j] * slope;
-            dy += dky[j] * along;
+            value += self.ky[j] * along;
+            dx += self.ky[j] * slope;
+            dy += self.dky[j] * along;
         }
         (value, dx, dy)
     }

@@ -88,9 +88,10 @@ fn eval_runs<const C: usize, const CUBIC: bool>(level: &Level, channels: &[(&Pla
                 let nrm = normalisation(level, zeta, i);
                 let mut pixel_value = 0.0f32;
                 let (mut du, mut dv) = (0.0f32, 0.0f32);
+                let cubic = st.cubic();
                 for (reference, warped) in channels {
                     // CUBIC is a constant: each instance keeps one of the two samplers.
-                    let (value, sx, sy) = if CUBIC { st.sample_cubic(&warped.data) } else { st.sample(&warped.data) };
+                    let (value, sx, sy) = if CUBIC { cubic.sample(&warped.data) } else { st.sample(&warped.data) };
                     let (r, d) = penalty.value_derivative(nrm * (value - reference.data[i]));
                     pixel_value += r;
                     du += nrm * d * sx;
