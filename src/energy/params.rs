@@ -45,6 +45,8 @@ pub struct EnergyParams {
     pub epipolar: EpipolarParams,
 }
 
+/// The kernel of a serialised configuration without the field: one written before session 9
+/// (a `--report`'s `config`), when every data term sampled bilinearly.
 fn bilinear() -> Kernel {
     Kernel::Bilinear
 }
