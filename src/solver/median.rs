@@ -18,11 +18,29 @@ pub fn median_filter(flow: &mut Flow, radius: usize) {
         let s = &src[plane * n..(plane + 1) * n];
         flow.data[plane * n..(plane + 1) * n].par_chunks_mut(w).enumerate().for_each(|(y, row)| {
             let mut window = Vec::with_capacity((2 * radius + 1).pow(2));
-            let interior = radius == 1 && y >= 1 && y + 1 < h;
+            let interior = radius == 1 && y >= 1 && y + 1 < h && w >= 3;
+            if interior {
+                // Columns 1 … w−2 in groups of LANES windows; a short last group repeats its
+                // last window in the spare lanes.
+                let mut x0 = 1;
+                while x0 + 1 < w {
+                    let n = LANES.min(w - 1 - x0);
+                    let mut samples = [[0i32; LANES]; 9];
+                    for (k, lanes) in samples.iter_mut().enumerate() {
+                        // Sample k of the window centred at (x0 + l, y) is (x0 + l + k%3 − 1, y + k/3 − 1).
+                        let start = (y + k / 3 - 1) * w + x0 + k % 3 - 1;
+                        for (l, v) in lanes.iter_mut().enumerate() {
+                            *v = ordered(s[start + l.min(n - 1)]);
+                        }
+                    }
+                    for (o, m) in row[x0..x0 + n].iter_mut().zip(median9(samples)) {
+                        *o = from_ordered(m);
+                    }
+                    x0 += n;
+                }
+            }
             for (x, o) in row.iter_mut().enumerate() {
                 if interior && x >= 1 && x + 1 < w {
-                    let at = |dx: usize, dy: usize| ordered(s[(y + dy - 1) * w + x + dx - 1]);
-                    *o = from_ordered(median9([at(0, 0), at(1, 0), at(2, 0), at(0, 1), at(1, 1), at(2, 1), at(0, 2), at(1, 2), at(2, 2)]));
                     continue;
                 }
                 window.clear();
@@ -66,18 +84,22 @@ fn from_ordered(k: i32) -> f32 {
 
 /// Median of nine by a fixed network of 19 compare-exchanges (Paeth's, as in Devillard's
 /// "Fast median search"): branch-free, where the general quickselect of the 3×3 filter's
-/// interior windows spent most of its time in unpredictable branches.
+/// interior windows spent most of its time in unpredictable branches. It runs on L windows at
+/// once (`p[k][l]` is sample k of window l), so that each compare-exchange is one vector min and
+/// max over the lanes.
 #[inline]
-fn median9(mut p: [i32; 9]) -> i32 {
-    let mut sort = |a: usize, b: usize| {
-        let (lo, hi) = (p[a].min(p[b]), p[a].max(p[b]));
-        (p[a], p[b]) = (lo, hi);
-    };
+fn median9<const L: usize>(mut p: [[i32; L]; 9]) -> [i32; L] {
     for (a, b) in [(1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3), (5, 8), (4, 7), (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2)] {
-        sort(a, b);
+        let (x, y) = (p[a], p[b]);
+        for l in 0..L {
+            (p[a][l], p[b][l]) = (x[l].min(y[l]), x[l].max(y[l]));
+        }
     }
     p[4]
 }
+
+/// Windows per call of `median9` in the 3×3 filter (two SSE registers of i32).
+const LANES: usize = 8;
 
 /// Settings of the image-guided weighted median (Sun, Roth & Black 2010, "Classic+NL").
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -255,6 +277,35 @@ mod tests {
         assert!(f.v().iter().all(|&x| x == -0.5));
     }
 
+    /// The 3×3 filter (vectorised interior, clipped borders) equals the median of each window by
+    /// definition, on widths that leave full and partial groups of lanes.
+    #[test]
+    fn three_by_three_filter_matches_the_definition() {
+        let mut rng = data_synth::rng::Rng::new(9);
+        for (w, h) in [(3, 3), (10, 4), (21, 9), (17, 5)] {
+            let mut f = Flow::constant(w, h, 0.0, 0.0);
+            // Ties and large values as well as noise.
+            f.data.iter_mut().for_each(|x| *x = if rng.uniform() < 0.3 { rng.below(3) as f32 } else { (rng.normal() * 5.0) as f32 });
+            let src = f.data.clone();
+            median_filter(&mut f, 1);
+            for c in 0..2 {
+                for y in 0..h {
+                    for x in 0..w {
+                        let mut window = Vec::new();
+                        for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                            for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                                window.push(src[c * w * h + yy * w + xx]);
+                            }
+                        }
+                        window.sort_by(|a, b| a.total_cmp(b));
+                        let want = window[window.len() / 2];
+                        assert_eq!(f.data[c * w * h + y * w + x].to_bits(), want.to_bits(), "{w}x{h}, channel {c}, ({x}, {y})");
+                    }
+                }
+            }
+        }
+    }
+
     /// The compare-exchange network returns the median of every ordering of nine distinct
     /// values (all 9! of them) and of random values with ties, signed zeros and infinities,
     /// as the quickselect on `total_cmp` does.
@@ -263,7 +314,7 @@ mod tests {
         let mut p: Vec<usize> = (0..9).collect();
         let mut count = 0;
         crate::segment::permute(&mut p, 0, &mut |q| {
-            assert_eq!(median9(std::array::from_fn(|i| q[i] as i32)), 4, "{q:?}");
+            assert_eq!(median9::<1>(std::array::from_fn(|i| [q[i] as i32])), [4], "{q:?}");
             count += 1;
         });
         assert_eq!(count, 362_880);
@@ -273,7 +324,7 @@ mod tests {
             let v: [f32; 9] = std::array::from_fn(|_| if rng.uniform() < 0.5 { pool[rng.below(9) as usize] } else { (rng.normal() * 3.0) as f32 });
             let mut sorted = v;
             sorted.sort_by(|a, b| a.total_cmp(b));
-            let got = from_ordered(median9(v.map(ordered)));
+            let got = from_ordered(median9::<1>(v.map(|x| [ordered(x)]))[0]);
             assert_eq!(got.to_bits(), sorted[4].to_bits(), "{v:?}");
         }
     }
