@@ -16,51 +16,59 @@ pub fn median_filter(flow: &mut Flow, radius: usize) {
     let r = radius as isize;
     for plane in 0..2 {
         let s = &src[plane * n..(plane + 1) * n];
-        flow.data[plane * n..(plane + 1) * n].par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            let mut window = Vec::with_capacity((2 * radius + 1).pow(2));
-            let interior = radius == 1 && y >= 1 && y + 1 < h && w >= 3;
-            if interior {
-                // Columns 1 … w−2 in groups of LANES windows; a short last group repeats its
-                // last window in the spare lanes.
-                let mut x0 = 1;
-                while x0 + 1 < w {
-                    let n = LANES.min(w - 1 - x0);
-                    let mut samples = [[0i32; LANES]; 9];
-                    for (k, lanes) in samples.iter_mut().enumerate() {
-                        // Sample k of the window centred at (x0 + l, y) is (x0 + l + k%3 − 1, y + k/3 − 1).
-                        let start = (y + k / 3 - 1) * w + x0 + k % 3 - 1;
-                        for (l, v) in lanes.iter_mut().enumerate() {
-                            *v = ordered(s[start + l.min(n - 1)]);
+        flow.data[plane * n..(plane + 1) * n].par_chunks_mut(w).enumerate().for_each_init(
+            || Vec::with_capacity((2 * radius + 1).pow(2)),
+            |window: &mut Vec<f32>, (y, row)| {
+                // The median of the window clipped to the frame, by selection.
+                let mut clipped = |x: usize| -> f32 {
+                    window.clear();
+                    for dy in -r..=r {
+                        let yy = y as isize + dy;
+                        if yy < 0 || yy >= h as isize {
+                            continue;
+                        }
+                        for dx in -r..=r {
+                            let xx = x as isize + dx;
+                            if xx >= 0 && xx < w as isize {
+                                window.push(s[yy as usize * w + xx as usize]);
+                            }
                         }
                     }
-                    for (o, m) in row[x0..x0 + n].iter_mut().zip(median9(samples)) {
-                        *o = from_ordered(m);
+                    let mid = window.len() / 2;
+                    *window.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+                };
+                if radius == 1 && y >= 1 && y + 1 < h && w >= 3 {
+                    // Full 3×3 windows everywhere but the two end columns.
+                    median3x3_interior(s, w, y, &mut row[1..w - 1]);
+                    row[0] = clipped(0);
+                    row[w - 1] = clipped(w - 1);
+                } else {
+                    for (x, o) in row.iter_mut().enumerate() {
+                        *o = clipped(x);
                     }
-                    x0 += n;
                 }
+            },
+        );
+    }
+}
+
+/// The 3×3 medians of row y's columns 1 … w−2 (`out`), by the compare-exchange network on groups
+/// of LANES windows; a short last group repeats its last window in the spare lanes. Needs
+/// 1 ≤ y ≤ h−2.
+fn median3x3_interior(s: &[f32], w: usize, y: usize, out: &mut [f32]) {
+    for (g, group) in out.chunks_mut(LANES).enumerate() {
+        let (x0, count) = (1 + g * LANES, group.len());
+        let mut samples = [[0i32; LANES]; 9];
+        for (k, lanes) in samples.iter_mut().enumerate() {
+            // Sample k of the window centred at (x0 + l, y) is (x0 + l + k%3 − 1, y + k/3 − 1).
+            let start = (y + k / 3 - 1) * w + x0 + k % 3 - 1;
+            for (l, v) in lanes.iter_mut().enumerate() {
+                *v = ordered(s[start + l.min(count - 1)]);
             }
-            for (x, o) in row.iter_mut().enumerate() {
-                if interior && x >= 1 && x + 1 < w {
-                    continue;
-                }
-                window.clear();
-                for dy in -r..=r {
-                    let yy = y as isize + dy;
-                    if yy < 0 || yy >= h as isize {
-                        continue;
-                    }
-                    for dx in -r..=r {
-                        let xx = x as isize + dx;
-                        if xx >= 0 && xx < w as isize {
-                            window.push(s[yy as usize * w + xx as usize]);
-                        }
-                    }
-                }
-                let mid = window.len() / 2;
-                let (_, m, _) = window.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-                *o = *m;
-            }
-        });
+        }
+        for (o, m) in group.iter_mut().zip(median9(samples)) {
+            *o = from_ordered(m);
+        }
     }
 }
 
