@@ -150,6 +150,15 @@ impl Energy {
         self.terms.iter().map(|t| t.eval(level, flow, grad)).sum()
     }
 
+    /// [`Energy::eval`], also writing each term's value into `parts` (cleared first, in term
+    /// order); the total is the one `eval` returns, to the bit.
+    pub fn eval_parts(&self, level: &Level, flow: &Flow, grad: &mut Flow, parts: &mut Vec<f64>) -> f64 {
+        grad.clear();
+        parts.clear();
+        parts.extend(self.terms.iter().map(|t| t.eval(level, flow, grad)));
+        parts.iter().sum()
+    }
+
     /// Each term's value (gradients go to a scratch field).
     pub fn eval_terms(&self, level: &Level, flow: &Flow) -> Vec<(&'static str, f64)> {
         let mut scratch = Flow::zeros(flow.width, flow.height);

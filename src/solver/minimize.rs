@@ -18,9 +18,7 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
     let t0 = Instant::now();
     let (w, h) = (init.width, init.height);
     let problem = FlowProblem::new(energy, level);
-    let mut scratch = Flow::zeros(w, h);
-    let energy_start = problem.cost_gradient(&init, &mut scratch);
-    let (flow, iters, evals, reason, energy_s) = match cfg.optimizer {
+    let (flow, iters, evals, reason, energy_s, energy_start, terms) = match cfg.optimizer {
         Optimizer::InPlace => {
             let mut solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0);
             if cfg.precondition {
@@ -31,12 +29,15 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
                 .run()
                 .map_err(|e| Error::Solver(e.to_string()))?;
             let evals = res.problem.counts.get("cost_gradient").copied().unwrap_or(0);
-            let energy_s = res.problem.problem.as_ref().map(|p| p.seconds()).unwrap_or(0.0);
             let reason = res.state.get_termination_reason().map(|r| r.text().to_string()).unwrap_or_default();
             let iters = res.state.get_iter();
+            let cost = res.state.get_cost();
             let mut state = res.state;
             let flow = state.take_param().ok_or_else(|| Error::Solver("no result".into()))?;
-            (flow, iters, evals, reason, energy_s)
+            let p = res.problem.problem.as_ref().ok_or_else(|| Error::Solver("no problem".into()))?;
+            let start = p.first_cost().ok_or_else(|| Error::Solver("no evaluation".into()))?;
+            let terms = p.terms_at(&flow, cost);
+            (flow, iters, evals, reason, p.seconds(), start, terms)
         }
         Optimizer::Stock => {
             let stock = StockProblem::new(problem, w, h);
@@ -49,17 +50,20 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
                 .run()
                 .map_err(|e| Error::Solver(e.to_string()))?;
             let evals = res.problem.counts.get("cost_count").copied().unwrap_or(0);
-            let energy_s = res.problem.problem.as_ref().map(|p| p.inner.seconds()).unwrap_or(0.0);
             let reason = res.state.get_termination_reason().map(|r| r.text().to_string()).unwrap_or_default();
             let iters = res.state.get_iter();
             let best = res.state.get_best_param().cloned().ok_or_else(|| Error::Solver("no result".into()))?;
-            (Flow::from_vec(w, h, best.iter().map(|&x| x as f32).collect()), iters, evals, reason, energy_s)
+            let flow = Flow::from_vec(w, h, best.iter().map(|&x| x as f32).collect());
+            let p = res.problem.problem.as_ref().ok_or_else(|| Error::Solver("no problem".into()))?;
+            let start = p.inner.first_cost().ok_or_else(|| Error::Solver("no evaluation".into()))?;
+            // The f64 best point rounded to f32 is not a point argmin evaluated: evaluate it.
+            let terms = energy.eval_terms(level, &flow);
+            (flow, iters, evals, reason, p.inner.seconds(), start, terms)
         }
     };
     if !flow.is_finite() {
         return Err(Error::Solver("the flow became non-finite".into()));
     }
-    let terms = energy.eval_terms(level, &flow);
     let energy_end = terms.iter().map(|t| t.1).sum();
     let report = SolveReport {
         direction: "",
@@ -85,5 +89,43 @@ fn preconditioner(energy: &Energy, level: &Level, flow: &Flow, iterations: usize
         Preconditioner::diagonal(&c)
     } else {
         Preconditioner::red_black(&c, iterations)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::{check, EnergyParams};
+    use data_synth::rng::Rng;
+
+    /// The report's starting and final energies, and each term's, are the energy's own values at
+    /// the starting and the returned flow (taken from the solve's evaluations, not recomputed).
+    #[test]
+    fn report_energies_are_those_of_the_start_and_the_result() {
+        let mut rng = Rng::new(21);
+        let (w, h) = (20, 16);
+        let (f1, f2) = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
+        let level = Level::new(&f1, &f2);
+        let energy = Energy::from_params(&EnergyParams::default(), &level);
+        let init = check::random_flow(&mut rng, w, h, 1.0);
+        let mut grad = Flow::zeros(w, h);
+        for optimizer in [Optimizer::InPlace, Optimizer::Stock] {
+            let cfg = RefineConfig { optimizer, ..RefineConfig::default() };
+            let (flow, rep) = minimize(&energy, &level, init.clone(), &cfg, 5).unwrap();
+            assert!(rep.iterations > 0 && rep.energy_end < rep.energy_start, "{optimizer:?}: {rep:?}");
+            assert_eq!(rep.energy_start.to_bits(), energy.eval(&level, &init, &mut grad).to_bits(), "{optimizer:?}");
+            assert_eq!(rep.energy_end.to_bits(), energy.eval(&level, &flow, &mut grad).to_bits(), "{optimizer:?}");
+            let terms: Vec<(String, f64)> = energy.eval_terms(&level, &flow).into_iter().map(|(n, v)| (n.to_string(), v)).collect();
+            assert_eq!(rep.terms, terms, "{optimizer:?}");
+        }
+        // Started at a minimum (flat frames, zero flow: ∇E = 0), the solve stops at once and
+        // reports the starting point's energy.
+        let flat = crate::energy::Frame::new(crate::plane::Plane::from_vec(w, h, vec![0.5; w * h]));
+        let still = Level::new(&flat, &flat);
+        let energy = Energy::from_params(&EnergyParams::default(), &still);
+        let (flow, rep) = minimize(&energy, &still, Flow::zeros(w, h), &RefineConfig::default(), 5).unwrap();
+        assert!(flow.data.iter().all(|&x| x == 0.0));
+        assert_eq!(rep.energy_start.to_bits(), rep.energy_end.to_bits());
+        assert_eq!(rep.energy_end.to_bits(), energy.eval(&still, &flow, &mut grad).to_bits());
     }
 }

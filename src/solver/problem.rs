@@ -18,18 +18,34 @@ pub struct FlowProblem<'a> {
     pub level: &'a Level<'a>,
     /// Nanoseconds spent in evaluations, to measure what the optimiser itself costs.
     pub nanos: AtomicU64,
+    /// The first and the latest evaluation, so that the report's starting energy and final
+    /// per-term energies cost no evaluations of their own (each costs as much as an L-BFGS
+    /// iteration's; two per solve were 7 % of a Middlebury `refine`).
+    record: Mutex<Record>,
+}
+
+/// What [`FlowProblem`] remembers of its evaluations.
+#[derive(Default)]
+struct Record {
+    first: Option<f64>,
+    last: f64,
+    last_parts: Vec<f64>,
 }
 
 impl<'a> FlowProblem<'a> {
     /// The problem of minimising `energy` on `level`.
     pub fn new(energy: &'a Energy, level: &'a Level<'a>) -> Self {
-        FlowProblem { energy, level, nanos: AtomicU64::new(0) }
+        FlowProblem { energy, level, nanos: AtomicU64::new(0), record: Mutex::default() }
     }
 
     /// E(V), writing ∂E/∂V into `grad`.
     pub fn cost_gradient(&self, flow: &Flow, grad: &mut Flow) -> f64 {
         let t = Instant::now();
-        let e = self.energy.eval(self.level, flow, grad);
+        let mut record = self.record.lock().expect("record lock");
+        let r = &mut *record;
+        let e = self.energy.eval_parts(self.level, flow, grad, &mut r.last_parts);
+        r.first.get_or_insert(e);
+        r.last = e;
         self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
         e
     }
@@ -37,6 +53,23 @@ impl<'a> FlowProblem<'a> {
     /// Seconds spent in evaluations so far.
     pub fn seconds(&self) -> f64 {
         self.nanos.load(Ordering::Relaxed) as f64 * 1e-9
+    }
+
+    /// E at the first point evaluated (the starting flow).
+    pub fn first_cost(&self) -> Option<f64> {
+        self.record.lock().expect("record lock").first
+    }
+
+    /// Each term's value at the final point, whose energy is `cost`: the latest evaluation's, when
+    /// that was at the final point (the line search ends on the accepted point; it does not when it
+    /// found no decrease, and then the result's point is evaluated again).
+    pub fn terms_at(&self, flow: &Flow, cost: f64) -> Vec<(&'static str, f64)> {
+        let record = self.record.lock().expect("record lock");
+        if record.last.to_bits() == cost.to_bits() && record.last_parts.len() == self.energy.names().len() {
+            return self.energy.names().into_iter().zip(record.last_parts.iter().copied()).collect();
+        }
+        drop(record);
+        self.energy.eval_terms(self.level, flow)
     }
 }
 
