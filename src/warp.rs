@@ -130,31 +130,53 @@ impl Stencil {
         (top + self.fy * (bot - top), (1.0 - self.fy) * (i10 - i00) + self.fy * (i11 - i01), bot - top)
     }
 
-    /// The bicubic taps and weights of this stencil, shared by every channel sampled with it.
+    /// The bicubic weights of this stencil, shared by every channel sampled with it.
     #[inline(always)]
     pub fn cubic(&self) -> Cubic {
-        let (w, h) = (self.stride, self.rows as usize);
-        let (x0, y0) = (self.x0 as usize, self.y0 as usize);
-        // Tap indices clamped into the plane (the edge repeats), without branches.
-        let cols = [x0.saturating_sub(1), x0, x0 + 1, (x0 + 2).min(w - 1)];
-        let rows = [y0.saturating_sub(1) * w, y0 * w, (y0 + 1) * w, (y0 + 2).min(h - 1) * w];
         let (kx, dkx) = keys(self.fx);
         let (ky, dky) = keys(self.fy);
-        Cubic { cols, rows, kx, dkx, ky, dky }
-    }
-
-    /// (value, ∂/∂x, ∂/∂y) of `data` with Keys' cubic convolution.
-    #[inline(always)]
-    pub fn sample_cubic(&self, data: &[f32]) -> (f32, f32, f32) {
-        self.cubic().sample(data)
+        // The top-left tap (x0 − 1, y0 − 1) is (x0, y0) in the planes' 1-pixel padding.
+        Cubic { corner: self.y0 as usize * (self.stride + 2) + self.x0 as usize, kx, dkx, ky, dky }
     }
 }
 
-/// The 4×4 taps of a bicubic sample (indices into the plane) and their weights.
+/// C channels of one frame for bicubic sampling: interleaved per pixel, and padded by one
+/// pixel on every side with the edge repeated, so that the 4×4 taps of any in-frame point are
+/// four rows of 4·C contiguous samples. That is what lets the sampler run without gathers or
+/// border branches, as wide vector operations (for the two gradient channels, 8 floats a row).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CubicPlanes<const C: usize> {
+    width: usize,
+    height: usize,
+    /// (width + 2) × (height + 2) pixels of C channels, row-major.
+    data: Vec<[f32; C]>,
+}
+
+impl<const C: usize> CubicPlanes<C> {
+    /// The padded, interleaved copy of `planes` (all of one size, at least 2×2).
+    pub fn new(planes: [&Plane; C]) -> Self {
+        let (w, h) = (planes[0].width, planes[0].height);
+        assert!(planes.iter().all(|p| (p.width, p.height) == (w, h)), "channels of different sizes");
+        let data = (0..(h + 2) * (w + 2))
+            .map(|i| {
+                let (x, y) = ((i % (w + 2)) as isize - 1, (i / (w + 2)) as isize - 1);
+                planes.map(|p| p.at_clamped(x, y))
+            })
+            .collect();
+        CubicPlanes { width: w, height: h, data }
+    }
+
+    /// Width and height of the unpadded planes.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+}
+
+/// The bicubic weights of a stencil and where its taps start.
 #[derive(Clone, Copy, Debug)]
 pub struct Cubic {
-    cols: [usize; 4],
-    rows: [usize; 4],
+    /// Index of the top-left tap in the padded planes.
+    corner: usize,
     kx: [f32; 4],
     dkx: [f32; 4],
     ky: [f32; 4],
@@ -162,23 +184,32 @@ pub struct Cubic {
 }
 
 impl Cubic {
-    /// (value, ∂/∂x, ∂/∂y) of `data` (a plane of the stencil's size).
+    /// (value, ∂/∂x, ∂/∂y) of every channel of `planes` (of the stencil's size). The rows are
+    /// combined first, as whole 4·C-wide vectors: column sums c_i = Σ_j k_j(fy) I[j, i] and
+    /// c'_i = Σ_j k_j'(fy) I[j, i], then I = Σ_i k_i(fx) c_i, ∂I/∂x = Σ_i k_i'(fx) c_i,
+    /// ∂I/∂y = Σ_i k_i(fx) c'_i.
     #[inline(always)]
-    pub fn sample(&self, data: &[f32]) -> (f32, f32, f32) {
-        let (mut value, mut dx, mut dy) = (0.0f32, 0.0f32, 0.0f32);
+    pub fn sample<const C: usize>(&self, planes: &CubicPlanes<C>) -> [(f32, f32, f32); C] {
+        let stride = planes.width + 2;
+        let (mut col, mut col_dy) = ([[0.0f32; C]; 4], [[0.0f32; C]; 4]);
         for j in 0..4 {
-            let row = &data[self.rows[j]..];
-            let (mut along, mut slope) = (0.0f32, 0.0f32);
+            let row = &planes.data[self.corner + j * stride..][..4];
             for i in 0..4 {
-                let p = row[self.cols[i]];
-                along += self.kx[i] * p;
-                slope += self.dkx[i] * p;
+                for c in 0..C {
+                    col[i][c] += self.ky[j] * row[i][c];
+                    col_dy[i][c] += self.dky[j] * row[i][c];
+                }
             }
-            value += self.ky[j] * along;
-            dx += self.ky[j] * slope;
-            dy += self.dky[j] * along;
         }
-        (value, dx, dy)
+        let mut out = [(0.0f32, 0.0f32, 0.0f32); C];
+        for (c, o) in out.iter_mut().enumerate() {
+            for i in 0..4 {
+                o.0 += self.kx[i] * col[i][c];
+                o.1 += self.dkx[i] * col[i][c];
+                o.2 += self.kx[i] * col_dy[i][c];
+            }
+        }
+        out
     }
 }
 
@@ -320,8 +351,9 @@ mod tests {
         let (w, h) = (9, 8);
         let q = |x: f32, y: f32| 1.0 + 2.0 * x + 3.0 * y + 0.5 * x * x - 0.25 * x * y + 0.3 * y * y;
         let img = Plane::from_vec(w, h, (0..w * h).map(|i| q((i % w) as f32, (i / w) as f32)).collect());
+        let planes = CubicPlanes::new([&img]);
         for &(x, y) in &[(1.0, 1.0), (2.25, 3.5), (5.9, 4.01), (3.5, 5.75), (6.0, 6.0)] {
-            let (v, dx, dy) = Stencil::locate(w, h, x, y).unwrap().sample_cubic(&img.data);
+            let (v, dx, dy) = Stencil::locate(w, h, x, y).unwrap().cubic().sample(&planes)[0];
             assert!((v - q(x, y)).abs() < 1e-4, "value at {x},{y}: {v} against {}", q(x, y));
             assert!((dx - (2.0 + x - 0.25 * y)).abs() < 1e-4, "∂x at {x},{y}: {dx}");
             assert!((dy - (3.0 - 0.25 * x + 0.6 * y)).abs() < 1e-4, "∂y at {x},{y}: {dy}");
@@ -329,7 +361,40 @@ mod tests {
         // Every pixel centre, borders included, returns the pixel itself.
         for i in 0..w * h {
             let (x, y) = ((i % w) as f32, (i / w) as f32);
-            assert!((Stencil::locate(w, h, x, y).unwrap().sample_cubic(&img.data).0 - img.data[i]).abs() < 1e-4);
+            assert!((Stencil::locate(w, h, x, y).unwrap().cubic().sample(&planes)[0].0 - img.data[i]).abs() < 1e-4);
+        }
+    }
+
+    /// The padded, interleaved sampler is the 4×4 sum by definition, taps clamped into the frame,
+    /// at every kind of position (interior, every border, the last row and column), and each of
+    /// several channels equals that channel sampled alone.
+    #[test]
+    fn bicubic_channels_match_the_clamped_definition() {
+        let (w, h) = (7, 5);
+        let mut rng = data_synth::rng::Rng::new(9);
+        let mut plane = || Plane::from_vec(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect());
+        let (a, b) = (plane(), plane());
+        let (both, alone) = (CubicPlanes::new([&a, &b]), CubicPlanes::new([&b]));
+        let mut points = vec![(6.0, 4.0), (0.0, 0.0), (5.99, 3.5), (0.3, 4.0), (6.0, 0.7)];
+        points.extend((0..40).map(|_| (rng.uniform() as f32 * 6.0, rng.uniform() as f32 * 4.0)));
+        for (x, y) in points {
+            let st = Stencil::locate(w, h, x, y).unwrap();
+            let (kx, dkx) = keys(st.fx);
+            let (ky, dky) = keys(st.fy);
+            let mut def = (0.0f64, 0.0f64, 0.0f64);
+            for j in 0..4 {
+                for i in 0..4 {
+                    let p = a.at_clamped(st.x0 as isize - 1 + i as isize, st.y0 as isize - 1 + j as isize) as f64;
+                    def.0 += (ky[j] * kx[i]) as f64 * p;
+                    def.1 += (ky[j] * dkx[i]) as f64 * p;
+                    def.2 += (dky[j] * kx[i]) as f64 * p;
+                }
+            }
+            let [sa, sb] = st.cubic().sample(&both);
+            for (got, want) in [(sa.0, def.0), (sa.1, def.1), (sa.2, def.2)] {
+                assert!((got as f64 - want).abs() < 1e-5, "at ({x}, {y}): {got} against {want}");
+            }
+            assert_eq!(sb, st.cubic().sample(&alone)[0], "at ({x}, {y})");
         }
     }
 
@@ -340,11 +405,12 @@ mod tests {
         let (w, h) = (8, 6);
         let mut rng = data_synth::rng::Rng::new(5);
         let img = Plane::from_vec(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect());
+        let planes = CubicPlanes::new([&img]);
         let at = |x: f32| Stencil::locate(w, h, x, 2.5).unwrap();
         let (mut cubic_jump, mut linear_jump) = (0.0f32, 0.0f32);
         for x0 in 2..5 {
             let (l, r) = (at(x0 as f32 - 1e-3), at(x0 as f32 + 1e-3));
-            cubic_jump = cubic_jump.max((l.sample_cubic(&img.data).1 - r.sample_cubic(&img.data).1).abs());
+            cubic_jump = cubic_jump.max((l.cubic().sample(&planes)[0].1 - r.cubic().sample(&planes)[0].1).abs());
             linear_jump = linear_jump.max((l.sample(&img.data).1 - r.sample(&img.data).1).abs());
         }
         println!("largest ∂x jump across a column: bicubic {cubic_jump:.1e}, bilinear {linear_jump:.1e}");

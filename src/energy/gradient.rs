@@ -29,13 +29,11 @@ impl Term for GradientConstancy {
     }
 
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
-        let ch = [(&level.first.gx, &level.second.gx), (&level.first.gy, &level.second.gy)];
-        photometric::eval(level, &ch, self.data, flow, grad)
+        photometric::eval(level, &photometric::Channels::gradients(level, self.data.kernel), self.data, flow, grad)
     }
 
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
-        let ch = [(&level.first.gx, &level.second.gx), (&level.first.gy, &level.second.gy)];
-        photometric::curvature(level, &ch, self.data, flow, c);
+        photometric::curvature(level, &photometric::Channels::gradients(level, self.data.kernel), self.data, flow, c);
     }
 }
 

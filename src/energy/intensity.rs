@@ -29,13 +29,11 @@ impl Term for Intensity {
     }
 
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
-        let ch = [(&level.first.image, &level.second.image)];
-        photometric::eval(level, &ch, self.data, flow, grad)
+        photometric::eval(level, &photometric::Channels::image(level, self.data.kernel), self.data, flow, grad)
     }
 
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
-        let ch = [(&level.first.image, &level.second.image)];
-        photometric::curvature(level, &ch, self.data, flow, c);
+        photometric::curvature(level, &photometric::Channels::image(level, self.data.kernel), self.data, flow, c);
     }
 }
 

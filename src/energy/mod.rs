@@ -21,7 +21,9 @@ pub(crate) mod check;
 use crate::flow::Flow;
 use crate::plane::Plane;
 use crate::pyramid;
+use crate::warp::CubicPlanes;
 use rayon::prelude::*;
+use std::sync::OnceLock;
 
 pub use curvature::Curvature;
 pub use params::EnergyParams;
@@ -35,13 +37,27 @@ pub struct Frame {
     pub gx: Plane,
     /// ∂I/∂y.
     pub gy: Plane,
+    /// `image` laid out for bicubic sampling, made on first use.
+    cubic_image: OnceLock<CubicPlanes<1>>,
+    /// (`gx`, `gy`) laid out for bicubic sampling, made on first use.
+    cubic_gradients: OnceLock<CubicPlanes<2>>,
 }
 
 impl Frame {
     /// Precomputes the derivatives of `image`.
     pub fn new(image: Plane) -> Self {
         let (gx, gy) = pyramid::gradients(&image);
-        Frame { image, gx, gy }
+        Frame { image, gx, gy, cubic_image: OnceLock::new(), cubic_gradients: OnceLock::new() }
+    }
+
+    /// The image as the bicubic sampler reads it.
+    pub fn cubic_image(&self) -> &CubicPlanes<1> {
+        self.cubic_image.get_or_init(|| CubicPlanes::new([&self.image]))
+    }
+
+    /// The two derivative channels as the bicubic sampler reads them.
+    pub fn cubic_gradients(&self) -> &CubicPlanes<2> {
+        self.cubic_gradients.get_or_init(|| CubicPlanes::new([&self.gx, &self.gy]))
     }
 }
 

@@ -12,7 +12,7 @@ use super::{sum_rows, Curvature, Level};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::warp::{Kernel, Stencil};
+use crate::warp::{CubicPlanes, Kernel, Stencil};
 
 /// n(x) of the data normalisation at pixel i (1 when ζ = 0).
 #[inline]
@@ -52,23 +52,73 @@ pub(super) struct Data {
     pub kernel: Kernel,
 }
 
+/// The channels a constancy term compares: the first frame's, read at x, and the second
+/// frame's, interpolated at x + V(x) with the term's kernel.
+pub(super) struct Channels<'a, const C: usize> {
+    reference: [&'a Plane; C],
+    warped: Warped<'a, C>,
+}
+
+/// The second frame's channels in the layout their kernel reads.
+#[derive(Clone, Copy)]
+enum Warped<'a, const C: usize> {
+    Bilinear([&'a Plane; C]),
+    Bicubic(&'a CubicPlanes<C>),
+}
+
+impl<'a> Channels<'a, 1> {
+    /// The intensities.
+    pub fn image(level: &Level<'a>, kernel: Kernel) -> Self {
+        let warped = match kernel {
+            Kernel::Bilinear => Warped::Bilinear([&level.second.image]),
+            Kernel::Bicubic => Warped::Bicubic(level.second.cubic_image()),
+        };
+        Channels { reference: [&level.first.image], warped }
+    }
+}
+
+impl<'a> Channels<'a, 2> {
+    /// The two derivative channels ∂ₓI, ∂ᵧI.
+    pub fn gradients(level: &Level<'a>, kernel: Kernel) -> Self {
+        let warped = match kernel {
+            Kernel::Bilinear => Warped::Bilinear([&level.second.gx, &level.second.gy]),
+            Kernel::Bicubic => Warped::Bicubic(level.second.cubic_gradients()),
+        };
+        Channels { reference: [&level.first.gx, &level.first.gy], warped }
+    }
+}
+
+/// Runs `body` with the sampler of `channels`' kernel: a closure giving (value, ∂/∂x, ∂/∂y) of
+/// every channel at a stencil, so that each kernel's loop is compiled on its own, without the
+/// other's branch.
+macro_rules! with_sampler {
+    ($channels:expr, |$sample:ident| $body:expr) => {
+        match $channels.warped {
+            Warped::Bilinear(planes) => {
+                let $sample = |st: &Stencil| planes.map(|p| st.sample(&p.data));
+                $body
+            }
+            Warped::Bicubic(planes) => {
+                let $sample = |st: &Stencil| st.cubic().sample(planes);
+                $body
+            }
+        }
+    };
+}
+
 /// Pixels per branch-free run (a stack buffer of values, no allocation).
 const RUN: usize = 64;
 
-/// Evaluates the pointwise term over the channel pairs `(reference, warped)`.
+/// Evaluates the pointwise term over `channels`.
 ///
 /// Each row goes in runs without branches, so that the loop vectorises: a pixel that does not
 /// contribute (occluded, or its target outside the frame) is sampled at the clamped target and
 /// weighted 0, which adds exactly 0 — the value is the one of summing contributing pixels only.
-pub(super) fn eval<const C: usize>(level: &Level, channels: &[(&Plane, &Plane); C], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
-    // One loop per kernel, so that neither carries the other's branch.
-    match data.kernel {
-        Kernel::Bilinear => eval_runs::<C, false>(level, channels, data, flow, grad),
-        Kernel::Bicubic => eval_runs::<C, true>(level, channels, data, flow, grad),
-    }
+pub(super) fn eval<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
+    with_sampler!(channels, |sample| eval_runs(level, channels.reference, sample, data, flow, grad))
 }
 
-fn eval_runs<const C: usize, const CUBIC: bool>(level: &Level, channels: &[(&Plane, &Plane); C], data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
+fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
     let Data { penalty, weight, zeta, .. } = data;
     let (w, h) = (level.width(), level.height());
     let scale = weight as f64 / level.visible_count;
@@ -88,11 +138,8 @@ fn eval_runs<const C: usize, const CUBIC: bool>(level: &Level, channels: &[(&Pla
                 let nrm = normalisation(level, zeta, i);
                 let mut pixel_value = 0.0f32;
                 let (mut du, mut dv) = (0.0f32, 0.0f32);
-                let cubic = st.cubic();
-                for (reference, warped) in channels {
-                    // CUBIC is a constant: each instance keeps one of the two samplers.
-                    let (value, sx, sy) = if CUBIC { cubic.sample(&warped.data) } else { st.sample(&warped.data) };
-                    let (r, d) = penalty.value_derivative(nrm * (value - reference.data[i]));
+                for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
+                    let (r, d) = penalty.value_derivative(nrm * (value - r.data[i]));
                     pixel_value += r;
                     du += nrm * d * sx;
                     dv += nrm * d * sy;
@@ -116,8 +163,12 @@ const PRECOND_RESIDUAL: f32 = 0.02;
 
 /// Gauss–Newton blocks of the pointwise term: w/|Ω_v| o·in Σ_c n² ρ'(n r_c)/(n r_c) ∇S_c ∇S_cᵀ
 /// (the IRLS weight floored, see `PRECOND_RESIDUAL`), added into `c.diag` (uu, vv) and `c.cross` (uv).
-pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: Data, flow: &Flow, c: &mut Curvature) {
-    let Data { penalty, weight, zeta, kernel } = data;
+pub(super) fn curvature<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow, c: &mut Curvature) {
+    with_sampler!(channels, |sample| curvature_with(level, channels.reference, sample, data, flow, c))
+}
+
+fn curvature_with<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, c: &mut Curvature) {
+    let Data { penalty, weight, zeta, .. } = data;
     let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
@@ -126,12 +177,8 @@ pub(super) fn curvature(level: &Level, channels: &[(&Plane, &Plane)], data: Data
         for x in 0..w {
             let i = y * w + x;
             let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
-            for (reference, warped) in channels {
-                let (value, sx, sy) = match kernel {
-                    Kernel::Bilinear => st.sample(&warped.data),
-                    Kernel::Bicubic => st.sample_cubic(&warped.data),
-                };
-                let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - reference.data[i]), PRECOND_RESIDUAL);
+            for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
+                let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - r.data[i]), PRECOND_RESIDUAL);
                 duu[x] += k * sx * sx;
                 duv[x] += k * sx * sy;
                 dvv[x] += k * sy * sy;
