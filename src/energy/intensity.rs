@@ -52,4 +52,26 @@ mod tests {
             }
         }
     }
+
+    /// The frame keeps n(x) for the first ζ asked; a term with another ζ computes its own, and
+    /// both give the values of a frame that never cached any.
+    #[test]
+    fn normalisation_table_serves_only_its_own_zeta() {
+        let mut rng = data_synth::rng::Rng::new(4);
+        let (w, h) = (13, 9);
+        let (f1, f2) = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
+        let flow = check::random_flow(&mut rng, w, h, 1.0);
+        let eval = |first: &crate::energy::Frame, zeta: f32| {
+            let level = Level::new(first, &f2);
+            let mut g = Flow::zeros(w, h);
+            let e = Intensity::normalised(1.0, Charbonnier::new(0.01, 0.5), zeta, Kernel::Bilinear).eval(&level, &flow, &mut g);
+            (e, g.data)
+        };
+        let fresh = |zeta: f32| eval(&crate::energy::Frame::new(f1.image.clone()), zeta);
+        let (a, b) = (fresh(0.05), fresh(0.01));
+        assert_ne!(a.0, b.0);
+        assert_eq!(eval(&f1, 0.05), a);
+        assert!(f1.normalisation(0.05).is_some() && f1.normalisation(0.01).is_none());
+        assert_eq!(eval(&f1, 0.01), b);
+    }
 }

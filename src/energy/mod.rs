@@ -41,13 +41,26 @@ pub struct Frame {
     cubic_image: OnceLock<CubicPlanes<1>>,
     /// (`gx`, `gy`) laid out for bicubic sampling, made on first use.
     cubic_gradients: OnceLock<CubicPlanes<2>>,
+    /// The data normalisation n(x) for the first ζ asked (see [`Frame::normalisation`]).
+    normalisation: OnceLock<(f32, Vec<f32>)>,
 }
 
 impl Frame {
     /// Precomputes the derivatives of `image`.
     pub fn new(image: Plane) -> Self {
         let (gx, gy) = pyramid::gradients(&image);
-        Frame { image, gx, gy, cubic_image: OnceLock::new(), cubic_gradients: OnceLock::new() }
+        Frame { image, gx, gy, cubic_image: OnceLock::new(), cubic_gradients: OnceLock::new(), normalisation: OnceLock::new() }
+    }
+
+    /// The data normalisation n(x) = ζ/√(|∇I(x)|² + ζ²) of the photometric terms at every pixel,
+    /// kept for the first ζ asked (the terms of one energy share it): a square root and a division
+    /// per pixel and term that every evaluation would otherwise repeat. None for another ζ.
+    pub fn normalisation(&self, zeta: f32) -> Option<&[f32]> {
+        let (z, n) = self.normalisation.get_or_init(|| {
+            let n = self.gx.data.iter().zip(&self.gy.data).map(|(&gx, &gy)| photometric::normalisation_of(gx, gy, zeta)).collect();
+            (zeta, n)
+        });
+        (z.to_bits() == zeta.to_bits()).then_some(n.as_slice())
     }
 
     /// The image as the bicubic sampler reads it.

@@ -14,21 +14,32 @@ use crate::flow::Flow;
 use crate::plane::Plane;
 use crate::warp::{CubicPlanes, Kernel, Stencil};
 
-/// n(x) of the data normalisation at pixel i (1 when ζ = 0).
+/// n(x) of the data normalisation at pixel i (1 when ζ = 0), from the frame's table when it
+/// holds this ζ (`Frame::normalisation`), else computed.
 #[inline]
-fn normalisation(level: &Level, zeta: f32, i: usize) -> f32 {
-    if zeta > 0.0 {
-        let (gx, gy) = (level.first.gx.data[i], level.first.gy.data[i]);
-        zeta / (gx * gx + gy * gy + zeta * zeta).sqrt()
-    } else {
-        1.0
+fn normalisation(level: &Level, table: Option<&[f32]>, zeta: f32, i: usize) -> f32 {
+    match table {
+        Some(n) => n[i],
+        None if zeta > 0.0 => normalisation_of(level.first.gx.data[i], level.first.gy.data[i], zeta),
+        None => 1.0,
     }
+}
+
+/// n = ζ/√(g_x² + g_y² + ζ²) for the derivatives (g_x, g_y) of a pixel.
+#[inline]
+pub(super) fn normalisation_of(gx: f32, gy: f32, zeta: f32) -> f32 {
+    zeta / (gx * gx + gy * gy + zeta * zeta).sqrt()
+}
+
+/// The frame's table of n(x) for ζ > 0 (see [`normalisation`]).
+fn normalisation_table<'a>(level: &Level<'a>, zeta: f32) -> Option<&'a [f32]> {
+    (zeta > 0.0).then(|| level.first.normalisation(zeta)).flatten()
 }
 
 /// A pixel that contributes — visible, with its target x + V(x) inside the second frame (pixels
 /// that leave the frame are masked) — as (visibility, stencil at the target, n(x)).
 #[inline]
-fn contributing(level: &Level, zeta: f32, u: &[f32], v: &[f32], x: usize, y: usize) -> Option<(f32, Stencil, f32)> {
+fn contributing(level: &Level, table: Option<&[f32]>, zeta: f32, u: &[f32], v: &[f32], x: usize, y: usize) -> Option<(f32, Stencil, f32)> {
     let (w, h) = (level.width(), level.height());
     let i = y * w + x;
     let vis = level.visible[i];
@@ -36,7 +47,7 @@ fn contributing(level: &Level, zeta: f32, u: &[f32], v: &[f32], x: usize, y: usi
         return None;
     }
     let st = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i])?;
-    Some((vis, st, normalisation(level, zeta, i)))
+    Some((vis, st, normalisation(level, table, zeta, i)))
 }
 
 /// How a constancy term compares the frames.
@@ -124,6 +135,7 @@ fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl
     let scale = weight as f64 / level.visible_count;
     let (u, v) = (flow.u(), flow.v());
     let s = scale as f32;
+    let table = normalisation_table(level, zeta);
     let total = sum_rows(grad, |y, gu, gv| {
         let row = y * w;
         let mut acc = 0.0f64;
@@ -135,7 +147,7 @@ fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl
                 let (x, i) = (x0 + k, row + x0 + k);
                 let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
                 let vis = if inside { level.visible[i] } else { 0.0 };
-                let nrm = normalisation(level, zeta, i);
+                let nrm = normalisation(level, table, zeta, i);
                 let mut pixel_value = 0.0f32;
                 let (mut du, mut dv) = (0.0f32, 0.0f32);
                 for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
@@ -172,11 +184,12 @@ fn curvature_with<const C: usize>(level: &Level, reference: [&Plane; C], sample:
     let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
+    let table = normalisation_table(level, zeta);
     let (duu, dvv) = c.diag.planes_mut();
     duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)).enumerate().for_each(|(y, ((duu, dvv), duv))| {
         for x in 0..w {
             let i = y * w + x;
-            let Some((vis, st, nrm)) = contributing(level, zeta, u, v, x, y) else { continue };
+            let Some((vis, st, nrm)) = contributing(level, table, zeta, u, v, x, y) else { continue };
             for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
                 let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - r.data[i]), PRECOND_RESIDUAL);
                 duu[x] += k * sx * sx;
