@@ -289,17 +289,26 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
     let guided = cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale;
     for stage in 0..cfg.stages {
-        let rep;
-        (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, false)?;
-        lr.solves.push(rep);
         let last = stage + 1 == cfg.stages;
         // `Output`: the stage runs as `Drop` does, so the forward flow is Drop's to the bit; the
         // backward flow is then solved from the level's carried one (see `Output`).
         let output = (last && backward == Backward::Output && cfg.solves_backward()).then(|| bwd.clone());
         let backward = if output.is_some() { Backward::Drop } else { backward };
         if cfg.solves_backward() && (backward == Backward::Solve || !last) {
+            // Both directions from the stage's masks, which the flows entering it define
+            // (o_f from V_f against V_b, o_b from V_b against V_f), so the two solves are
+            // independent and run side by side: at the coarse levels one solve keeps the two
+            // cores only 1.0–1.5× busy (RubberWhale, one thread against two).
+            let (f, b) = rayon::join(
+                || solve_direction(f1, f2, fwd.clone(), &bwd, cfg, iterations, scale, stage, false),
+                || solve_direction(f2, f1, bwd.clone(), &fwd, cfg, iterations, scale, stage, true),
+            );
+            let ((f, rf), (b, rb)) = (f?, b?);
+            (fwd, bwd) = (f, b);
+            lr.solves.extend([rf, rb]);
+        } else {
             let rep;
-            (bwd, rep) = solve_direction(f2, f1, bwd, &fwd, cfg, iterations, scale, stage, true)?;
+            (fwd, rep) = solve_direction(f1, f2, fwd, &bwd, cfg, iterations, scale, stage, false)?;
             lr.solves.push(rep);
         }
         let tm = Instant::now();
