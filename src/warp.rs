@@ -50,8 +50,10 @@ pub fn sample(img: &Plane, x: f32, y: f32) -> Sample {
     // NaN coordinates fall to 0 through clamp's NaN-free path below.
     let xc = if x.is_nan() { 0.0 } else { x.clamp(0.0, xmax) };
     let yc = if y.is_nan() { 0.0 } else { y.clamp(0.0, ymax) };
-    let x0 = (xc as usize).min(w - 2);
-    let y0 = (yc as usize).min(h - 2);
+    // Through i32: xc, yc are clamped into the frame, and f32 → i32 takes fewer instructions than
+    // the saturating f32 → usize (2 % of an energy evaluation's instructions).
+    let x0 = (xc as i32 as usize).min(w - 2);
+    let y0 = (yc as i32 as usize).min(h - 2);
     let fx = xc - x0 as f32;
     let fy = yc - y0 as f32;
     let r0 = y0 * w + x0;
@@ -114,8 +116,9 @@ impl Stencil {
         let inside = x >= 0.0 && y >= 0.0 && x <= xmax && y <= ymax;
         // `max` returns the non-NaN operand, so a NaN coordinate lands on 0.
         let (xc, yc) = (x.max(0.0).min(xmax), y.max(0.0).min(ymax));
-        let x0 = (xc as usize).min(w - 2);
-        let y0 = (yc as usize).min(h - 2);
+        // Through i32, as in `sample`.
+        let x0 = (xc as i32 as usize).min(w - 2);
+        let y0 = (yc as i32 as usize).min(h - 2);
         (inside, Stencil { index: y0 * w + x0, stride: w, fx: xc - x0 as f32, fy: yc - y0 as f32, x0: x0 as u32, y0: y0 as u32, rows: h as u32 })
     }
 

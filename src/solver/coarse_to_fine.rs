@@ -312,15 +312,20 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
             lr.solves.push(rep);
         }
         let tm = Instant::now();
-        median_filter(&mut fwd, cfg.median_radius);
-        median_filter(&mut bwd, cfg.median_radius);
+        // The two directions' filters are independent (the masks are taken between the 3×3 and
+        // the guided pass): side by side, since parts of the guided filter run on one thread.
+        rayon::join(|| median_filter(&mut fwd, cfg.median_radius), || median_filter(&mut bwd, cfg.median_radius));
         if guided {
             let vf = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
             let vb = (!(last && backward == Backward::Drop)).then(|| visibility(&bwd, &fwd, cfg.occlusion, 1.0));
-            guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median);
-            if let Some(vb) = vb {
-                guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
-            }
+            rayon::join(
+                || guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median),
+                || {
+                    if let Some(vb) = vb {
+                        guided_median_filter(&mut bwd, &f2.image, &vb, &cfg.guided_median);
+                    }
+                },
+            );
         }
         lr.median_seconds += tm.elapsed().as_secs_f64();
         if let Some(carried) = output {
