@@ -83,6 +83,15 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     cfg.validate()?;
     check_inputs(first, second, init)?;
     let t0 = Instant::now();
+    // Levels below 2 px a side cannot be sampled (the bilinear cell is 2×2); an explicit count
+    // that would need them is an error, not a panic deep in the solve.
+    let most = level_count(first.width, first.height, 2, cfg.scale_factor);
+    if let Some(n) = cfg.levels.filter(|&n| n > most) {
+        return Err(Error::Invalid(format!(
+            "{n} pyramid levels asked, but frames of {}x{} at scale factor {} have at most {most} levels of at least 2 pixels a side",
+            first.width, first.height, cfg.scale_factor
+        )));
+    }
     let mut count = cfg.levels.unwrap_or_else(|| level_count(first.width, first.height, cfg.min_side, cfg.scale_factor));
     if init.is_some() && cfg.init_levels > 0 {
         count = count.min(cfg.init_levels);
@@ -352,6 +361,22 @@ mod tests {
     use super::*;
     use crate::energy::check;
     use data_synth::rng::Rng;
+
+    /// More levels than the frames allow (the coarsest under 2 px a side) is a clear error; the
+    /// most they allow works.
+    #[test]
+    fn too_many_levels_is_an_error_not_a_panic() {
+        let mut rng = Rng::new(3);
+        let (a, b) = (check::random_frame(&mut rng, 40, 24), check::random_frame(&mut rng, 40, 24));
+        let most = level_count(40, 24, 2, 0.5);
+        assert_eq!(most, 5); // 24 → 12 → 6 → 3 → 2
+        let cfg = |levels| RefineConfig { levels: Some(levels), scale_factor: 0.5, ..RefineConfig::default() };
+        assert!(refine(&a.image, &b.image, &cfg(most), None).is_ok());
+        match refine(&a.image, &b.image, &cfg(most + 1), None) {
+            Err(Error::Invalid(m)) => assert!(m.contains("at most 5 levels"), "{m}"),
+            other => panic!("expected an error, got {:?}", other.map(|r| r.report.levels.len())),
+        }
+    }
 
     /// Between paths of tied energy the consistent one wins; otherwise, and between equally
     /// consistent paths, the energy decides.
