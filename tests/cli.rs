@@ -82,6 +82,10 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--smooth-q".as_ref(), "0".as_ref()], "0 < q <= 1");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--data-eps".as_ref(), "0".as_ref()], "eps > 0");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--epipolar".as_ref(), "auto".as_ref(), "--sampson-cut".as_ref(), "nan".as_ref()], "--sampson-cut");
+    // Occlusion thresholds that would mask every pixel, and a colour scale that is no scale.
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--tau=-1".as_ref()], "occlusion thresholds");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--tau".as_ref(), "nan".as_ref()], "occlusion thresholds");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--max-flow=-5".as_ref()], "--max-flow");
     // A failed run leaves no output behind.
     let never = d.join("never.flo");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), other.as_os_str(), "-o".as_ref(), never.as_os_str()], "differ");

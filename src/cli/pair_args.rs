@@ -26,8 +26,12 @@ pub struct PairArgs {
 }
 
 impl PairArgs {
-    /// The two frames as luma.
+    /// The two frames as luma (after checking the other arguments, so that a bad one costs no
+    /// solve).
     pub fn load(&self) -> Result<(Plane, Plane)> {
+        if let Some(m) = self.max_flow.filter(|m| !(m.is_finite() && *m > 0.0)) {
+            anyhow::bail!("--max-flow must be a positive number of pixels, got {m}");
+        }
         Ok((io::image::load_gray(&self.pair[0])?, io::image::load_gray(&self.pair[1])?))
     }
 

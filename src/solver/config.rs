@@ -156,6 +156,15 @@ impl RefineConfig {
         if g.stride == 0 || !(g.sigma_space > 0.0 && g.sigma_space.is_finite() && g.sigma_intensity > 0.0 && g.sigma_intensity.is_finite() && g.edge >= 0.0 && g.edge.is_finite() && g.min_scale.is_finite()) {
             return Err(Error::Invalid(format!("guided median needs stride ≥ 1, σ > 0 and edge ≥ 0, got {g:?}")));
         }
+        let thresholds_ok = match self.occlusion {
+            OcclusionCheck::None => true,
+            OcclusionCheck::Absolute { tau } => tau.is_finite() && tau > 0.0,
+            OcclusionCheck::Relative { alpha1, alpha2 } => alpha1.is_finite() && alpha1 >= 0.0 && alpha2.is_finite() && alpha2 > 0.0,
+        };
+        if !thresholds_ok {
+            // τ ≤ 0 would call every pixel occluded and leave the data term empty.
+            return Err(Error::Invalid(format!("occlusion thresholds must be finite and positive, got {:?}", self.occlusion)));
+        }
         if self.levels == Some(0) {
             return Err(Error::Invalid("levels must be positive".into()));
         }
