@@ -59,7 +59,10 @@ pub fn run(a: &AdaptArgs) -> Result<()> {
         let doc = serde_json::json!({ "steps": a.steps, "lr": a.lr, "energy": energies, "adapt_seconds": adapt_seconds, "seconds": t0.elapsed().as_secs_f64() });
         atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
-    let (e0, e1) = (energies.first().copied().unwrap_or(f64::NAN), energies.last().copied().unwrap_or(f64::NAN));
-    eprintln!("{}x{}: adapted {} steps (energy {e0:.5} -> {e1:.5}) in {adapt_seconds:.2} s, total {:.2} s, wrote {}", first.width, first.height, a.steps, t0.elapsed().as_secs_f64(), a.io.out.display());
+    let energy = match (energies.first(), energies.last()) {
+        (Some(e0), Some(e1)) => format!(" (energy {e0:.5} -> {e1:.5})"),
+        _ => String::new(), // --steps 0: the network as it is
+    };
+    eprintln!("{}x{}: adapted {} steps{energy} in {adapt_seconds:.2} s, total {:.2} s, wrote {}", first.width, first.height, a.steps, t0.elapsed().as_secs_f64(), a.io.out.display());
     Ok(())
 }
