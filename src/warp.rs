@@ -83,8 +83,6 @@ pub struct Stencil {
     pub x0: u32,
     /// Row of the top-left sample.
     pub y0: u32,
-    /// Plane height.
-    pub rows: u32,
 }
 
 /// Keys' cubic convolution weights (a = −½) of the taps −1, 0, 1, 2 at t ∈ [0, 1], and their
@@ -119,7 +117,7 @@ impl Stencil {
         // Through i32, as in `sample`.
         let x0 = (xc as i32 as usize).min(w - 2);
         let y0 = (yc as i32 as usize).min(h - 2);
-        (inside, Stencil { index: y0 * w + x0, stride: w, fx: xc - x0 as f32, fy: yc - y0 as f32, x0: x0 as u32, y0: y0 as u32, rows: h as u32 })
+        (inside, Stencil { index: y0 * w + x0, stride: w, fx: xc - x0 as f32, fy: yc - y0 as f32, x0: x0 as u32, y0: y0 as u32 })
     }
 
     /// (value, ∂/∂x, ∂/∂y) of `data` (a plane of the stencil's size) — the same formulas as
@@ -138,8 +136,9 @@ impl Stencil {
     pub fn cubic(&self) -> Cubic {
         let (kx, dkx) = keys(self.fx);
         let (ky, dky) = keys(self.fy);
-        // The top-left tap (x0 − 1, y0 − 1) is (x0, y0) in the planes' 1-pixel padding.
-        Cubic { corner: self.y0 as usize * (self.stride + 2) + self.x0 as usize, kx, dkx, ky, dky }
+        // The top-left tap (x0 − 1, y0 − 1) is (x0 − 1 + PAD, y0 − 1 + PAD) in the padded planes.
+        let (x, y) = (self.x0 as usize + PAD - 1, self.y0 as usize + PAD - 1);
+        Cubic { corner: y * (self.stride + 2 * PAD) + x, kx, dkx, ky, dky }
     }
 }
 
@@ -149,29 +148,29 @@ impl Stencil {
 /// border branches, as wide vector operations (for the two gradient channels, 8 floats a row).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CubicPlanes<const C: usize> {
-    width: usize,
-    height: usize,
-    /// (width + 2) × (height + 2) pixels of C channels, row-major.
+    /// Width of the padded planes (the frame's + 2·PAD).
+    stride: usize,
+    /// (width + 2·PAD) × (height + 2·PAD) pixels of C channels, row-major.
     data: Vec<[f32; C]>,
 }
+
+/// Pixels of padding on each side of [`CubicPlanes`]: the taps reach one pixel before a stencil's
+/// cell and one after it.
+const PAD: usize = 1;
 
 impl<const C: usize> CubicPlanes<C> {
     /// The padded, interleaved copy of `planes` (all of one size, at least 2×2).
     pub fn new(planes: [&Plane; C]) -> Self {
         let (w, h) = (planes[0].width, planes[0].height);
         assert!(planes.iter().all(|p| (p.width, p.height) == (w, h)), "channels of different sizes");
-        let data = (0..(h + 2) * (w + 2))
+        let stride = w + 2 * PAD;
+        let data = (0..(h + 2 * PAD) * stride)
             .map(|i| {
-                let (x, y) = ((i % (w + 2)) as isize - 1, (i / (w + 2)) as isize - 1);
+                let (x, y) = ((i % stride) as isize - PAD as isize, (i / stride) as isize - PAD as isize);
                 planes.map(|p| p.at_clamped(x, y))
             })
             .collect();
-        CubicPlanes { width: w, height: h, data }
-    }
-
-    /// Width and height of the unpadded planes.
-    pub fn size(&self) -> (usize, usize) {
-        (self.width, self.height)
+        CubicPlanes { stride, data }
     }
 }
 
@@ -193,7 +192,7 @@ impl Cubic {
     /// ∂I/∂y = Σ_i k_i(fx) c'_i.
     #[inline(always)]
     pub fn sample<const C: usize>(&self, planes: &CubicPlanes<C>) -> [(f32, f32, f32); C] {
-        let stride = planes.width + 2;
+        let stride = planes.stride;
         let (mut col, mut col_dy) = ([[0.0f32; C]; 4], [[0.0f32; C]; 4]);
         for j in 0..4 {
             let row = &planes.data[self.corner + j * stride..][..4];

@@ -175,17 +175,27 @@ impl Energy {
 
     /// E(V); `grad` is overwritten with ∂E/∂V.
     pub fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
-        grad.clear();
-        self.terms.iter().map(|t| t.eval(level, flow, grad)).sum()
+        self.eval_each(level, flow, grad, |_| {})
     }
 
     /// [`Energy::eval`], also writing each term's value into `parts` (cleared first, in term
     /// order); the total is the one `eval` returns, to the bit.
     pub fn eval_parts(&self, level: &Level, flow: &Flow, grad: &mut Flow, parts: &mut Vec<f64>) -> f64 {
-        grad.clear();
         parts.clear();
-        parts.extend(self.terms.iter().map(|t| t.eval(level, flow, grad)));
-        parts.iter().sum()
+        self.eval_each(level, flow, grad, |v| parts.push(v))
+    }
+
+    /// The sum of the terms in order, each term's value also handed to `each`.
+    fn eval_each(&self, level: &Level, flow: &Flow, grad: &mut Flow, mut each: impl FnMut(f64)) -> f64 {
+        grad.clear();
+        self.terms
+            .iter()
+            .map(|t| {
+                let v = t.eval(level, flow, grad);
+                each(v);
+                v
+            })
+            .sum()
     }
 
     /// Each term's value (gradients go to a scratch field).
