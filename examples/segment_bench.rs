@@ -3,7 +3,8 @@
 //! and 62), refined from zero and from the built-in network, then segmented as `epiflow segment`
 //! does, with the number of motions from the eigengap and given; the exact flow is segmented too,
 //! which separates what the flow's errors cost from what the method cannot do. `cargo run
-//! --release --example segment_bench` (`SEEDS=71,72` for other scenes).
+//! --release --example segment_bench` (`SEEDS=71,72` for other scenes; `SEG_CACHE=DIR` keeps the
+//! refined flows there and reuses them, so that only the segmentation is rerun).
 
 use epiflow::flow::Flow;
 use epiflow::net::default_model::default_model;
@@ -21,6 +22,7 @@ fn main() {
     let seeds: Vec<u64> = std::env::var("SEEDS").unwrap_or_else(|_| "61,62".into()).split(',').map(|x| x.trim().parse().expect("SEEDS=a,b")).collect();
     assert_eq!(seeds.len(), 2, "SEEDS=a,b");
     let mut tally = [0usize; 2];
+    let mut mean = [0.0f64; 2];
     for (objects, seed) in [(1usize, seeds[0]), (2, seeds[1])] {
         let mut sc = data_synth::Config::default();
         sc.scene.width = w;
@@ -35,25 +37,79 @@ fn main() {
             let mut line = format!("{} motions, scene {index}:", objects + 1);
             {
                 let vis: Vec<f32> = mask.iter().map(|&m| if m { 1.0 } else { 0.0 }).collect();
-                let seg = segment(&gt, &vis, &SegmentParams::default()).expect("segment");
-                let known = SegmentParams { motions: Some(objects + 1), ..SegmentParams::default() };
-                let segk = segment(&gt, &vis, &known).expect("segment");
+                let seg = segment(&gt, &vis, &a, &params()).expect("segment");
+                let known = SegmentParams { motions: Some(objects + 1), ..params() };
+                let segk = segment(&gt, &vis, &a, &known).expect("segment");
                 line += &format!("  exact flow: {} motions, agreement {:.3} (K given: {:.3});", seg.fundamentals.len(), agreement(&seg.labels, &s.labels, &mask), agreement(&segk.labels, &s.labels, &mask));
             }
-            for (name, init) in [("zero", None), ("net", Some(model.net.infer(&model.params, &a, &b).expect("network")))] {
-                let r = refine(&a, &b, &cfg, init.as_ref()).expect("refine");
-                let seg = segment(&r.forward, &r.visible, &SegmentParams::default()).expect("segment");
+            for name in ["zero", "net"] {
+                let (forward, visible) = refined(&a, &b, &cfg, name, &model, &format!("{seed}_{index}_{name}"));
+                let seg = segment(&forward, &visible, &a, &params()).expect("segment");
                 let agree = agreement(&seg.labels, &s.labels, &mask);
-                let epe = r.forward.data[..w * h].iter().zip(&r.forward.data[w * h..]).enumerate().map(|(i, (u, v))| (((u - gt.u()[i]) as f64).powi(2) + ((v - gt.v()[i]) as f64).powi(2)).sqrt()).sum::<f64>() / (w * h) as f64;
+                if let Ok(dir) = std::env::var("SEG_DUMP") {
+                    // Labels, truth and first frame side by side, for looking at failures.
+                    let mut img = image::GrayImage::new(3 * w as u32, h as u32);
+                    for i in 0..w * h {
+                        let (x, y) = ((i % w) as u32, (i / w) as u32);
+                        img.put_pixel(x, y, image::Luma([seg.labels[i].saturating_mul(80)]));
+                        img.put_pixel(x + w as u32, y, image::Luma([s.labels[i].saturating_mul(80)]));
+                        img.put_pixel(x + 2 * w as u32, y, image::Luma([(s.frame1[i] * 255.0) as u8]));
+                    }
+                    img.save(format!("{dir}/{seed}_{index}_{name}.png")).expect("dump");
+                }
+                let epe = forward.data[..w * h].iter().zip(&forward.data[w * h..]).enumerate().map(|(i, (u, v))| (((u - gt.u()[i]) as f64).powi(2) + ((v - gt.v()[i]) as f64).powi(2)).sqrt()).sum::<f64>() / (w * h) as f64;
                 line += &format!("  {name}: EPE {epe:.3}, {} motions found, agreement {agree:.3}", seg.fundamentals.len());
                 tally[(name == "net") as usize] += (agree >= 0.9) as usize;
+                mean[(name == "net") as usize] += agree / 8.0;
                 // The same flow with the number of motions given (`--motions K`).
-                let known = SegmentParams { motions: Some(objects + 1), ..SegmentParams::default() };
-                let seg = segment(&r.forward, &r.visible, &known).expect("segment");
+                let known = SegmentParams { motions: Some(objects + 1), ..params() };
+                let seg = segment(&forward, &visible, &a, &known).expect("segment");
                 line += &format!(" (with K given: {:.3})", agreement(&seg.labels, &s.labels, &mask));
             }
             println!("{line}");
         }
     }
-    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of 8, from the network {} of 8", tally[0], tally[1]);
+    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of 8, from the network {} of 8; mean agreement {:.3} and {:.3}", tally[0], tally[1], mean[0], mean[1]);
+}
+
+/// The refined forward flow and visibility of a scene, from zero or from the network; with
+/// `SEG_CACHE=DIR`, read from DIR/KEY.flo and DIR/KEY.vis when there, written there when not.
+fn refined(a: &Plane, b: &Plane, cfg: &RefineConfig, init: &str, model: &epiflow::net::weights::Model, key: &str) -> (Flow, Vec<f32>) {
+    let cache = std::env::var("SEG_CACHE").ok().map(std::path::PathBuf::from);
+    if let Some(dir) = &cache {
+        let (f, v) = (dir.join(format!("{key}.flo")), dir.join(format!("{key}.vis")));
+        if let (Ok(flow), Ok(bytes)) = (epiflow::io::flo::read(&f), std::fs::read(&v)) {
+            return (flow, bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect());
+        }
+    }
+    let start = if init == "net" { Some(model.net.infer(&model.params, a, b).expect("network")) } else { None };
+    let r = refine(a, b, cfg, start.as_ref()).expect("refine");
+    if let Some(dir) = &cache {
+        std::fs::create_dir_all(dir).expect("cache folder");
+        epiflow::io::flo::write(&dir.join(format!("{key}.flo")), &r.forward).expect("cache flow");
+        let bytes: Vec<u8> = r.visible.iter().flat_map(|x| x.to_le_bytes()).collect();
+        epiflow::io::atomic::write_bytes(&dir.join(format!("{key}.vis")), &bytes).expect("cache visibility");
+    }
+    (r.forward, r.visible)
+}
+
+/// The segmentation's settings: the defaults, or as overridden by `SEG_PARAMS`, e.g.
+/// `SEG_PARAMS=motion_cost=0.1,boundary=2,cap_px=3` (for sweeps over the settings).
+fn params() -> SegmentParams {
+    let mut p = SegmentParams::default();
+    for kv in std::env::var("SEG_PARAMS").unwrap_or_default().split(',').filter(|s| !s.is_empty()) {
+        let (k, v) = kv.split_once('=').expect("SEG_PARAMS: name=value,...");
+        let v: f64 = v.parse().expect("SEG_PARAMS: a number");
+        match k {
+            "motion_cost" => p.motion_cost = v,
+            "boundary" => p.boundary = v,
+            "motion_gain" => p.motion_gain = v,
+            "cap_px" => p.cap_px = v,
+            "lambda" => p.lambda = v,
+            "refinements" => p.refinements = v as usize,
+            "max_motions" => p.max_motions = v as usize,
+            _ => panic!("SEG_PARAMS: unknown setting {k}"),
+        }
+    }
+    p
 }

@@ -137,4 +137,6 @@ fn segment_writes_labels_overlay_and_fundamentals() {
     assert_eq!(motions[0]["F"].as_array().unwrap().len(), 3);
     let (f1, f2) = (p.join("frame1.png"), p.join("frame2.png"));
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--motions".as_ref(), "0".as_ref()], "--motions");
+    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--motion-cost=-1".as_ref()], "--motion-cost");
+    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--boundary".as_ref(), "nan".as_ref()], "--boundary");
 }

@@ -17,7 +17,8 @@ fn exact_flow_of_multi_motion_scenes_is_segmented() {
             let s = data_synth::generate(&cfg, seed, index);
             let flow = Flow::from_vec(256, 192, s.forward.clone());
             let visible: Vec<f32> = s.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
-            let seg = segment(&flow, &visible, &SegmentParams::default()).unwrap();
+            let image = epiflow::plane::Plane::from_vec(256, 192, s.frame1.clone());
+            let seg = segment(&flow, &visible, &image, &SegmentParams::default()).unwrap();
             let mask: Vec<bool> = s.occluded.iter().map(|&o| !o).collect();
             let a = agreement(&seg.labels, &s.labels, &mask);
             // Motions that cover a visible share of the frame.
@@ -32,6 +33,6 @@ fn exact_flow_of_multi_motion_scenes_is_segmented() {
 #[test]
 fn too_few_pixels_is_an_error_not_a_panic() {
     let flow = Flow::zeros(8, 8);
-    let r = segment(&flow, &[0.0; 64], &SegmentParams::default());
+    let r = segment(&flow, &[0.0; 64], &epiflow::plane::Plane::zeros(8, 8), &SegmentParams::default());
     assert!(r.unwrap_err().to_string().contains("too few"));
 }

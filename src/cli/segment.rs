@@ -40,6 +40,14 @@ pub struct SegmentArgs {
     /// λ of the self-expression C* = (I + λHᵀH)⁻¹λHᵀH.
     #[arg(long, default_value_t = 10.0)]
     pub lambda: f64,
+    /// Cost of a motion, as the mean Sampson residual (px) over the labelled pixels it must
+    /// save to be kept (when --motions is not given).
+    #[arg(long, default_value_t = SegmentParams::default().motion_cost)]
+    pub motion_cost: f64,
+    /// Price (px of residual) of a label boundary between two pixels of equal intensity; an
+    /// image edge makes it cheaper.
+    #[arg(long, default_value_t = SegmentParams::default().boundary)]
+    pub boundary: f64,
     #[command(flatten)]
     pub init: InitArgs,
     #[command(flatten)]
@@ -54,6 +62,8 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     }
     anyhow::ensure!(a.samples >= 16 && a.samples <= 4000, "--samples must be within 16..=4000");
     anyhow::ensure!(a.lambda.is_finite() && a.lambda > 0.0, "--lambda must be positive");
+    anyhow::ensure!(a.motion_cost.is_finite() && a.motion_cost >= 0.0, "--motion-cost must be finite and ≥ 0");
+    anyhow::ensure!(a.boundary.is_finite() && a.boundary >= 0.0, "--boundary must be finite and ≥ 0");
     let mut cfg = a.solver.config()?;
     cfg.backward = true; // the forward-backward check decides which pixels to segment
     if a.solver.epipolar.is_none() {
@@ -67,8 +77,8 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         None => a.init.resolve()?.flow(&first, &second)?.0,
     };
     let r = solver::refine(&first, &second, &cfg, init.as_ref())?;
-    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, ..Default::default() };
-    let s = segment(&r.forward, &r.visible, &params)?;
+    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, ..Default::default() };
+    let s = segment(&r.forward, &r.visible, &first, &params)?;
     let (w, h) = (first.width as u32, first.height as u32);
     let gray = GrayImage::from_raw(w, h, s.labels.clone()).context("label image size")?;
     io::image::write_png(&a.out, &DynamicImage::ImageLuma8(gray))?;

@@ -1,0 +1,299 @@
+//! Motion segmentation by epipolar subspaces (paper Sec. 3.3, Fig. 2), finished as an
+//! energy-based multi-model fit (PEARL: Isack & Boykov, IJCV 2012).
+//!
+//! 1. Sample n visible pixels (stratified, fixed seed) and form their epipolar vectors h_i
+//!    (Hartley-normalised) into H (9×n).
+//! 2. Self-expression C* = (I + λHᵀH)⁻¹λHᵀH (paper Eq. 9) in closed form from H = UΣVᵀ:
+//!    C* = V diag(λσ²/(1 + λσ²)) Vᵀ — the n×n inverse of the paper is never formed (`spectral`).
+//! 3. Affinity A = |C*| + |C*ᵀ|; spectral clustering on the normalised Laplacian: k-means
+//!    (k-means++ seeding, fixed seed) on the row-normalised eigenvectors, into the given number
+//!    of motions or, without one, into `max_motions` clusters that step 5 prunes.
+//! 4. One F per cluster (robust 8-point). The clusters only propose motions; the labels come
+//!    from minimising over every pixel
+//!      E(l, F) = Σ_p min(d_S(p; F_{l_p}), cap) + Σ_{p~q} w_pq [l_p ≠ l_q] + h·#motions,
+//!    d_S the Sampson distance, w_pq the contrast-sensitive Potts weight of `expansion` (a label
+//!    boundary is cheap on an image edge, dear in a flat region), h a cost per motion. The
+//!    rounds alternate α-expansion on l, a refit of each F from its pixels, and (without a
+//!    given number of motions) the greedy removal of any motion whose pixels the others take
+//!    over for less than h.
+//!
+//! Why not label each pixel by its smallest residual (sessions 4–11): in the flat interior of a
+//! surface the estimated flow is interpolated, not measured, so its residuals there say little,
+//! and a merge threshold on median residuals cannot tell the planar parts of one rigid motion
+//! (each admits a family of F) from a slow object; the cost per motion and the boundary price
+//! decide both in one energy.
+
+pub mod expansion;
+pub mod maxflow;
+pub mod spectral;
+
+use crate::energy::epipolar::eight_point;
+use crate::energy::epipolar::gram::{h, Correspondences};
+use crate::energy::epipolar::normalize::hartley;
+use crate::energy::epipolar::sampson::residual;
+use crate::error::{Error, Result};
+use crate::flow::Flow;
+use crate::plane::Plane;
+use data_synth::rng::Rng;
+use expansion::Potts;
+use maxflow::Graph;
+use nalgebra::{DMatrix, Matrix3};
+use rayon::prelude::*;
+pub use spectral::{eigengap, self_expression};
+
+/// Settings of the segmentation.
+#[derive(Clone, Debug)]
+pub struct SegmentParams {
+    /// Sampled points.
+    pub samples: usize,
+    /// λ of the self-expression.
+    pub lambda: f64,
+    /// Number of motions; None = chosen by the cost per motion, from `max_motions` proposals.
+    pub motions: Option<usize>,
+    /// Motions proposed by the clustering when their number is not given.
+    pub max_motions: usize,
+    /// Expansion/refit rounds.
+    pub refinements: usize,
+    /// Sampson residuals (px) are capped here, so that gross flow errors cost a bounded amount.
+    pub cap_px: f64,
+    /// β: the price (in px of residual) of a label boundary between two pixels of equal intensity.
+    pub boundary: f64,
+    /// h / (labelled pixels): the mean residual (px) a motion must save over the image to be kept.
+    pub motion_cost: f64,
+    /// The mean residual (px) a motion must save over its own pixels to be kept: measured on
+    /// data_synth (seeds 51/52, 61/62), true motions save 0.8 (a slow 3 % object, exact flow)
+    /// to 5 px (the cap) and the spurious ones that fit an estimated flow's errors 0.05–0.55.
+    pub motion_gain: f64,
+    /// Smallest motion kept, as a fraction of the labelled pixels.
+    pub min_fraction: f64,
+}
+
+impl Default for SegmentParams {
+    fn default() -> Self {
+        SegmentParams { samples: 800, lambda: 10.0, motions: None, max_motions: 5, refinements: 5, cap_px: 5.0, boundary: 1.0, motion_cost: 0.02, motion_gain: 0.7, min_fraction: 0.005 }
+    }
+}
+
+/// The segmentation.
+#[derive(Clone, Debug)]
+pub struct Segmentation {
+    /// Motion label per pixel (0 = the largest motion); 255 where no label applies (occluded).
+    pub labels: Vec<u8>,
+    /// One F per motion (level-0 pixel coordinates, unit norm).
+    pub fundamentals: Vec<Matrix3<f64>>,
+    /// The sampled pixels and their cluster.
+    pub samples: Vec<(usize, usize)>,
+    /// Eigenvalues of the normalised Laplacian, smallest first (for the eigengap).
+    pub spectrum: Vec<f64>,
+}
+
+/// Segments `flow` into rigid motions; `visible` marks the pixels that may be sampled and
+/// labelled, `image` (the first frame, the flow's size) places the boundaries.
+pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -> Result<Segmentation> {
+    let (w, hgt) = (flow.width, flow.height);
+    let n_pix = flow.pixels();
+    if image.width != w || image.height != hgt || visible.len() != n_pix {
+        return Err(Error::Invalid(format!("segment: flow {w}×{hgt}, image {}×{}, mask of {} pixels", image.width, image.height, visible.len())));
+    }
+    let inside: Vec<bool> = (0..n_pix)
+        .map(|i| {
+            let (x, y) = ((i % w) as f32 + flow.u()[i], (i / w) as f32 + flow.v()[i]);
+            visible[i] > 0.0 && x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (hgt - 1) as f32
+        })
+        .collect();
+    let candidates: Vec<usize> = (0..n_pix).filter(|&i| inside[i]).collect();
+    if candidates.len() < 16 {
+        return Err(Error::Invalid(format!("only {} usable pixels: too few to segment", candidates.len())));
+    }
+    // Stratified sampling: one random pixel per stretch of the candidates, in order.
+    let mut rng = Rng::new(0x5e6);
+    let n = p.samples.clamp(16, candidates.len());
+    let step = (candidates.len() as f64 / n as f64).max(1.0);
+    let picks: Vec<usize> = (0..n).map(|k| candidates[((k as f64 + rng.uniform()) * step).min((candidates.len() - 1) as f64) as usize]).collect();
+    // H of the samples, normalised.
+    let pts: Vec<(f64, f64, f64, f64)> = picks.iter().map(|&i| ((i % w) as f64, (i / w) as f64, (i % w) as f64 + flow.u()[i] as f64, (i / w) as f64 + flow.v()[i] as f64)).collect();
+    let t1 = hartley(pts.iter().map(|q| (q.0, q.1, 1.0)));
+    let t2 = hartley(pts.iter().map(|q| (q.2, q.3, 1.0)));
+    let hm = DMatrix::from_fn(9, n, |r, c| {
+        let (a, b) = t1.apply(pts[c].0, pts[c].1);
+        let (cc, d) = t2.apply(pts[c].2, pts[c].3);
+        h(a, b, cc, d)[r]
+    });
+    let cstar = self_expression(&hm, p.lambda);
+    let affinity = DMatrix::from_fn(n, n, |i, j| if i == j { 0.0 } else { cstar[(i, j)].abs() + cstar[(j, i)].abs() });
+    let (spectrum, vectors) = spectral::laplacian_spectrum(&affinity)?;
+    let k = p.motions.unwrap_or(p.max_motions).clamp(1, n.min(20));
+    let clusters = spectral::kmeans_rows(&vectors.columns(0, k).into_owned(), k, &mut rng);
+    // One F per cluster from its samples: the proposals.
+    let mut fs: Vec<Matrix3<f64>> = (0..k).filter_map(|c| fit_subset(flow, picks.iter().zip(&clusters).filter(|(_, &l)| l == c).map(|(&i, _)| i))).collect();
+    if fs.is_empty() {
+        return Err(Error::Invalid("no cluster had enough points to fit a fundamental matrix".into()));
+    }
+    // D_p(l) = min(d_S, cap) where the pixel is usable, 0 (no opinion) where it is not.
+    // (Weighting it by the texture confidence |∇I|²/(|∇I|² + g₀²), as the F fit does: 4 and 4
+    // of 8 scenes of seeds 61/62 against 4 and 5 without.)
+    let data_of = |fs: &[Matrix3<f64>]| -> Vec<Vec<f64>> {
+        fs.par_iter()
+            .map(|f| {
+                (0..n_pix)
+                    .map(|i| {
+                        if !inside[i] {
+                            return 0.0;
+                        }
+                        let (x, y) = ((i % w) as f64, (i / w) as f64);
+                        residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs().min(p.cap_px)
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    let potts = Potts::contrast(image, p.boundary);
+    let motion_cost = p.motion_cost * candidates.len() as f64;
+    let mut graph = Graph::default();
+    let mut data = data_of(&fs);
+    let mut labels: Vec<u8> = (0..n_pix).map(|i| nearest(&data, i, usize::MAX)).collect();
+    for round in 0..=p.refinements {
+        // The first refit takes each pixel's nearest proposal without the boundary price: a
+        // small motion whose proposal, fitted to a mixed cluster, is still poor would lose its
+        // pixels to its neighbours before a refit could improve it (exact flow, seed 52: a 5 %
+        // motion lost).
+        if round > 0 {
+            potts.expand(&data, &mut labels, 4, &mut graph);
+        }
+        // Refit each F from its usable pixels; a model too small to fit or to keep is dropped.
+        let total = labels.iter().zip(&inside).filter(|(_, &v)| v).count();
+        let refit: Vec<Option<Matrix3<f64>>> = (0..fs.len())
+            .map(|j| {
+                let own: Vec<usize> = (0..n_pix).filter(|&i| inside[i] && labels[i] == j as u8).collect();
+                if (own.len() as f64) < p.min_fraction * total as f64 {
+                    return None;
+                }
+                fit_subset(flow, own.into_iter())
+            })
+            .collect();
+        let kept: Vec<usize> = (0..fs.len()).filter(|&j| refit[j].is_some()).collect();
+        if kept.is_empty() {
+            return Err(Error::Invalid("segmentation lost every motion model".into()));
+        }
+        fs = kept.iter().map(|&j| refit[j].expect("kept")).collect();
+        data = data_of(&fs);
+        relabel(&mut labels, &kept, &data);
+        // (Selection compares energies, so it waits for labels that expansion has optimised.)
+        if p.motions.is_none() && round > 0 {
+            // Greedy model selection: a motion must save, against its pixels going each to its
+            // best other motion, more than h in all and more than `motion_gain` per pixel of
+            // its own; of those that do not, the one saving least is dropped, and again.
+            while fs.len() > 1 {
+                let e = potts.energy(&data, &labels);
+                let weakest = (0..fs.len())
+                    .filter_map(|j| {
+                        let mut l = labels.clone();
+                        let mut own = 0usize;
+                        l.iter_mut().enumerate().filter(|(_, x)| **x == j as u8).for_each(|(i, x)| {
+                            *x = nearest(&data, i, j);
+                            own += inside[i] as usize;
+                        });
+                        let saving = potts.energy(&data, &l) - e;
+                        (saving < motion_cost || saving < p.motion_gain * own as f64).then_some((j, saving))
+                    })
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                let Some((drop, _)) = weakest else { break };
+                let kept: Vec<usize> = (0..fs.len()).filter(|&j| j != drop).collect();
+                fs.remove(drop);
+                data.remove(drop);
+                relabel(&mut labels, &kept, &data);
+            }
+        }
+    }
+    potts.expand(&data, &mut labels, 4, &mut graph);
+    labels.iter_mut().zip(&inside).filter(|(_, &v)| !v).for_each(|(l, _)| *l = 255);
+    // Order motions by size (0 = largest) and relabel.
+    let mut counts = vec![0usize; fs.len()];
+    labels.iter().filter(|&&l| (l as usize) < fs.len()).for_each(|&l| counts[l as usize] += 1);
+    let mut order: Vec<usize> = (0..fs.len()).collect();
+    order.sort_by(|&a, &b| counts[b].cmp(&counts[a]).then(a.cmp(&b)));
+    let mut rank = vec![0u8; fs.len()];
+    order.iter().enumerate().for_each(|(r, &j)| rank[j] = r as u8);
+    labels.iter_mut().filter(|l| (**l as usize) < fs.len()).for_each(|l| *l = rank[*l as usize]);
+    let fundamentals = order.iter().map(|&j| fs[j]).collect();
+    Ok(Segmentation { labels, fundamentals, samples: picks.into_iter().zip(clusters).collect(), spectrum })
+}
+
+/// The motion of smallest data cost at pixel i, other than `except`.
+fn nearest(data: &[Vec<f64>], i: usize, except: usize) -> u8 {
+    (0..data.len()).filter(|&j| j != except).min_by(|&a, &b| data[a][i].total_cmp(&data[b][i])).expect("another motion") as u8
+}
+
+/// After the models were cut down to `kept` (old indices, in order): renumbers the labels, and
+/// gives the pixels of a dropped model their nearest surviving one.
+fn relabel(labels: &mut [u8], kept: &[usize], data: &[Vec<f64>]) {
+    let mut map = [u8::MAX; 256];
+    kept.iter().enumerate().for_each(|(new, &old)| map[old] = new as u8);
+    for (i, l) in labels.iter_mut().enumerate() {
+        *l = if map[*l as usize] == u8::MAX { nearest(data, i, usize::MAX) } else { map[*l as usize] };
+    }
+}
+
+/// Robust F from the pixels `idx` of `flow` (None with fewer than 8).
+fn fit_subset(flow: &Flow, idx: impl Iterator<Item = usize>) -> Option<Matrix3<f64>> {
+    let mut w = vec![0.0f32; flow.pixels()];
+    let mut count = 0;
+    for i in idx {
+        w[i] = 1.0;
+        count += 1;
+    }
+    if count < 8 {
+        return None;
+    }
+    let corr = Correspondences::new(flow, &w);
+    eight_point::fit(flow, &corr)
+}
+
+/// Fraction of pixels (where `truth` is not 255 and `mask`) on which `labels` agree with `truth`
+/// under the best one-to-one relabelling (exhaustive over permutations, up to 7 labels).
+pub fn agreement(labels: &[u8], truth: &[u8], mask: &[bool]) -> f64 {
+    let kl = labels.iter().filter(|&&l| l != 255).map(|&l| l as usize + 1).max().unwrap_or(1);
+    let kt = truth.iter().filter(|&&l| l != 255).map(|&l| l as usize + 1).max().unwrap_or(1);
+    let k = kl.max(kt).min(7);
+    let mut conf = vec![vec![0usize; k]; k];
+    let mut total = 0usize;
+    for i in 0..labels.len() {
+        if mask[i] && labels[i] != 255 && truth[i] != 255 && (labels[i] as usize) < k && (truth[i] as usize) < k {
+            conf[labels[i] as usize][truth[i] as usize] += 1;
+            total += 1;
+        }
+    }
+    if total == 0 {
+        return 0.0;
+    }
+    let mut perm: Vec<usize> = (0..k).collect();
+    let mut best = 0usize;
+    permute(&mut perm, 0, &mut |p| best = best.max((0..k).map(|a| conf[a][p[a]]).sum()));
+    best as f64 / total as f64
+}
+
+/// Calls `f` on every ordering of `p[at..]` (p itself restored afterwards).
+pub(crate) fn permute(p: &mut Vec<usize>, at: usize, f: &mut dyn FnMut(&[usize])) {
+    if at == p.len() {
+        f(p);
+        return;
+    }
+    for i in at..p.len() {
+        p.swap(at, i);
+        permute(p, at + 1, f);
+        p.swap(at, i);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn agreement_uses_the_best_permutation() {
+        let truth = [0u8, 0, 1, 1, 2, 2, 255];
+        let labels = [2u8, 2, 0, 0, 1, 0, 1];
+        let a = agreement(&labels, &truth, &[true; 7]);
+        assert!((a - 5.0 / 6.0).abs() < 1e-12, "{a}");
+    }
+}
