@@ -23,6 +23,7 @@ fn main() {
     assert_eq!(seeds.len(), 2, "SEEDS=a,b");
     let mut tally = [0usize; 2];
     let mut mean = [0.0f64; 2];
+    let mut seconds: Vec<f64> = Vec::new();
     for (objects, seed) in [(1usize, seeds[0]), (2, seeds[1])] {
         let mut sc = data_synth::Config::default();
         sc.scene.width = w;
@@ -44,7 +45,9 @@ fn main() {
             }
             for name in ["zero", "net"] {
                 let (forward, visible) = refined(&a, &b, &cfg, name, &model, &format!("{seed}_{index}_{name}"));
+                let clock = std::time::Instant::now();
                 let seg = segment(&forward, &visible, &a, &params()).expect("segment");
+                seconds.push(clock.elapsed().as_secs_f64());
                 let agree = agreement(&seg.labels, &s.labels, &mask);
                 if let Ok(dir) = std::env::var("SEG_DUMP") {
                     // Labels, truth and first frame side by side, for looking at failures.
@@ -69,7 +72,10 @@ fn main() {
             println!("{line}");
         }
     }
-    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of 8, from the network {} of 8; mean agreement {:.3} and {:.3}", tally[0], tally[1], mean[0], mean[1]);
+    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of 8, from the network {} of 8; mean agreement {:.3} and {:.3}; segmentation median {:.2} s", tally[0], tally[1], mean[0], mean[1], {
+        seconds.sort_by(f64::total_cmp);
+        seconds[seconds.len() / 2]
+    });
 }
 
 /// The refined forward flow and visibility of a scene, from zero or from the network; with
