@@ -139,4 +139,24 @@ fn segment_writes_labels_overlay_and_fundamentals() {
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--motions".as_ref(), "0".as_ref()], "--motions");
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--motion-cost=-1".as_ref()], "--motion-cost");
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--boundary".as_ref(), "nan".as_ref()], "--boundary");
+    // --flow is segmented as it is: the scene's exact flow and backward flow give every motion.
+    let labels2 = d.join("labels2.png");
+    let out = bin()
+        .args(["segment", "--pair"])
+        .arg(&f1)
+        .arg(&f2)
+        .arg("--flow")
+        .arg(p.join("flow.flo"))
+        .arg("--flow-backward")
+        .arg(p.join("extra/flow_backward.flo"))
+        .arg("-o")
+        .arg(&labels2)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(image::open(&labels2).unwrap().to_luma8().dimensions(), (128, 96));
+    // A flow of another size is refused.
+    let small = d.join("small.flo");
+    epiflow::io::flo::write(&small, &epiflow::flow::Flow::zeros(64, 48)).unwrap();
+    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--flow".as_ref(), small.as_os_str()], "--flow is 64×48");
 }

@@ -7,6 +7,7 @@ use super::solver_args::SolverArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use epiflow::energy::epipolar::EpipolarParams;
+use epiflow::energy::occlusion;
 use epiflow::io::{self, atomic};
 use epiflow::segment::{segment, SegmentParams};
 use epiflow::solver;
@@ -19,9 +20,13 @@ pub struct SegmentArgs {
     /// The two frames.
     #[arg(long, num_args = 2, value_names = ["FIRST", "SECOND"], required = true)]
     pub pair: Vec<PathBuf>,
-    /// Use this flow instead of refining one (.flo, KITTI .png, .npy).
+    /// Segment this forward flow as it is instead of refining one (.flo, KITTI .png, .npy).
     #[arg(long)]
     pub flow: Option<PathBuf>,
+    /// With --flow: the backward flow, for the forward-backward occlusion check (without it,
+    /// every pixel whose flow stays in the frame is segmented).
+    #[arg(long, requires = "flow")]
+    pub flow_backward: Option<PathBuf>,
     /// Label image (PNG, one gray level per motion id; 255 = occluded).
     #[arg(short, long, default_value = "labels.png")]
     pub out: PathBuf,
@@ -72,13 +77,28 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     }
     let first = io::image::load_gray(&a.pair[0])?;
     let second = io::image::load_gray(&a.pair[1])?;
-    let init = match &a.flow {
-        Some(p) => Some(io::read_flow(p).with_context(|| "reading --flow")?.0),
-        None => a.init.resolve()?.flow(&first, &second)?.0,
+    let read = |p: &PathBuf, what: &str| -> Result<epiflow::flow::Flow> {
+        let f = io::read_flow(p).with_context(|| format!("reading {what}"))?.0;
+        anyhow::ensure!((f.width, f.height) == (first.width, first.height), "{what} is {}×{}, the frames {}×{}", f.width, f.height, first.width, first.height);
+        Ok(f)
     };
-    let r = solver::refine(&first, &second, &cfg, init.as_ref())?;
+    let (forward, visible) = match &a.flow {
+        Some(p) => {
+            let fwd = read(p, "--flow")?;
+            let visible = match &a.flow_backward {
+                Some(b) => occlusion::visibility(&fwd, &read(b, "--flow-backward")?, cfg.occlusion, 1.0),
+                None => vec![1.0; fwd.pixels()],
+            };
+            (fwd, visible)
+        }
+        None => {
+            let init = a.init.resolve()?.flow(&first, &second)?.0;
+            let r = solver::refine(&first, &second, &cfg, init.as_ref())?;
+            (r.forward, r.visible)
+        }
+    };
     let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, ..Default::default() };
-    let s = segment(&r.forward, &r.visible, &first, &params)?;
+    let s = segment(&forward, &visible, &first, &params)?;
     let (w, h) = (first.width as u32, first.height as u32);
     let gray = GrayImage::from_raw(w, h, s.labels.clone()).context("label image size")?;
     io::image::write_png(&a.out, &DynamicImage::ImageLuma8(gray))?;
