@@ -26,31 +26,18 @@ impl Potts {
         let (w, h) = (image.width, image.height);
         let d = &image.data;
         let diff = |p: usize, q: usize| (d[p] as f64 - d[q] as f64).powi(2);
-        let (mut sum, mut count) = (0.0, 0usize);
-        for y in 0..h {
-            for x in 0..w {
-                let p = y * w + x;
-                if x + 1 < w {
-                    sum += diff(p, p + 1);
-                    count += 1;
-                }
-                if y + 1 < h {
-                    sum += diff(p, p + w);
-                    count += 1;
-                }
-            }
-        }
+        let (sum, count) = neighbours(w, h).fold((0.0, 0usize), |(s, c), (p, q, _)| (s + diff(p, q), c + 1));
         let scale = 1.0 / (2.0 * (sum / count.max(1) as f64).max(1e-12));
-        let weight = |p: usize, q: usize| beta * (-diff(p, q) * scale).exp();
-        let right = (0..w * h).map(|p| if p % w + 1 < w { weight(p, p + 1) } else { 0.0 }).collect();
-        let down = (0..w * h).map(|p| if p / w + 1 < h { weight(p, p + w) } else { 0.0 }).collect();
+        let (mut right, mut down) = (vec![0.0; w * h], vec![0.0; w * h]);
+        for (p, q, is_right) in neighbours(w, h) {
+            (if is_right { &mut right } else { &mut down })[p] = beta * (-diff(p, q) * scale).exp();
+        }
         Potts { width: w, height: h, right, down }
     }
 
     /// The neighbour pairs (p, q, w_pq) with w_pq > 0.
     fn pairs(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
-        let w = self.width;
-        (0..self.right.len()).flat_map(move |p| [(p, p + 1, self.right[p]), (p, p + w, self.down[p])]).filter(|&(_, _, c)| c > 0.0)
+        neighbours(self.width, self.height).map(|(p, q, is_right)| (p, q, if is_right { self.right[p] } else { self.down[p] })).filter(|&(_, _, c)| c > 0.0)
     }
 
     /// E(l) for data costs `data[l][p]`.
@@ -110,6 +97,12 @@ impl Potts {
         let keep = graph.source_side();
         labels.iter().zip(&keep).map(|(&l, &k)| if k { l } else { alpha }).collect()
     }
+}
+
+/// The 4-connected neighbour pairs of a W×H grid, p ascending and (p, p + 1) before (p, p + W):
+/// (p, q, whether q is p's right neighbour).
+fn neighbours(w: usize, h: usize) -> impl Iterator<Item = (usize, usize, bool)> {
+    (0..w * h).flat_map(move |p| [(p % w + 1 < w).then_some((p, p + 1, true)), (p / w + 1 < h).then_some((p, p + w, false))]).flatten()
 }
 
 #[cfg(test)]

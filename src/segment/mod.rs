@@ -95,12 +95,8 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     if image.width != w || image.height != hgt || visible.len() != n_pix {
         return Err(Error::Invalid(format!("segment: flow {w}×{hgt}, image {}×{}, mask of {} pixels", image.width, image.height, visible.len())));
     }
-    let inside: Vec<bool> = (0..n_pix)
-        .map(|i| {
-            let (x, y) = ((i % w) as f32 + flow.u()[i], (i / w) as f32 + flow.v()[i]);
-            visible[i] > 0.0 && x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (hgt - 1) as f32
-        })
-        .collect();
+    // Usable: visible, and carried inside the frame (the correspondences' own weights).
+    let inside: Vec<bool> = Correspondences::new(flow, visible).w.iter().map(|&x| x > 0.0).collect();
     let candidates: Vec<usize> = (0..n_pix).filter(|&i| inside[i]).collect();
     if candidates.len() < 16 {
         return Err(Error::Invalid(format!("only {} usable pixels: too few to segment", candidates.len())));
