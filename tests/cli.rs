@@ -158,5 +158,11 @@ fn segment_writes_labels_overlay_and_fundamentals() {
     // A flow of another size is refused.
     let small = d.join("small.flo");
     epiflow::io::flo::write(&small, &epiflow::flow::Flow::zeros(64, 48)).unwrap();
-    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--flow".as_ref(), small.as_os_str()], "--flow is 64×48");
+    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--flow".as_ref(), small.as_os_str()], "initial flow is 64x48");
+    // So is one with a NaN vector.
+    let mut nan = epiflow::flow::Flow::zeros(128, 96);
+    nan.data[7] = f32::NAN;
+    let nan_path = d.join("nan.flo");
+    epiflow::io::flo::write(&nan_path, &nan).unwrap();
+    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--flow".as_ref(), nan_path.as_os_str()], "non-finite");
 }

@@ -77,9 +77,10 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     }
     let first = io::image::load_gray(&a.pair[0])?;
     let second = io::image::load_gray(&a.pair[1])?;
+    // A given flow passes the checks refine makes of an initial flow (the frames' size, finite).
     let read = |p: &PathBuf, what: &str| -> Result<epiflow::flow::Flow> {
         let f = io::read_flow(p).with_context(|| format!("reading {what}"))?.0;
-        anyhow::ensure!((f.width, f.height) == (first.width, first.height), "{what} is {}×{}, the frames {}×{}", f.width, f.height, first.width, first.height);
+        solver::check_inputs(&first, &second, Some(&f)).with_context(|| what.to_string())?;
         Ok(f)
     };
     let (forward, visible) = match &a.flow {
