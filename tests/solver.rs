@@ -211,6 +211,7 @@ fn auto_epipolar_is_f_on_rigid_scenes_and_none_on_dynamic_ones() {
     let (auto, _) = run(0, 6, EpipolarMode::Auto);
     let (f, _) = run(0, 6, EpipolarMode::F);
     assert_eq!(auto.report.rigid, Some(true));
+    assert_eq!(auto.report.rectified, Some(false));
     assert!(bit_identical(&auto.forward.data, &f.forward.data));
     let seed = (1..60).find(|&s| run(2, s, EpipolarMode::None).1 >= 0.25).expect("a scene with large moving objects");
     let (auto, moving) = run(2, seed, EpipolarMode::Auto);
@@ -219,4 +220,35 @@ fn auto_epipolar_is_f_on_rigid_scenes_and_none_on_dynamic_ones() {
     assert_eq!(auto.report.rigid, Some(false));
     assert!(bit_identical(&auto.forward.data, &none.forward.data));
     assert_eq!(none.report.rigid, None);
+}
+
+/// `--epipolar auto` on data_synth's rectified stereo pairs: it finds them rectified, and the
+/// rectified F lowers the error against no epipolar term on each (the flow is (−d, 0): the term
+/// removes the vertical error and makes the search for large disparities one-dimensional).
+#[test]
+fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
+    use epiflow::energy::epipolar::{EpipolarMode, EpipolarParams};
+    let (w, h) = (160, 120);
+    for seed in [2, 3] {
+        let mut sc = data_synth::Config::default();
+        (sc.scene.width, sc.scene.height, sc.scene.objects, sc.scene.stereo) = (w, h, (1, 2), true);
+        let s = data_synth::generate(&sc, seed, 0);
+        let truth = Flow::from_vec(w, h, s.forward.clone());
+        let run = |epipolar: EpipolarParams| {
+            let cfg = RefineConfig { energy: epiflow::energy::EnergyParams { epipolar, ..Default::default() }, ..Default::default() };
+            refine(&Plane::from_vec(w, h, s.frame1.clone()), &Plane::from_vec(w, h, s.frame2.clone()), &cfg, None).unwrap()
+        };
+        let auto = run(EpipolarParams::auto());
+        let none = run(EpipolarParams { mode: EpipolarMode::None, ..Default::default() });
+        let visible_epe = |r: &epiflow::solver::Refined| {
+            let n = w * h;
+            let vis: Vec<usize> = (0..n).filter(|&i| !s.occluded[i]).collect();
+            vis.iter().map(|&i| ((r.forward.data[i] - truth.data[i]).powi(2) + (r.forward.data[n + i] - truth.data[n + i]).powi(2)).sqrt() as f64).sum::<f64>() / vis.len() as f64
+        };
+        let (e_auto, e_none) = (visible_epe(&auto), visible_epe(&none));
+        println!("stereo scene {seed}: EPE (visible) auto {e_auto:.4} (rectified {:?}), none {e_none:.4}", auto.report.rectified);
+        assert_eq!(auto.report.rectified, Some(true), "scene {seed}");
+        assert_eq!(auto.report.rigid, Some(true), "scene {seed}");
+        assert!(e_auto < e_none, "scene {seed}: {e_auto} against {e_none}");
+    }
 }

@@ -55,6 +55,12 @@ pub struct SceneParams {
     /// Distance range of the background wall (world units); static items sit in front of it,
     /// moving objects nearer still.
     pub depth: (f64, f64),
+    /// A rectified stereo pair instead of two frames in time: the second camera is the first
+    /// moved sideways along its own x axis by a baseline of 0.3–1 × `camera_translation`, with no
+    /// rotation, and nothing moves (both views are taken at the same instant), so every flow
+    /// vector is horizontal, (−f·B/Z, 0). The random draws are those of the scene without it.
+    #[serde(default)]
+    pub stereo: bool,
 }
 
 impl SceneParams {
@@ -78,6 +84,7 @@ impl Default for SceneParams {
             object_rotation: 0.08,
             static_items: (1, 4),
             depth: (8.0, 14.0),
+            stereo: false,
         }
     }
 }
@@ -221,7 +228,13 @@ impl Scene {
         let dir = unit(Vector3::new(rng.normal(), 0.4 * rng.normal(), rng.normal()));
         let ct = dir * rng.uniform_in(0.3, 1.0) * p.camera_translation;
         // Camera motion C ↦ R C + c: world → camera 2 is the inverse.
-        let cam_motion = Rigid::about(omega, Vector3::zeros(), ct);
+        let cam_motion = if p.stereo {
+            // The baseline keeps the drawn length and the sign of its x component.
+            motions.iter_mut().for_each(|m| *m = Rigid::identity());
+            Rigid::about(Vector3::zeros(), Vector3::zeros(), Vector3::new(ct.norm().copysign(ct.x), 0.0, 0.0))
+        } else {
+            Rigid::about(omega, Vector3::zeros(), ct)
+        };
         Scene { k, camera: cam_motion.inverse(), surfaces, motions, textures }
     }
 

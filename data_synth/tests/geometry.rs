@@ -144,3 +144,27 @@ fn frame2_rendered_at_x_plus_flow_reproduces_frame1_exactly() {
         assert!(shifted > 1e-3, "the check would not see a 0.5 px error");
     }
 }
+
+/// `stereo`: every visible pixel's flow is horizontal and of one sign (the camera moved along
+/// its x axis only, nothing else moved), it is not all zero, and the scene is the one drawn
+/// without `stereo` (the same camera intrinsics and objects: only the second view changed).
+#[test]
+fn stereo_pairs_have_horizontal_flow_of_one_sign() {
+    for index in 0..4 {
+        let mono = generate(&small((0, 2)), 21, index);
+        let mut c = small((0, 2));
+        c.scene.stereo = true;
+        let s = generate(&c, 21, index);
+        assert_eq!((s.meta.k.f, s.meta.objects.len()), (mono.meta.k.f, mono.meta.objects.len()), "pair {index}: the scene itself changed");
+        let n = s.meta.width * s.meta.height;
+        let visible: Vec<usize> = (0..n).filter(|&i| !s.occluded[i]).collect();
+        let max_v = visible.iter().map(|&i| s.forward[n + i].abs()).fold(0.0f32, f32::max);
+        let (neg, pos) = (visible.iter().filter(|&&i| s.forward[i] < 0.0).count(), visible.iter().filter(|&&i| s.forward[i] > 0.0).count());
+        let mean_u = visible.iter().map(|&i| s.forward[i].abs() as f64).sum::<f64>() / visible.len() as f64;
+        println!("stereo pair {index}: mean |u| {mean_u:.3} px, max |v| {max_v:.2e} px, {neg} negative / {pos} positive u");
+        assert!(max_v < 1e-3, "pair {index}: vertical flow {max_v}");
+        assert!(mean_u > 0.5, "pair {index}: mean |u| {mean_u}");
+        assert!(neg == 0 || pos == 0, "pair {index}: disparities of both signs");
+        assert!(s.meta.objects.iter().all(|o| o.relative.r == s.meta.camera.r && o.relative.t == s.meta.camera.t), "pair {index}: something moved");
+    }
+}

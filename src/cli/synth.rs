@@ -57,6 +57,10 @@ pub struct SynthArgs {
     /// 0.4 units, so nearer walls mean larger flow).
     #[arg(long, default_value = "8-14")]
     pub depth: String,
+    /// Rectified stereo pairs: the second camera moved sideways along its x axis, no rotation,
+    /// nothing moving (the objects stand still), so the flow is (−disparity, 0).
+    #[arg(long)]
+    pub stereo: bool,
 }
 
 fn depth_range(s: &str) -> Result<(f64, f64)> {
@@ -129,6 +133,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     cfg.scene.height = a.height;
     cfg.scene.objects = range(&a.objects)?;
     cfg.scene.depth = depth_range(&a.depth)?;
+    cfg.scene.stereo = a.stereo;
     let mut photos = match &a.textures {
         Some(d) => load_photos(d)?,
         None => Vec::new(),

@@ -7,7 +7,7 @@ use super::config::RefineConfig;
 use super::median::{guided_median_filter, median_filter};
 use super::minimize::minimize;
 use super::report::{LevelReport, Report, SolveReport};
-use crate::energy::epipolar::{rigidity, EpipolarMode};
+use crate::energy::epipolar::{calib, rigidity, EpipolarMode, AUTO_RECTIFIED_CUT_PX};
 use crate::energy::occlusion::{occluded_fraction, visibility, OcclusionCheck};
 use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
@@ -99,25 +99,30 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     let p1 = Pyramid::build(first, count, cfg.scale_factor);
     let p2 = Pyramid::build(second, count, cfg.scale_factor);
     let coarsest = &p1.levels[count - 1];
-    let (mut fwd, mut bwd) = match init {
-        Some(f) => {
-            let c = f.resized(coarsest.width, coarsest.height);
-            let mut b = c.clone();
-            b.data.iter_mut().for_each(|x| *x = -*x);
-            (c, b)
-        }
-        None => (Flow::zeros(coarsest.width, coarsest.height), Flow::zeros(coarsest.width, coarsest.height)),
+    // The flows that enter the coarsest level: the initial flow's (−init backward), or zero.
+    // With an initial flow, a second path from zero runs beside it up to the first level of at
+    // least `init_fallback_scale` (the coarsest if 0); there the lower energy wins.
+    let entering = || {
+        let (w, h) = (coarsest.width, coarsest.height);
+        let zero = || (Flow::zeros(w, h), Flow::zeros(w, h));
+        let paths = match init {
+            Some(f) => {
+                let c = f.resized(w, h);
+                let mut b = c.clone();
+                b.data.iter_mut().for_each(|x| *x = -*x);
+                (c, b)
+            }
+            None => zero(),
+        };
+        (paths, (init.is_some() && cfg.init_fallback).then(zero))
     };
     let start = if init.is_some() { "init" } else { "zero" };
     let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), ..Default::default() };
     let finest = cfg.skip_finest.min(count - 1);
-    // With an initial flow, a second path from zero runs beside it up to the first level of at
-    // least `init_fallback_scale` (the coarsest if 0); there the lower energy wins.
-    let mut alt: Option<(Flow, Flow)> = (init.is_some() && cfg.init_fallback).then(|| {
-        let (w, h) = (coarsest.width, coarsest.height);
-        (Flow::zeros(w, h), Flow::zeros(w, h))
-    });
-    for l in (finest..count).rev() {
+    let ((mut fwd, mut bwd), mut alt) = entering();
+    let mut l = count;
+    while l > finest {
+        l -= 1;
         let (w, h) = (p1.levels[l].width, p1.levels[l].height);
         if (fwd.width, fwd.height) != (w, h) {
             fwd = fwd.resized(w, h);
@@ -128,7 +133,16 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
         // The frames (with their derivatives) of this level, shared by both paths and the
         // comparison between them.
         let frames = (Frame::new(p1.levels[l].clone()), Frame::new(p2.levels[l].clone()));
-        let level_cfg = epipolar_for_level(cfg, &mut report.rigid, &frames.0, &fwd, &bwd, scale);
+        let undecided = report.rectified.is_none();
+        let level_cfg = epipolar_for_level(cfg, &mut report, &frames.0, &fwd, &bwd, scale);
+        if undecided && report.rectified == Some(true) && l + 1 < count {
+            // A rectified pair: start again from the coarsest level with the rectified model,
+            // where it pays most (the levels solved so far are those below the test's, a few
+            // per cent of the time).
+            (((fwd, bwd), alt), report.levels, report.start) = (entering(), Vec::new(), start.into());
+            l = count;
+            continue;
+        }
         let cfg = level_cfg.as_ref().unwrap_or(cfg);
         // The backward flow only feeds the occlusion masks (and the fallback's consistency
         // test). It is solved on every `backward_every`-th level and carried up from the
@@ -178,21 +192,39 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
 
 type LevelResult = (Flow, Flow, LevelReport);
 
-/// With `--epipolar auto`, the settings of this level: F once the scene has been found rigid, no
-/// term before the decision or after a verdict of "not rigid" (None: `cfg` as it is). The verdict
-/// is taken once, on the flow that enters the first level of at least `min_scale` (solved
-/// without the term up to there, so F has not yet pulled it onto epipolar lines), and kept in
-/// `verdict`.
-fn epipolar_for_level(cfg: &RefineConfig, verdict: &mut Option<bool>, first: &Frame, fwd: &Flow, bwd: &Flow, scale: f32) -> Option<RefineConfig> {
+/// With `--epipolar auto`, the settings of this level (None: `cfg` as it is). Two verdicts are
+/// taken, each once per pair and kept in `report`:
+/// - rectified stereo ([`rigidity::looks_rectified`]), on the flow that enters the first level of
+///   at least [`rigidity::RECTIFIED_SCALE`] where it can be told: from there on the rectified
+///   F = [[0,0,0],[0,0,−1],[0,1,0]] (x'ᵀFx = y − y'), a model with nothing to fit, so it can act
+///   on the coarse levels, where a fitted F would follow the blurred flow;
+/// - otherwise rigid or not ([`rigidity::looks_rigid`]), on the flow that enters the first level
+///   of at least `min_scale` (solved without the term up to there, so F has not yet pulled it onto
+///   epipolar lines): F from there on where rigid, no term where not.
+fn epipolar_for_level(cfg: &RefineConfig, report: &mut Report, first: &Frame, fwd: &Flow, bwd: &Flow, scale: f32) -> Option<RefineConfig> {
     if cfg.energy.epipolar.mode != EpipolarMode::Auto {
         return None;
     }
-    if verdict.is_none() && scale as f64 >= cfg.energy.epipolar.min_scale {
+    let scale = scale as f64;
+    let deciding_rigid = report.rigid.is_none() && scale >= cfg.energy.epipolar.min_scale;
+    if report.rectified.is_none() && (scale >= rigidity::RECTIFIED_SCALE || deciding_rigid) {
         let visible = visibility(fwd, bwd, cfg.occlusion, 1.0);
-        *verdict = Some(rigidity::looks_rigid(fwd, first, &visible, scale as f64));
+        // Undecided (too little horizontal motion yet) is asked again on the next level, up to the
+        // rigidity test's level, where it counts as not rectified.
+        report.rectified = rigidity::looks_rectified(fwd, first, &visible, scale).or(deciding_rigid.then_some(false));
     }
     let mut c = cfg.clone();
-    c.energy.epipolar.mode = if *verdict == Some(true) { EpipolarMode::F } else { EpipolarMode::None };
+    if report.rectified == Some(true) {
+        report.rigid = Some(true);
+        c.energy.epipolar.mode = EpipolarMode::GtF(calib::rectified());
+        c.energy.epipolar.sampson_cut = AUTO_RECTIFIED_CUT_PX;
+        return Some(c);
+    }
+    if deciding_rigid {
+        let visible = visibility(fwd, bwd, cfg.occlusion, 1.0);
+        report.rigid = Some(rigidity::looks_rigid(fwd, first, &visible, scale));
+    }
+    c.energy.epipolar.mode = if report.rigid == Some(true) { EpipolarMode::F } else { EpipolarMode::None };
     Some(c)
 }
 

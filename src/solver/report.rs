@@ -64,4 +64,8 @@ pub struct Report {
     /// not asked or not reached.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rigid: Option<bool>,
+    /// `--epipolar auto`'s verdict: whether the pair was found to be a rectified stereo pair (the
+    /// rectified F applied); None when not asked or not reached.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rectified: Option<bool>,
 }

@@ -30,8 +30,10 @@ pub enum EpipolarMode {
     None,
     /// Sampson distance to F fitted to the current flow (robust 8-point), refitted every stage.
     F,
-    /// F where the scene looks rigid ([`rigidity`]), decided once per pair by the solver at the
-    /// first level of at least `min_scale`; no term elsewhere (and wherever no solver decides).
+    /// The rectified F where the pair looks like a rectified stereo pair, else F where the scene
+    /// looks rigid ([`rigidity`]); decided once per pair by the solver (the rectified test from a
+    /// coarse level on, the rigidity test at the first level of at least `min_scale`); no term
+    /// elsewhere (and wherever no solver decides).
     Auto,
     /// Sampson distance to a given F (from calibration), in full-resolution pixel coordinates.
     GtF(Matrix3<f64>),
@@ -79,6 +81,14 @@ pub const AUTO_MIN_SCALE: f64 = 0.7;
 /// cannot see is let go rather than dragged onto the camera's epipolar lines (dynamic data_synth
 /// scenes: 3.572 with the Charbonnier, 3.216 with the cut-off, 3.193 without F; README).
 pub const AUTO_SAMPSON_CUT_PX: f64 = 0.25;
+
+/// Cut-off (full-resolution px) of the Sampson penalty when mode `auto` has found a rectified
+/// pair: wider than [`AUTO_SAMPSON_CUT_PX`], since the rectified model is not fitted to the flow's
+/// errors, and a flow that leaves its lines by more than a pixel is more likely an error to pull
+/// back than a moving object. KITTI 2015 stereo pair, the rectified F from level 0.05 on: cut-off
+/// 0 (Charbonnier alone) 1.753, 1 px 1.744, 2 px 1.772, 4 px 1.755; 0.25 px (the F default)
+/// 1.836. Venus 0.214–0.216 for all of them.
+pub const AUTO_RECTIFIED_CUT_PX: f64 = 1.0;
 
 impl EpipolarParams {
     /// Mode `auto` (the default): F at weight 0.1 from level [`AUTO_MIN_SCALE`] on where the scene

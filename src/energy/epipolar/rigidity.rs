@@ -43,6 +43,48 @@ pub fn residual_quantile(flow: &Flow, first: &Frame, visible: &[f32], scale: f64
     }).map(|p| p.0)
 }
 
+/// Largest texture-weighted ratio Σw|v| / Σw|u| of a rectified stereo pair's flow.
+///
+/// A rectified pair's flow is (−d, 0), so the ratio measures only the estimate's vertical error:
+/// 0.048 on the KITTI 2015 stereo pair and 0.054 on Middlebury's Venus on the first level of at
+/// least [`RECTIFIED_SCALE`] (0.02–0.05 on the finer ones). Every other pair of `../shared/data`
+/// measures 0.15 or more there (Sintel alley_1 0.17, Hydrangea 0.19, Chairs 0.19 and up, KITTI
+/// 2012 0.24, Middlebury's others 0.26 and up); on exact data_synth flows with a moving camera
+/// (29 scenes) the least is 0.137.
+pub const RECTIFIED_RATIO: f64 = 0.1;
+
+/// Least texture-weighted mean |u| (full-resolution px) for [`looks_rectified`] to decide: below it
+/// the ratio is the ratio of two noises.
+pub const RECTIFIED_MIN_PX: f64 = 1.0;
+
+/// The rectified test is taken on the first level of at least this fraction of full resolution
+/// where it can decide. Coarser levels blur small vertical motions away: Hydrangea, whose camera
+/// pans sideways, measures 0.088 at level 0.05 and 0.19 at 0.1. The model pays most on the
+/// coarsest levels, where it turns the search for large disparities into a 1-D one (KITTI 2015
+/// stereo pair: the rectified F from level 0.05 on gives EPE 1.753, from 0.1 1.788, from 0.3 1.912,
+/// against 2.086 without it), so a pair found rectified here is solved again from the coarsest
+/// level with it; the levels below this one are a few per cent of the time.
+pub const RECTIFIED_SCALE: f64 = 0.1;
+
+/// Whether `flow` (on a level of `scale`) looks like a rectified stereo pair's, horizontal
+/// everywhere: Σw|v| ≤ [`RECTIFIED_RATIO`]·Σw|u| over the visible pixels, weighted by texture as
+/// the F fit weighs them. None when the horizontal motion is too small to tell
+/// ([`RECTIFIED_MIN_PX`]).
+pub fn looks_rectified(flow: &Flow, first: &Frame, visible: &[f32], scale: f64) -> Option<bool> {
+    let corr = Correspondences::new(flow, visible).with_texture(first);
+    let (mut sum_u, mut sum_v, mut sum_w) = (0.0f64, 0.0f64, 0.0f64);
+    for ((&w, &u), &v) in corr.w.iter().zip(flow.u()).zip(flow.v()) {
+        let w = w as f64;
+        sum_u += w * (u as f64).abs();
+        sum_v += w * (v as f64).abs();
+        sum_w += w;
+    }
+    if !(sum_w > 0.0 && sum_u / sum_w / scale >= RECTIFIED_MIN_PX) {
+        return None;
+    }
+    Some(sum_v <= RECTIFIED_RATIO * sum_u)
+}
+
 /// Whether one rigid motion explains `flow` (see the module's text); false when it cannot be told.
 pub fn looks_rigid(flow: &Flow, first: &Frame, visible: &[f32], scale: f64) -> bool {
     residual_quantile(flow, first, visible, scale, 0.9).is_some_and(|r| r <= RIGID_P90_PX)
@@ -87,6 +129,60 @@ mod tests {
         let still = Flow::zeros(flow.width, flow.height);
         assert_eq!(residual_quantile(&still, &frame, &vis, 1.0, 0.9), None);
         assert!(!looks_rigid(&still, &frame, &vis, 1.0));
+    }
+
+    /// Σw|v| / Σw|u| of `flow` under the texture weights `looks_rectified` uses.
+    fn ratio(flow: &Flow, frame: &Frame, vis: &[f32]) -> f64 {
+        let corr = Correspondences::new(flow, vis).with_texture(frame);
+        let s = |c: &[f32]| corr.w.iter().zip(c).map(|(&w, &x)| w as f64 * (x as f64).abs()).sum::<f64>();
+        s(flow.v()) / s(flow.u())
+    }
+
+    /// Exact flows: data_synth's rectified stereo pairs look rectified, and so does one with
+    /// vertical noise of 5 % of its disparities; a scene whose camera also moves up or down or
+    /// rotates is never found rectified when its vertical flow is more than twice the threshold's
+    /// share (and most are found not to be); a flow of less than a pixel cannot be told, at any
+    /// level.
+    #[test]
+    fn stereo_pairs_look_rectified_and_other_camera_motions_do_not() {
+        let make = |seed: u64, stereo: bool| {
+            let mut c = data_synth::Config::default();
+            (c.scene.width, c.scene.height, c.scene.objects, c.scene.stereo) = (160, 120, (0, 2), stereo);
+            let s = data_synth::generate(&c, seed, 0);
+            let vis: Vec<f32> = s.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
+            (Flow::from_vec(160, 120, s.forward), Frame::new(Plane::from_vec(160, 120, s.frame1)), vis)
+        };
+        let mut rng = data_synth::rng::Rng::new(5);
+        for seed in 1..6 {
+            let (mut flow, frame, vis) = make(seed, true);
+            assert_eq!(looks_rectified(&flow, &frame, &vis, 1.0), Some(true), "stereo scene {seed}");
+            let n = flow.pixels();
+            for i in 0..n {
+                let d = flow.data[i].abs() as f64;
+                flow.data[n + i] = (0.05 * d * rng.normal()) as f32;
+            }
+            println!("stereo scene {seed} with vertical noise: ratio {:.4}", ratio(&flow, &frame, &vis));
+            assert_eq!(looks_rectified(&flow, &frame, &vis, 1.0), Some(true), "stereo scene {seed} with noise");
+        }
+        let mut decided = 0;
+        for seed in 1..30 {
+            let (flow, frame, vis) = make(seed, false);
+            let r = ratio(&flow, &frame, &vis);
+            let verdict = looks_rectified(&flow, &frame, &vis, 1.0);
+            if r > 2.0 * RECTIFIED_RATIO {
+                // Not rectified, or (under a pixel of horizontal motion) undecided.
+                assert_ne!(verdict, Some(true), "scene {seed}, ratio {r:.3}");
+                decided += usize::from(verdict == Some(false));
+            }
+        }
+        println!("{decided} of 29 moving-camera scenes found not rectified, with a vertical share over twice the threshold's");
+        assert!(decided >= 20, "{decided}");
+        // Under a pixel of horizontal motion, at full resolution or on a level of half the size.
+        let (flow, frame, vis) = make(1, true);
+        let small = Flow::from_vec(160, 120, flow.data.iter().map(|&x| x * 0.5 / flow.u().iter().map(|u| u.abs()).fold(0.0, f32::max)).collect());
+        assert_eq!(looks_rectified(&small, &frame, &vis, 1.0), None);
+        assert_eq!(looks_rectified(&small, &frame, &vis, 0.5), None);
+        assert_eq!(looks_rectified(&Flow::zeros(160, 120), &frame, &vis, 1.0), None);
     }
 
     /// The quantile is in full-resolution pixels: a level's residuals are divided by its scale.
