@@ -8,6 +8,7 @@ pub mod segment;
 pub mod pyramid;
 pub mod warp;
 pub mod solver;
+pub mod matching;
 pub mod eval;
 pub mod viz;
 pub mod net;

@@ -252,3 +252,31 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
         assert!(e_auto < e_none, "scene {seed}: {e_auto} against {e_none}");
     }
 }
+
+/// `rematch` returns one of its two solves: the first one, bit for bit, unless the re-matched
+/// one's data terms are lower by more than the 2 % tie margin, which the report shows; either
+/// way the run is deterministic. The scene moves fast (data_synth's motion ×3).
+#[test]
+fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
+    let (w, h) = (160, 120);
+    let mut sc = data_synth::Config::default();
+    (sc.scene.width, sc.scene.height, sc.scene.objects) = (w, h, (1, 2));
+    sc.scene.scale_motion(3.0);
+    for seed in [4, 5] {
+        let s = data_synth::generate(&sc, seed, 0);
+        let (a, b) = (Plane::from_vec(w, h, s.frame1.clone()), Plane::from_vec(w, h, s.frame2.clone()));
+        let plain = refine(&a, &b, &RefineConfig::default(), None).unwrap();
+        let cfg = RefineConfig { rematch: true, ..Default::default() };
+        let r = refine(&a, &b, &cfg, None).unwrap();
+        let again = refine(&a, &b, &cfg, None).unwrap();
+        assert!(bit_identical(&r.forward.data, &again.forward.data), "scene {seed}: not deterministic");
+        let m = r.report.rematch.clone().expect("a rematch report");
+        println!("scene {seed}: rematch {} (data energy {:.5} first, {:.5} re-matched)", if m.taken { "taken" } else { "kept the first" }, m.energy_first, m.energy_rematched);
+        if m.taken {
+            assert!(m.energy_rematched < 0.98 * m.energy_first);
+        } else {
+            assert!(m.energy_rematched >= 0.98 * m.energy_first);
+            assert!(bit_identical(&r.forward.data, &plain.forward.data), "scene {seed}: the kept first solve differs from a plain refine");
+        }
+    }
+}

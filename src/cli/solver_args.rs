@@ -212,6 +212,14 @@ pub struct SolverArgs {
     /// Size (relative to full resolution) of the level where the fallback decides (0 = coarsest).
     #[arg(long)]
     pub init_fallback_scale: Option<f32>,
+    /// After the solve, re-match by inverse search at half resolution and solve the finest
+    /// levels again from that, keeping the flow of lower energy (large motions; about 1.8× the
+    /// time).
+    #[arg(long)]
+    pub rematch: bool,
+    /// Levels the second solve of --rematch runs.
+    #[arg(long)]
+    pub rematch_levels: Option<usize>,
 }
 
 impl SolverArgs {
@@ -257,6 +265,8 @@ impl SolverArgs {
         set!(c.scale_factor, self.scale_factor);
         set!(c.init_levels, self.init_levels);
         set!(c.init_fallback_scale, self.init_fallback_scale);
+        set!(c.rematch_levels, self.rematch_levels);
+        c.rematch = self.rematch;
         if self.levels.is_some() {
             c.levels = self.levels;
         }

@@ -6,7 +6,8 @@
 use super::config::RefineConfig;
 use super::median::{guided_median_filter, median_filter};
 use super::minimize::minimize;
-use super::report::{LevelReport, Report, SolveReport};
+use super::report::{LevelReport, RematchReport, Report, SolveReport};
+use crate::matching;
 use crate::energy::epipolar::{calib, rigidity, EpipolarMode, AUTO_RECTIFIED_CUT_PX};
 use crate::energy::occlusion::{occluded_fraction, visibility, OcclusionCheck};
 use crate::energy::{Energy, EnergyParams, Frame, Level};
@@ -80,6 +81,46 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
 }
 
 fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
+    let solved = descend(first, second, cfg, init)?;
+    if !cfg.rematch {
+        return Ok(solved);
+    }
+    // Re-match, solve the finest levels again from that, keep the flow whose data terms are
+    // clearly lower: a fast object that the coarse levels lost is brought back by the patch
+    // search's propagation (Sintel market_5: 19.3 px → 13.8 after the pass → 12.8 after the
+    // second solve), and where the pass only adds noise the first solve stays.
+    let t0 = Instant::now();
+    let start = matching::rematch(first, second, &solved.forward);
+    let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, ..cfg.clone() };
+    let again = descend(first, second, &again_cfg, Some(&start))?;
+    let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
+    // Both flows are scored on the pixels visible under both: a fast object's correct flow
+    // occludes what it moves over, and counting those pixels would favour the flow that missed
+    // the object; each flow's own mask would favour the flow that calls more pixels occluded.
+    let visible: Vec<f32> = solved.visible.iter().zip(&again.visible).map(|(a, b)| a * b).collect();
+    // The data terms alone judge: the smoothness term prefers the flow that smoothed the fast
+    // object away (market_5, jointly visible pixels: full energy 0.0161 first against 0.0182
+    // re-matched, data terms 0.0122 against 0.0115, EPE 19.3 against 12.8).
+    let mut judge = cfg.clone();
+    (judge.energy.smooth1, judge.energy.smooth2) = (0.0, 0.0);
+    let forward_energy = |f: &Flow| {
+        let (level, energy) = direction_energy(&frames.0, &frames.1, f, Some(visible.clone()), &judge, 1.0, false);
+        energy.eval(&level, f, &mut Flow::zeros(f.width, f.height))
+    };
+    let (energy_first, energy_rematched) = (forward_energy(&solved.forward), forward_energy(&again.forward));
+    // Taken only on a clear win, as the fallback breaks ties (Urban3: 1.4 % lower, and worse,
+    // 0.41 → 0.78 px; market_5: 5.7 % lower).
+    let taken = energy_rematched < (1.0 - ENERGY_TIE) * energy_first;
+    let first_seconds = solved.report.seconds;
+    let mut kept = if taken { again } else { solved };
+    let seconds = t0.elapsed().as_secs_f64();
+    kept.report.rematch = Some(RematchReport { taken, energy_first, energy_rematched, seconds });
+    kept.report.seconds = first_seconds + seconds;
+    Ok(kept)
+}
+
+/// One coarse-to-fine solve.
+fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
     cfg.validate()?;
     check_inputs(first, second, init)?;
     let t0 = Instant::now();

@@ -80,6 +80,18 @@ pub struct RefineConfig {
     /// (Sintel clean 6.416 against 6.191); deciding at 0.1 gives 6.180, at +6 % time on Chairs.
     #[serde(default)]
     pub init_fallback_scale: f32,
+    /// After the solve, one pass of inverse search at half resolution started from its flow
+    /// (`matching::rematch`), then a second solve of the finest `rematch_levels` levels from that;
+    /// the flow of lower energy is kept. For large motions that the coarse levels lose.
+    #[serde(default)]
+    pub rematch: bool,
+    /// Levels the second solve of `rematch` runs.
+    #[serde(default = "eight")]
+    pub rematch_levels: usize,
+}
+
+fn eight() -> usize {
+    8
 }
 
 fn two() -> usize {
@@ -114,6 +126,8 @@ impl Default for RefineConfig {
             init_levels: 0,
             init_fallback: true,
             init_fallback_scale: 0.1,
+            rematch: false,
+            rematch_levels: 8,
         }
     }
 }
@@ -149,8 +163,8 @@ impl RefineConfig {
         if self.min_side < 4 {
             return Err(Error::Invalid("min_side must be at least 4".into()));
         }
-        if self.stages == 0 || self.memory == 0 || self.backward_every == 0 {
-            return Err(Error::Invalid("stages, memory and backward_every must be positive".into()));
+        if self.stages == 0 || self.memory == 0 || self.backward_every == 0 || self.rematch_levels == 0 {
+            return Err(Error::Invalid("stages, memory, backward_every and rematch_levels must be positive".into()));
         }
         let g = &self.guided_median;
         if g.stride == 0 || !(g.sigma_space > 0.0 && g.sigma_space.is_finite() && g.sigma_intensity > 0.0 && g.sigma_intensity.is_finite() && g.edge >= 0.0 && g.edge.is_finite() && g.min_scale.is_finite()) {

@@ -14,4 +14,4 @@ pub mod vecops;
 
 pub use coarse_to_fine::{check_inputs, refine, Refined};
 pub use config::{Optimizer, RefineConfig};
-pub use report::{LevelReport, Report, SolveReport};
+pub use report::{LevelReport, RematchReport, Report, SolveReport};

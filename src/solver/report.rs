@@ -68,4 +68,21 @@ pub struct Report {
     /// rectified F applied); None when not asked or not reached.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rectified: Option<bool>,
+    /// With `rematch`: what the second solve gave, and whether it was kept (the levels above are
+    /// those of the kept solve).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rematch: Option<RematchReport>,
+}
+
+/// The outcome of `RefineConfig::rematch`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RematchReport {
+    /// Whether the re-matched solve was kept.
+    pub taken: bool,
+    /// Energy of the first solve's forward flow at full resolution, every in-frame pixel counted.
+    pub energy_first: f64,
+    /// The same for the re-matched solve.
+    pub energy_rematched: f64,
+    /// Seconds of the re-match pass and the second solve.
+    pub seconds: f64,
 }
