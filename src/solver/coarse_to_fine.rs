@@ -98,11 +98,12 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     // occludes what it moves over, and counting those pixels would favour the flow that missed
     // the object; each flow's own mask would favour the flow that calls more pixels occluded.
     let visible: Vec<f32> = solved.visible.iter().zip(&again.visible).map(|(a, b)| a * b).collect();
-    // The data terms alone judge: the smoothness term prefers the flow that smoothed the fast
+    // The data terms alone judge (no smoothness, no epipolar term, which would be refitted to
+    // each flow): the smoothness term prefers the flow that smoothed the fast
     // object away (market_5, jointly visible pixels: full energy 0.0161 first against 0.0182
     // re-matched, data terms 0.0122 against 0.0115, EPE 19.3 against 12.8).
     let mut judge = cfg.clone();
-    (judge.energy.smooth1, judge.energy.smooth2) = (0.0, 0.0);
+    (judge.energy.smooth1, judge.energy.smooth2, judge.energy.epipolar.weight) = (0.0, 0.0, 0.0);
     let forward_energy = |f: &Flow| {
         let (level, energy) = direction_energy(&frames.0, &frames.1, f, Some(visible.clone()), &judge, 1.0, false);
         energy.eval(&level, f, &mut Flow::zeros(f.width, f.height))
