@@ -53,6 +53,8 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     }
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
     assert!(report["report"]["levels"].as_array().unwrap().len() >= 2);
+    // The re-match runs by default and says what it did.
+    assert!(report["report"]["rematch"]["moved"].as_f64().is_some(), "{}", report["report"]);
 
     // Bad inputs.
     let missing = d.join("nope.png");
@@ -82,6 +84,8 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--smooth-q".as_ref(), "0".as_ref()], "0 < q <= 1");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--data-eps".as_ref(), "0".as_ref()], "eps > 0");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--epipolar".as_ref(), "auto".as_ref(), "--sampson-cut".as_ref(), "nan".as_ref()], "--sampson-cut");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--rematch-trigger".as_ref(), "1.5".as_ref()], "rematch_trigger");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--rematch-trigger".as_ref(), "nan".as_ref()], "rematch_trigger");
     // Occlusion thresholds that would mask every pixel, and a colour scale that is no scale.
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--tau=-1".as_ref()], "occlusion thresholds");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--tau".as_ref(), "nan".as_ref()], "occlusion thresholds");

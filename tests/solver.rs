@@ -255,7 +255,8 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
 
 /// `rematch` returns one of its two solves: the first one, bit for bit, unless the re-matched
 /// one's data terms are lower by more than the 2 % tie margin, which the report shows; either
-/// way the run is deterministic. The scene moves fast (data_synth's motion ×3).
+/// way the run is deterministic; and `rematch_trigger` skips the second solve exactly when the
+/// pass moved fewer pixels than it asks. The scene moves fast (data_synth's motion ×3).
 #[test]
 fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
     let (w, h) = (160, 120);
@@ -265,18 +266,31 @@ fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
     for seed in [4, 5] {
         let s = data_synth::generate(&sc, seed, 0);
         let (a, b) = (Plane::from_vec(w, h, s.frame1.clone()), Plane::from_vec(w, h, s.frame2.clone()));
-        let plain = refine(&a, &b, &RefineConfig::default(), None).unwrap();
-        let cfg = RefineConfig { rematch: true, ..Default::default() };
+        let plain = refine(&a, &b, &RefineConfig { rematch: false, ..Default::default() }, None).unwrap();
+        let cfg = RefineConfig { rematch_trigger: 0.0, ..Default::default() };
         let r = refine(&a, &b, &cfg, None).unwrap();
         let again = refine(&a, &b, &cfg, None).unwrap();
         assert!(bit_identical(&r.forward.data, &again.forward.data), "scene {seed}: not deterministic");
         let m = r.report.rematch.clone().expect("a rematch report");
-        println!("scene {seed}: rematch {} (data energy {:.5} first, {:.5} re-matched)", if m.taken { "taken" } else { "kept the first" }, m.energy_first, m.energy_rematched);
+        assert!(m.solved_again, "scene {seed}: with the trigger at 0 the second solve always runs");
+        let (e1, e2) = (m.energy_first.unwrap(), m.energy_rematched.unwrap());
+        println!("scene {seed}: pass moved {:.1} % of the pixels; rematch {} (data energy {e1:.5} first, {e2:.5} re-matched)", 100.0 * m.moved, if m.taken { "taken" } else { "kept the first" });
         if m.taken {
-            assert!(m.energy_rematched < 0.98 * m.energy_first);
+            assert!(e2 < 0.98 * e1);
         } else {
-            assert!(m.energy_rematched >= 0.98 * m.energy_first);
+            assert!(e2 >= 0.98 * e1);
             assert!(bit_identical(&r.forward.data, &plain.forward.data), "scene {seed}: the kept first solve differs from a plain refine");
         }
+        // The trigger: just above the fraction the pass moved, the second solve does not run and
+        // the first solve comes back bit for bit; at that fraction, it runs and gives the same
+        // flow as without a trigger.
+        assert!(m.moved > 1e-3 && m.moved < 1.0, "scene {seed}: moved {}", m.moved);
+        let skip = refine(&a, &b, &RefineConfig { rematch_trigger: (m.moved + 1e-4) as f32, ..cfg.clone() }, None).unwrap();
+        let s = skip.report.rematch.clone().unwrap();
+        assert!(!s.solved_again && !s.taken && s.energy_first.is_none() && s.moved == m.moved, "scene {seed}: {s:?}");
+        assert!(bit_identical(&skip.forward.data, &plain.forward.data), "scene {seed}: a skipped second solve changed the flow");
+        let run = refine(&a, &b, &RefineConfig { rematch_trigger: (m.moved - 1e-4) as f32, ..cfg.clone() }, None).unwrap();
+        assert!(run.report.rematch.unwrap().solved_again, "scene {seed}");
+        assert!(bit_identical(&run.forward.data, &r.forward.data), "scene {seed}: the trigger changed the second solve");
     }
 }

@@ -71,6 +71,9 @@ struct Row {
     init: Option<Scores>,
     /// Seconds spent on the starting flow (network and adaptation).
     init_seconds: f64,
+    /// What `--rematch` did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rematch: Option<solver::RematchReport>,
     /// How the teacher's confidence ranks the errors (with `--confidence`).
     #[serde(skip_serializing_if = "Option::is_none")]
     confidence: Option<Sparsification>,
@@ -176,12 +179,12 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         };
         let init_seconds = t.elapsed().as_secs_f64();
         let init_scores = start.as_ref().and_then(|f| score(f, &l.gt, &l.valid, l.noc.as_deref()).0);
-        let (flow, backward) = match (a.no_refine, start) {
-            (true, Some(f)) => (f, None),
-            (true, None) => (epiflow::flow::Flow::zeros(l.first.width, l.first.height), None),
+        let (flow, backward, rematch) = match (a.no_refine, start) {
+            (true, Some(f)) => (f, None, None),
+            (true, None) => (epiflow::flow::Flow::zeros(l.first.width, l.first.height), None, None),
             (false, s) => {
                 let r = solver::refine(&l.first, &l.second, &cfg, s.as_ref())?;
-                (r.forward, Some(r.backward))
+                (r.forward, Some(r.backward), r.report.rematch)
             }
         };
         let seconds = t.elapsed().as_secs_f64();
@@ -194,7 +197,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             flo::write(&d.join(format!("{}.flo", p.stem())), &flow)?;
         }
         times.insert(p.stem(), seconds);
-        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds, init: init_scores, init_seconds, confidence });
+        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds, init: init_scores, init_seconds, rematch, confidence });
         bar.inc(1);
     }
     bar.finish_and_clear();

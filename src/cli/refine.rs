@@ -49,8 +49,18 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         let doc = serde_json::json!({ "config": cfg, "init": a.init.init, "init_seconds": init_seconds, "report": r.report });
         atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
+    // What the re-match did, in a few words: a user who sees the time double learns why.
+    let rematch = match &r.report.rematch {
+        None => String::new(),
+        Some(m) if !m.solved_again => format!(", re-match moved {:.1} % of the pixels (no second solve)", 100.0 * m.moved),
+        Some(m) => format!(
+            ", re-match moved {:.1} % of the pixels, second solve {}",
+            100.0 * m.moved,
+            if m.taken { "kept" } else { "not kept" }
+        ),
+    };
     eprintln!(
-        "{}x{}: {:.3} s, {} levels, wrote {}",
+        "{}x{}: {:.3} s, {} levels{rematch}, wrote {}",
         first.width,
         first.height,
         r.report.seconds,

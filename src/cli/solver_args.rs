@@ -212,14 +212,23 @@ pub struct SolverArgs {
     /// Size (relative to full resolution) of the level where the fallback decides (0 = coarsest).
     #[arg(long)]
     pub init_fallback_scale: Option<f32>,
-    /// After the solve, re-match by inverse search at half resolution and solve the finest
-    /// levels again from that, keeping the flow of lower energy (large motions; about 1.8× the
-    /// time).
+    /// Do not re-match: by default, after the solve, one pass of inverse search at half
+    /// resolution starts from its flow, and where it moved at least --rematch-trigger of the
+    /// pixels by more than 3 px the finest levels are solved again from its result and the flow
+    /// of clearly lower data energy is kept (large motions; about 1.85× the time on such pairs,
+    /// about 3 % on the others).
     #[arg(long)]
+    pub no_rematch: bool,
+    /// Re-match (the default; kept so that older command lines still run).
+    #[arg(long, hide = true, conflicts_with = "no_rematch")]
     pub rematch: bool,
-    /// Levels the second solve of --rematch runs.
+    /// Levels the second solve of the re-match runs (default 8).
     #[arg(long)]
     pub rematch_levels: Option<usize>,
+    /// The second solve of the re-match runs only if the pass moved at least this fraction of
+    /// the pixels by more than 3 px (0 = always; default 0.1).
+    #[arg(long)]
+    pub rematch_trigger: Option<f32>,
 }
 
 impl SolverArgs {
@@ -266,7 +275,8 @@ impl SolverArgs {
         set!(c.init_levels, self.init_levels);
         set!(c.init_fallback_scale, self.init_fallback_scale);
         set!(c.rematch_levels, self.rematch_levels);
-        c.rematch = self.rematch;
+        set!(c.rematch_trigger, self.rematch_trigger);
+        c.rematch = !self.no_rematch;
         if self.levels.is_some() {
             c.levels = self.levels;
         }

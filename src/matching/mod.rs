@@ -33,6 +33,10 @@ const ITERATIONS: usize = 12;
 /// Least weight denominator of the densification (one 8-bit grey level).
 const MIN_DIFFERENCE: f32 = 1.0 / 255.0;
 
+/// A pixel counts as moved by the pass (`moved_fraction`) when its flow changed by more than
+/// this, the occlusion check's τ: an error the solver's basin does not correct by itself.
+pub const MOVED_PX: f32 = 3.0;
+
 /// Shortest frame side the pass takes (two patches at half resolution); smaller frames come back
 /// unchanged.
 pub const MIN_SIDE: usize = 4 * PATCH;
@@ -47,6 +51,16 @@ pub fn rematch(first: &Plane, second: &Plane, flow: &Flow) -> Flow {
     let (a, b) = (&p1.levels[1], &p2.levels[1]);
     let start = flow.resized(a.width, a.height);
     search(a, b, &start).resized(first.width, first.height)
+}
+
+/// Fraction of the pixels whose flow differs between `a` and `b` (of one size) by more than
+/// [`MOVED_PX`].
+pub fn moved_fraction(a: &Flow, b: &Flow) -> f64 {
+    let moved = (a.u().iter().zip(a.v()))
+        .zip(b.u().iter().zip(b.v()))
+        .filter(|&((au, av), (bu, bv))| (au - bu).powi(2) + (av - bv).powi(2) > MOVED_PX * MOVED_PX)
+        .count();
+    moved as f64 / a.u().len().max(1) as f64
 }
 
 /// Patch origins along a side of `n` pixels: every STRIDE, and one flush with the far edge, so

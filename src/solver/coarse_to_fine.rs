@@ -91,6 +91,18 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     // second solve), and where the pass only adds noise the first solve stays.
     let t0 = Instant::now();
     let start = matching::rematch(first, second, &solved.forward);
+    let moved = matching::moved_fraction(&solved.forward, &start);
+    let first_seconds = solved.report.seconds;
+    let finish = |mut kept: Refined, report: RematchReport| {
+        kept.report.rematch = Some(RematchReport { seconds: t0.elapsed().as_secs_f64(), ..report });
+        kept.report.seconds = first_seconds + t0.elapsed().as_secs_f64();
+        Ok(kept)
+    };
+    // A pass that moved few pixels far found nothing the first solve lost (Middlebury: under 6 %
+    // moved by more than 3 px on seven of eight pairs, and no second solve won there).
+    if moved < cfg.rematch_trigger as f64 {
+        return finish(solved, RematchReport { moved, ..Default::default() });
+    }
     let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, ..cfg.clone() };
     let again = descend(first, second, &again_cfg, Some(&start))?;
     let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
@@ -112,12 +124,8 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     // Taken only on a clear win, as the fallback breaks ties (Urban3: 1.4 % lower, and worse,
     // 0.41 → 0.78 px; market_5: 5.7 % lower).
     let taken = energy_rematched < (1.0 - ENERGY_TIE) * energy_first;
-    let first_seconds = solved.report.seconds;
-    let mut kept = if taken { again } else { solved };
-    let seconds = t0.elapsed().as_secs_f64();
-    kept.report.rematch = Some(RematchReport { taken, energy_first, energy_rematched, seconds });
-    kept.report.seconds = first_seconds + seconds;
-    Ok(kept)
+    let report = RematchReport { moved, solved_again: true, taken, energy_first: Some(energy_first), energy_rematched: Some(energy_rematched), seconds: 0.0 };
+    finish(if taken { again } else { solved }, report)
 }
 
 /// One coarse-to-fine solve.

@@ -77,12 +77,17 @@ pub struct Report {
 /// The outcome of `RefineConfig::rematch`.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RematchReport {
+    /// Fraction of the pixels whose flow the pass moved by more than `matching::MOVED_PX`.
+    pub moved: f64,
+    /// Whether the second solve ran (`moved` reached `RefineConfig::rematch_trigger`).
+    pub solved_again: bool,
     /// Whether the re-matched solve was kept.
     pub taken: bool,
-    /// Energy of the first solve's forward flow at full resolution, every in-frame pixel counted.
-    pub energy_first: f64,
+    /// Data energy of the first solve's forward flow at full resolution, on the pixels visible
+    /// under both solves (when the second solve ran).
+    pub energy_first: Option<f64>,
     /// The same for the re-matched solve.
-    pub energy_rematched: f64,
-    /// Seconds of the re-match pass and the second solve.
+    pub energy_rematched: Option<f64>,
+    /// Seconds of the re-match pass, the second solve and the judging.
     pub seconds: f64,
 }
