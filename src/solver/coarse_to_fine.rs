@@ -81,7 +81,7 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
 }
 
 fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
-    let solved = descend(first, second, cfg, init)?;
+    let solved = descend(first, second, cfg, init.cloned())?;
     if !cfg.rematch {
         return Ok(solved);
     }
@@ -94,8 +94,9 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     let moved = matching::moved_fraction(&solved.forward, &start);
     let first_seconds = solved.report.seconds;
     let finish = |mut kept: Refined, report: RematchReport| {
-        kept.report.rematch = Some(RematchReport { seconds: t0.elapsed().as_secs_f64(), ..report });
-        kept.report.seconds = first_seconds + t0.elapsed().as_secs_f64();
+        let seconds = t0.elapsed().as_secs_f64();
+        kept.report.rematch = Some(RematchReport { seconds, ..report });
+        kept.report.seconds = first_seconds + seconds;
         Ok(kept)
     };
     // A pass that moved few pixels far found nothing the first solve lost (Middlebury: under 6 %
@@ -104,7 +105,10 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
         return finish(solved, RematchReport { moved, ..Default::default() });
     }
     let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, ..cfg.clone() };
-    let again = descend(first, second, &again_cfg, Some(&start))?;
+    // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the
+    // peak is the first solve's plus the flows it returned (1184×888: 286 B/px, 315 with the
+    // full-size start held and the finest frames copied).
+    let again = descend(first, second, &again_cfg, Some(start))?;
     let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
     // Both flows are scored on the pixels visible under both: a fast object's correct flow
     // occludes what it moves over, and counting those pixels would favour the flow that missed
@@ -128,10 +132,12 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     finish(if taken { again } else { solved }, report)
 }
 
-/// One coarse-to-fine solve.
-fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
+/// One coarse-to-fine solve. The initial flow is taken by value and dropped once it is resized to
+/// the coarsest level: at full size it would be held through the finest level's solve, where the
+/// memory peaks.
+fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Flow>) -> Result<Refined> {
     cfg.validate()?;
-    check_inputs(first, second, init)?;
+    check_inputs(first, second, init.as_ref())?;
     let t0 = Instant::now();
     // Levels below 2 px a side cannot be sampled (the bilinear cell is 2×2); an explicit count
     // that would need them is an error, not a panic deep in the solve.
@@ -146,21 +152,19 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow
     if init.is_some() && cfg.init_levels > 0 {
         count = count.min(cfg.init_levels);
     }
-    let p1 = Pyramid::build(first, count, cfg.scale_factor);
-    let p2 = Pyramid::build(second, count, cfg.scale_factor);
-    let coarsest = &p1.levels[count - 1];
+    let (mut p1, mut p2) = (Pyramid::build(first, count, cfg.scale_factor), Pyramid::build(second, count, cfg.scale_factor));
+    let (cw, ch) = (p1.levels[count - 1].width, p1.levels[count - 1].height);
+    let init = init.map(|f| f.resized(cw, ch));
     // The flows that enter the coarsest level: the initial flow's (−init backward), or zero.
     // With an initial flow, a second path from zero runs beside it up to the first level of at
     // least `init_fallback_scale` (the coarsest if 0); there the lower energy wins.
     let entering = || {
-        let (w, h) = (coarsest.width, coarsest.height);
-        let zero = || (Flow::zeros(w, h), Flow::zeros(w, h));
-        let paths = match init {
-            Some(f) => {
-                let c = f.resized(w, h);
+        let zero = || (Flow::zeros(cw, ch), Flow::zeros(cw, ch));
+        let paths = match &init {
+            Some(c) => {
                 let mut b = c.clone();
                 b.data.iter_mut().for_each(|x| *x = -*x);
-                (c, b)
+                (c.clone(), b)
             }
             None => zero(),
         };
@@ -181,8 +185,12 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow
         let scale = w as f32 / first.width as f32;
         let iterations = if l == finest { cfg.finest_iterations } else { cfg.iterations };
         // The frames (with their derivatives) of this level, shared by both paths and the
-        // comparison between them.
-        let frames = (Frame::new(p1.levels[l].clone()), Frame::new(p2.levels[l].clone()));
+        // comparison between them. A level is moved out of its pyramid once no restart can come
+        // back to it (only an undecided `auto` test restarts), which saves a copy of both frames
+        // at the finest level, where the memory peaks.
+        let restartable = cfg.energy.epipolar.mode == EpipolarMode::Auto && report.rectified.is_none();
+        let level_of = |p: &mut Pyramid| if restartable { p.levels[l].clone() } else { std::mem::replace(&mut p.levels[l], Plane::zeros(0, 0)) };
+        let frames = (Frame::new(level_of(&mut p1)), Frame::new(level_of(&mut p2)));
         let undecided = report.rectified.is_none();
         let level_cfg = epipolar_for_level(cfg, &mut report, &frames.0, &fwd, &bwd, scale);
         if undecided && report.rectified == Some(true) && l + 1 < count {
