@@ -243,6 +243,13 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         println!("| {g} | {} | {} | {} | {} | {med:.3} | {} | {imed:.3} |", rs.len(), fmt(epe), fmt(noc), fmt(fl), fmt(init_epe));
         summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med, "start_epe": init_epe, "start_median_seconds": imed}));
     }
+    // What the re-match did over the run: its cost is the second solves, its gain the kept ones.
+    let reports: Vec<&solver::RematchReport> = rows.iter().filter_map(|r| r.rematch.as_ref()).collect();
+    if !reports.is_empty() {
+        let again = reports.iter().filter(|m| m.solved_again).count();
+        let kept: Vec<&str> = rows.iter().filter(|r| r.rematch.as_ref().is_some_and(|m| m.taken)).map(|r| r.id.as_str()).collect();
+        println!("\nre-match: second solve on {again} of {} pairs, kept on {}{}", reports.len(), kept.len(), if kept.is_empty() { String::new() } else { format!(" ({})", kept.join(", ")) });
+    }
     if a.confidence {
         println!("\n| group | pairs | AUSE | EPE of the most confident half | oracle's half | EPE |\n|---|---|---|---|---|---|");
         for (g, rs) in &groups {
