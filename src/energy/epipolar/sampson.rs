@@ -56,10 +56,12 @@ pub fn distance_and_denominator(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f
 #[inline]
 pub fn residual(f: &Matrix3<f64>, x: f64, y: f64, xp: f64, yp: f64) -> (f64, f64, f64) {
     let (fp, ftq, a, b) = parts(f, x, y, xp, yp);
-    let sb = b.sqrt();
-    let r = a / sb;
-    // ∂a/∂q_j = (Fp)_j; ∂b/∂q_j = 2[(Fᵀq)₀F_j0 + (Fᵀq)₁F_j1].
-    let d = |j: usize| fp[j] / sb - a / (2.0 * b * sb) * 2.0 * (ftq[0] * f[(j, 0)] + ftq[1] * f[(j, 1)]);
+    // One division for the three quotients (the hot loop of `auto`'s rigid scenes).
+    let inv_sb = 1.0 / b.sqrt();
+    let r = a * inv_sb;
+    // ∂a/∂q_j = (Fp)_j; ∂b/∂q_j = 2[(Fᵀq)₀F_j0 + (Fᵀq)₁F_j1]; ∂r/∂q_j = ∂a/√b − a ∂b/(2b√b)
+    // = ((Fp)_j − r/√b ((Fᵀq)₀F_j0 + (Fᵀq)₁F_j1)) / √b.
+    let d = |j: usize| (fp[j] - r * inv_sb * (ftq[0] * f[(j, 0)] + ftq[1] * f[(j, 1)])) * inv_sb;
     (r, d(0), d(1))
 }
 
@@ -129,6 +131,11 @@ impl Term for Sampson {
         let k = self.weight / corr.w_sum;
         let eps2 = self.eps * self.eps;
         let cut = self.cut;
+        // c ln(1 + s/c) = c (ln(c + s) − ln c): ln is about twice as fast as ln_1p (15 → 8 ns),
+        // and this term's share of `auto`'s time was mostly ln_1p. The two differ by rounding of
+        // order 1e-16 c, and s ≥ ε keeps s/c ≥ 0.5 at `auto`'s settings (ε 0.5, c ≤ 1 px), far
+        // from the s/c → 0 where ln_1p is needed.
+        let ln_cut = if cut > 0.0 { cut.ln() } else { 0.0 };
         let (u, v) = (flow.u(), flow.v());
         let total = sum_rows(grad, |y, gu, gv| {
             let mut acc = 0.0;
@@ -141,7 +148,7 @@ impl Term for Sampson {
                 let (xf, yf) = (x as f64, y as f64);
                 let (r, dx, dy) = residual(f, xf, yf, xf + u[i] as f64, yf + v[i] as f64);
                 let s = (r * r + eps2).sqrt();
-                let (rho, drho) = if cut > 0.0 { (cut * (s / cut).ln_1p(), (r / s) * cut / (cut + s)) } else { (s, r / s) };
+                let (rho, drho) = if cut > 0.0 { (cut * ((cut + s).ln() - ln_cut), (r / s) * cut / (cut + s)) } else { (s, r / s) };
                 acc += wi * rho;
                 let dr = k * wi * drho;
                 gu[x] += (dr * dx) as f32;
