@@ -15,6 +15,7 @@ use crate::error::{Error, Result};
 use crate::flow::Flow;
 use crate::plane::Plane;
 use crate::pyramid::{level_count, Pyramid};
+use std::borrow::Cow;
 use std::time::Instant;
 
 /// Smallest frame side the solver accepts.
@@ -81,7 +82,7 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
 }
 
 fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
-    let solved = descend(first, second, cfg, init.cloned())?;
+    let solved = descend(first, second, cfg, init.map(Cow::Borrowed))?;
     if !cfg.rematch {
         return Ok(solved);
     }
@@ -108,7 +109,7 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the
     // peak is the first solve's plus the flows it returned (1184×888: 286 B/px, 315 with the
     // full-size start held and the finest frames copied).
-    let again = descend(first, second, &again_cfg, Some(start))?;
+    let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)))?;
     let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
     // Both flows are scored on the pixels visible under both: a fast object's correct flow
     // occludes what it moves over, and counting those pixels would favour the flow that missed
@@ -132,12 +133,12 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     finish(if taken { again } else { solved }, report)
 }
 
-/// One coarse-to-fine solve. The initial flow is taken by value and dropped once it is resized to
-/// the coarsest level: at full size it would be held through the finest level's solve, where the
-/// memory peaks.
-fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Flow>) -> Result<Refined> {
+/// One coarse-to-fine solve. An initial flow that the solve owns (the re-match's) is dropped once
+/// it is resized to the coarsest level: at full size it would be held through the finest level's
+/// solve, where the memory peaks. A borrowed one (the caller's) is only read.
+fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
     cfg.validate()?;
-    check_inputs(first, second, init.as_ref())?;
+    check_inputs(first, second, init.as_deref())?;
     let t0 = Instant::now();
     // Levels below 2 px a side cannot be sampled (the bilinear cell is 2×2); an explicit count
     // that would need them is an error, not a panic deep in the solve.
