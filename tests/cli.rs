@@ -65,6 +65,13 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     let tiny = d.join("tiny.png");
     image::GrayImage::new(1, 1).save(&tiny).unwrap();
     fails_with(&["refine".as_ref(), "--pair".as_ref(), tiny.as_os_str(), tiny.as_os_str()], "too small");
+    // Frames too small for the network but not for the solver (24×20, under the network's
+    // 33 px): refined from zero, not a panic in the network's warp.
+    let out = bin().args(["synth", "--out"]).arg(d.join("small")).args(["--count", "1", "--width", "24", "--height", "20", "--seed", "2"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let small = d.join("small/000000");
+    let out = bin().arg("refine").arg("--pair").arg(small.join("frame1.png")).arg(small.join("frame2.png")).arg("-o").arg(d.join("small.flo")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let other = d.join("other.png");
     image::GrayImage::new(50, 40).save(&other).unwrap();
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), other.as_os_str()], "differ in size");

@@ -181,9 +181,10 @@ impl Pwc {
         self.cfg.channels.len()
     }
 
-    /// Smallest frame side the model accepts: the coarsest level must be at least 2 pixels.
+    /// Smallest frame side the model accepts: the coarsest level, 1/2^L of the frame (sides
+    /// ⌈n/2^L⌉), must be at least 2 pixels for the warp, so n ≥ 2^L + 1.
     pub fn min_side(&self) -> usize {
-        (1 << (self.depth() - 1)) + 1
+        (1 << self.depth()) + 1
     }
 
     /// Every convolution with a name (for the weights file), in parameter order.
@@ -502,6 +503,13 @@ mod tests {
         assert!(f.is_finite());
         let (c, d) = frames(&mut rng, 16, 16);
         assert!(net.infer(&p, &c, &d).is_err(), "too small");
+        // The smallest frames accepted run (a 24×20 pair panicked in the warp when the bound was
+        // a level short), and one pixel less is refused.
+        let m = net.min_side();
+        let (e, g) = frames(&mut rng, m, m);
+        assert!(net.infer(&p, &e, &g).unwrap().is_finite(), "{m}x{m}");
+        let (e, g) = frames(&mut rng, m, m - 1);
+        assert!(net.infer(&p, &e, &g).is_err(), "{m}x{}", m - 1);
         assert!(net.infer(&p, &a, &c).is_err(), "sizes differ");
         assert!(net.infer(&p[1..], &a, &b).is_err(), "wrong weights");
     }
