@@ -1,5 +1,6 @@
 //! Time of one application of the red-black Gauss–Seidel preconditioner (16 iterations) and of
-//! one energy evaluation at 584×388 on random frames, medians of 15 runs (`REPS=N` for the
+//! one energy evaluation at 584×388 on random frames, and of each data term, exact and
+//! linearised, medians of 15 runs (`REPS=N` for the
 //! energy, e.g. under `perf record`): `cargo run --release --example precondition_bench`.
 use epiflow::warp::Kernel;
 use epiflow::energy::gradient::GradientConstancy;
@@ -40,13 +41,19 @@ fn main() {
     println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);
     // Each term alone, to see where an evaluation goes.
     let params = EnergyParams::default();
-    let terms: Vec<Box<dyn Term>> = vec![
+    let mut terms: Vec<Box<dyn Term>> = vec![
         Box::new(Intensity::normalised(params.intensity, params.data_penalty, params.zeta, params.intensity_kernel)),
         Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, params.gradient_kernel)),
         Box::new(Smoothness::new(&level, &params)),
         Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, Kernel::Bilinear)),
+        Box::new(Intensity::normalised(params.intensity, params.data_penalty, params.zeta, params.intensity_kernel).linearised(true)),
+        Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, params.gradient_kernel).linearised(true)),
     ];
-    let labels = ["", "", "", " (bilinear)"];
+    // The linearised terms at the flow they were linearised at (`--linearize true`).
+    for t in &mut terms {
+        t.restage(&level, &flow);
+    }
+    let labels = ["", "", "", " (bilinear)", " (linearised)", " (linearised)"];
     for (t, label) in terms.iter().zip(labels) {
         let ms = median((0..reps).map(|_| time(&mut || { grad.clear(); t.eval(&level, &flow, &mut grad); })).collect());
         println!("  {:<12} {:.2} ms{label}", t.name(), ms * 1e3);

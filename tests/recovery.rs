@@ -6,6 +6,14 @@ use epiflow::flow::Flow;
 use epiflow::energy::epipolar::{EpipolarMode, EpipolarParams};
 use epiflow::solver::{refine, RefineConfig};
 
+/// The default solver, and the same with the data terms linearised at each warp (`--linearize
+/// true --iterations 12`, see `EnergyParams::linearize`).
+fn solvers() -> [(&'static str, RefineConfig); 2] {
+    let mut linear = RefineConfig { iterations: 12, ..Default::default() };
+    linear.energy.linearize = true;
+    [("exact", RefineConfig::default()), ("linearised", linear)]
+}
+
 #[test]
 fn translation_is_recovered() {
     let tex = texture(1);
@@ -14,15 +22,17 @@ fn translation_is_recovered() {
         // frame2(x + d) = frame1(x): frame 2 samples the texture at x − d.
         let f1 = render(&tex, w, h, |x, y| (x * 1.3, y * 1.3));
         let f2 = render(&tex, w, h, |x, y| ((x - du) * 1.3, (y - dv) * 1.3));
-        let cfg = RefineConfig { backward: true, ..Default::default() };
-        let r = refine(&f1, &f2, &cfg, None).unwrap();
-        let gt = Flow::constant(w, h, du as f32, dv as f32);
-        let e = epe(&r.forward, &gt, 10);
-        let e0 = epe(&Flow::zeros(w, h), &gt, 10);
-        println!("translation ({du}, {dv}): EPE {e:.4} (zero flow {e0:.3})");
-        assert!(e < 0.05, "EPE {e} for ({du}, {dv})");
-        let back = Flow::constant(w, h, -du as f32, -dv as f32);
-        assert!(epe(&r.backward, &back, 10) < 0.05);
+        for (name, cfg) in solvers() {
+            let cfg = RefineConfig { backward: true, ..cfg };
+            let r = refine(&f1, &f2, &cfg, None).unwrap();
+            let gt = Flow::constant(w, h, du as f32, dv as f32);
+            let e = epe(&r.forward, &gt, 10);
+            let e0 = epe(&Flow::zeros(w, h), &gt, 10);
+            println!("{name}: translation ({du}, {dv}): EPE {e:.4} (zero flow {e0:.3})");
+            assert!(e < 0.05, "{name}: EPE {e} for ({du}, {dv})");
+            let back = Flow::constant(w, h, -du as f32, -dv as f32);
+            assert!(epe(&r.backward, &back, 10) < 0.05, "{name}");
+        }
     }
 }
 
@@ -46,11 +56,13 @@ fn rotation_is_recovered() {
         gt.data[i] = (c * dx - s * dy - dx) as f32;
         gt.data[n + i] = (s * dx + c * dy - dy) as f32;
     }
-    let r = refine(&f1, &f2, &RefineConfig::default(), None).unwrap();
-    let e = epe(&r.forward, &gt, 12);
-    let e0 = epe(&Flow::zeros(w, h), &gt, 12);
-    println!("rotation 3°: EPE {e:.4} (zero flow {e0:.3})");
-    assert!(e < 0.1, "EPE {e}");
+    for (name, cfg) in solvers() {
+        let r = refine(&f1, &f2, &cfg, None).unwrap();
+        let e = epe(&r.forward, &gt, 12);
+        let e0 = epe(&Flow::zeros(w, h), &gt, 12);
+        println!("{name}: rotation 3°: EPE {e:.4} (zero flow {e0:.3})");
+        assert!(e < 0.1, "{name}: EPE {e}");
+    }
 }
 
 /// EPE over non-occluded pixels of `refine` with `cfg` on a data_synth pair, and of zero flow.

@@ -115,6 +115,17 @@ pub struct SolverArgs {
     /// Interpolation of the second frame's gradients in gradient constancy (default bicubic).
     #[arg(long, value_enum)]
     pub gradient_kernel: Option<KernelArg>,
+    /// Linearise the intensity and gradient terms at each warping stage's flow (true) or
+    /// interpolate the second frame at every evaluation (false).
+    #[arg(long)]
+    pub linearize: Option<bool>,
+    /// Rounds of each solve with linearised data terms, each linearised again where the last
+    /// one ended.
+    #[arg(long)]
+    pub linearizations: Option<usize>,
+    /// Levels below this fraction of full size keep the exact data terms.
+    #[arg(long)]
+    pub linearize_min_scale: Option<f32>,
     /// ε of the intensity and gradient constancy penalty.
     #[arg(long)]
     pub data_eps: Option<f32>,
@@ -258,6 +269,9 @@ impl SolverArgs {
         set!(e.data_penalty.q, self.data_q);
         set!(e.intensity_kernel, self.intensity_kernel.map(Kernel::from));
         set!(e.gradient_kernel, self.gradient_kernel.map(Kernel::from));
+        set!(e.linearize, self.linearize);
+        set!(c.linearizations, self.linearizations);
+        set!(c.linearize_min_scale, self.linearize_min_scale);
         set!(c.stages, self.stages);
         set!(c.iterations, self.iterations);
         set!(c.finest_iterations, self.finest_iterations);

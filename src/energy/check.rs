@@ -34,15 +34,20 @@ pub fn random_flow(rng: &mut Rng, w: usize, h: usize, amplitude: f64) -> Flow {
     Flow::from_vec(w, h, data)
 }
 
+/// A level of `f1` onto `f2` with a random visibility mask (about 10 % occluded).
+fn random_level<'a>(rng: &mut Rng, f1: &'a Frame, f2: &'a Frame) -> Level<'a> {
+    let mut level = Level::new(f1, f2);
+    level.set_visible((0..f1.image.len()).map(|_| if rng.uniform() < 0.1 { 0.0 } else { 1.0 }).collect());
+    level
+}
+
 /// Relative error ‖g − g_fd‖₂ / ‖g_fd‖₂ of the term built by `make` on a random 14×11 level with
 /// a random visibility mask (about 10 % occluded).
 pub fn term_gradient_error(make: &dyn Fn(&Level) -> Box<dyn Term>, seed: u64) -> f64 {
     let mut rng = Rng::new(seed);
     let (w, h) = (14, 11);
-    let f1 = random_frame(&mut rng, w, h);
-    let f2 = random_frame(&mut rng, w, h);
-    let mut level = Level::new(&f1, &f2);
-    level.set_visible((0..w * h).map(|_| if rng.uniform() < 0.1 { 0.0 } else { 1.0 }).collect());
+    let (f1, f2) = (random_frame(&mut rng, w, h), random_frame(&mut rng, w, h));
+    let level = random_level(&mut rng, &f1, &f2);
     let flow = random_flow(&mut rng, w, h, 1.5);
     let mut term = make(&level);
     term.restage(&level, &flow);
@@ -76,4 +81,26 @@ pub fn gradient_error(term: &dyn Term, level: &Level, flow: &Flow) -> f64 {
     }
     assert!(den > 0.0, "gradient is identically zero: the check would be vacuous");
     (num / den).sqrt()
+}
+
+/// A linearised term (`make(true)`, see `photometric::Linear`) against the exact one
+/// (`make(false)`) on a random 14×11 level (about 10 % occluded), both staged at a random V₀:
+/// (relative difference of the values at V₀, relative difference of the gradients at V₀,
+/// relative finite-difference error of the linearised term's own gradient at V₀ + δ, |δ| ≤ ¼ px).
+pub fn linearised_errors(make: &dyn Fn(bool) -> Box<dyn Term>, seed: u64) -> (f64, f64, f64) {
+    let mut rng = Rng::new(seed);
+    let (w, h) = (14, 11);
+    let (f1, f2) = (random_frame(&mut rng, w, h), random_frame(&mut rng, w, h));
+    let level = random_level(&mut rng, &f1, &f2);
+    let v0 = random_flow(&mut rng, w, h, 1.5);
+    let (mut exact, mut linear) = (make(false), make(true));
+    exact.restage(&level, &v0);
+    linear.restage(&level, &v0);
+    let (mut ge, mut gl) = (Flow::zeros(w, h), Flow::zeros(w, h));
+    let (ee, el) = (exact.eval(&level, &v0, &mut ge), linear.eval(&level, &v0, &mut gl));
+    let value = (ee - el).abs() / ee.abs();
+    let (num, den) = ge.data.iter().zip(&gl.data).fold((0.0f64, 0.0f64), |(n, d), (&a, &b)| (n + (a as f64 - b as f64).powi(2), d + (a as f64).powi(2)));
+    assert!(den > 0.0, "gradient is identically zero: the comparison would be vacuous");
+    let delta = Flow::from_vec(w, h, v0.data.iter().map(|&x| x + rng.uniform_in(-0.25, 0.25) as f32).collect());
+    (value, (num / den).sqrt(), gradient_error(linear.as_ref(), &level, &delta))
 }

@@ -9,6 +9,8 @@ use crate::warp::Kernel;
 /// The brightness-constancy term.
 pub struct Intensity {
     data: photometric::Data,
+    /// The linearisation of the current warping stage (with `data.linear`, after `restage`).
+    linear: Option<photometric::Linear>,
 }
 
 impl Intensity {
@@ -17,9 +19,15 @@ impl Intensity {
         Self::normalised(weight, penalty, 0.0, Kernel::Bilinear)
     }
 
+    /// The same term, linearised at each warping stage's flow (see `photometric::Linear`).
+    pub fn linearised(mut self, linear: bool) -> Self {
+        self.data.linear = linear;
+        self
+    }
+
     /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see `photometric`).
     pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32, kernel: Kernel) -> Self {
-        Intensity { data: photometric::Data { penalty, weight, zeta, kernel } }
+        Intensity { data: photometric::Data { penalty, weight, zeta, kernel, linear: false }, linear: None }
     }
 }
 
@@ -29,7 +37,24 @@ impl Term for Intensity {
     }
 
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
+        if let Some(lin) = &self.linear {
+            return photometric::eval_linear::<1>(level, lin, self.data, flow, grad);
+        }
         photometric::eval(level, &photometric::Channels::image(level, self.data.kernel), self.data, flow, grad)
+    }
+
+    fn restage(&mut self, level: &Level, flow: &Flow) {
+        if self.data.linear {
+            // The old linearisation goes first: two alive at once would be the solve's peak.
+            self.linear = None;
+            self.linear = Some(photometric::linearize(level, &photometric::Channels::image(level, self.data.kernel), self.data, flow));
+        }
+    }
+
+    fn relinearize(&mut self, level: &Level, flow: &Flow) {
+        if self.linear.is_some() {
+            self.restage(level, flow);
+        }
     }
 
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
@@ -41,6 +66,20 @@ impl Term for Intensity {
 mod tests {
     use super::*;
     use crate::energy::check;
+
+    /// Linearised (`linearised(true)`): at the flow it was linearised at, the exact term's value
+    /// and gradient; away from it, a gradient that matches finite differences of its own value.
+    #[test]
+    fn linearised_term_agrees_at_its_flow_and_has_its_own_gradient() {
+        for kernel in [Kernel::Bilinear, Kernel::Bicubic] {
+            for zeta in [0.0, 0.05] {
+                let (value, grad, fd) = check::linearised_errors(&|linear| Box::new(Intensity::normalised(0.5, Charbonnier::new(0.01, 0.45), zeta, kernel).linearised(linear)), 13);
+                println!("intensity linearised ({kernel:?}, ζ = {zeta}): at V₀ value {value:.1e}, gradient {grad:.1e} from the exact term's; gradient at V₀ + δ {fd:.2e} from finite differences");
+                assert!(value < 1e-5 && grad < 1e-5, "{kernel:?}, ζ = {zeta}: {value}, {grad}");
+                assert!(fd < 1e-3, "{kernel:?}, ζ = {zeta}: relative error {fd}");
+            }
+        }
+    }
 
     #[test]
     fn gradient_matches_finite_differences() {

@@ -124,6 +124,9 @@ pub trait Term: Send + Sync {
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64;
     /// Between warping stages: recompute whatever depends on the flow (masks, a fitted model).
     fn restage(&mut self, _level: &Level, _flow: &Flow) {}
+    /// Within a stage: a term linearised at the stage's flow linearises again at `flow`
+    /// (masks and fitted models stay as the stage set them).
+    fn relinearize(&mut self, _level: &Level, _flow: &Flow) {}
     /// Adds a positive semi-definite model of ∂²E/∂V² at `flow` into `c` (Gauss–Newton for the
     /// data terms, the IRLS weights of the robust penalties; see `Curvature`). Only the
     /// solver's preconditioner uses it, so a term may leave it out (the default).
@@ -151,10 +154,10 @@ impl Energy {
     pub fn from_params(params: &EnergyParams, level: &Level) -> Self {
         let mut e = Energy::new();
         if params.intensity > 0.0 {
-            e.push(Box::new(intensity::Intensity::normalised(params.intensity, params.data_penalty, params.zeta, params.intensity_kernel)));
+            e.push(Box::new(intensity::Intensity::normalised(params.intensity, params.data_penalty, params.zeta, params.intensity_kernel).linearised(params.linearize)));
         }
         if params.gradient > 0.0 {
-            e.push(Box::new(gradient::GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, params.gradient_kernel)));
+            e.push(Box::new(gradient::GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, params.gradient_kernel).linearised(params.linearize)));
         }
         if params.census > 0.0 {
             e.push(Box::new(census::Census::new(params.census, params.census_radius, params.census_penalty)));
@@ -209,6 +212,13 @@ impl Energy {
         c.clear();
         for t in &self.terms {
             t.curvature(level, flow, c);
+        }
+    }
+
+    /// Lets every linearised term linearise again at `flow` (see `Term::relinearize`).
+    pub fn relinearize(&mut self, level: &Level, flow: &Flow) {
+        for t in &mut self.terms {
+            t.relinearize(level, flow);
         }
     }
 

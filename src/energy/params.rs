@@ -43,6 +43,10 @@ pub struct EnergyParams {
     pub smooth_penalty: Charbonnier,
     /// The epipolar term, if any.
     pub epipolar: EpipolarParams,
+    /// Linearise the intensity and gradient terms at each warping stage's flow (see
+    /// `photometric::Linear`) instead of interpolating the second frame at every evaluation.
+    #[serde(default)]
+    pub linearize: bool,
 }
 
 /// The kernel of a serialised configuration without the field: one written before session 9
@@ -69,6 +73,7 @@ impl Default for EnergyParams {
             alpha2: 10.0,
             smooth_penalty: Charbonnier::new(0.01, 0.5),
             epipolar: EpipolarParams::auto(),
+            linearize: false,
         }
     }
 }

@@ -61,6 +61,9 @@ pub(super) struct Data {
     pub zeta: f32,
     /// How the second frame's channels are interpolated at x + V(x).
     pub kernel: Kernel,
+    /// Linearise at each warping stage's flow ([`Linear`]) instead of interpolating at every
+    /// evaluation.
+    pub linear: bool,
 }
 
 /// The channels a constancy term compares: the first frame's, read at x, and the second
@@ -120,6 +123,27 @@ macro_rules! with_sampler {
 /// Pixels per branch-free run (a stack buffer of values, no allocation).
 const RUN: usize = 64;
 
+/// Σ_x pixel(x) over a row of `w` pixels: the f32 values of a run of [`RUN`] pixels go to a
+/// stack buffer and are added in f64 after the run, so the pixel loop carries no f64
+/// dependency and vectorises (the same sum, in the same order, as adding them one by one).
+#[inline(always)]
+fn row_in_runs(w: usize, mut pixel: impl FnMut(usize) -> f32) -> f64 {
+    let mut acc = 0.0f64;
+    let mut values = [0.0f32; RUN];
+    let mut x0 = 0;
+    while x0 < w {
+        let n = RUN.min(w - x0);
+        for (k, value) in values[..n].iter_mut().enumerate() {
+            *value = pixel(x0 + k);
+        }
+        for &value in &values[..n] {
+            acc += value as f64;
+        }
+        x0 += n;
+    }
+    acc
+}
+
 /// Evaluates the pointwise term over `channels`.
 ///
 /// Each row goes in runs without branches, so that the loop vectorises: a pixel that does not
@@ -138,34 +162,108 @@ fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl
     let table = normalisation_table(level, zeta);
     let total = sum_rows(grad, |y, gu, gv| {
         let row = y * w;
-        let mut acc = 0.0f64;
-        let mut values = [0.0f32; RUN];
-        let mut x0 = 0;
-        while x0 < w {
-            let n = RUN.min(w - x0);
-            for (k, value_out) in values[..n].iter_mut().enumerate() {
-                let (x, i) = (x0 + k, row + x0 + k);
-                let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
-                let vis = if inside { level.visible[i] } else { 0.0 };
-                let nrm = normalisation(level, table, zeta, i);
-                let mut pixel_value = 0.0f32;
-                let (mut du, mut dv) = (0.0f32, 0.0f32);
-                for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
-                    let (r, d) = penalty.value_derivative(nrm * (value - r.data[i]));
-                    pixel_value += r;
-                    du += nrm * d * sx;
-                    dv += nrm * d * sy;
-                }
-                *value_out = vis * pixel_value;
-                gu[x] += s * vis * du;
-                gv[x] += s * vis * dv;
+        row_in_runs(w, |x| {
+            let i = row + x;
+            let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
+            let vis = if inside { level.visible[i] } else { 0.0 };
+            let nrm = normalisation(level, table, zeta, i);
+            let mut pixel_value = 0.0f32;
+            let (mut du, mut dv) = (0.0f32, 0.0f32);
+            for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
+                let (r, d) = penalty.value_derivative(nrm * (value - r.data[i]));
+                pixel_value += r;
+                du += nrm * d * sx;
+                dv += nrm * d * sy;
             }
-            for &value in &values[..n] {
-                acc += value as f64;
+            gu[x] += s * vis * du;
+            gv[x] += s * vis * dv;
+            vis * pixel_value
+        })
+    });
+    total * scale
+}
+
+/// The constancy term linearised at the flow V₀ of its warping stage (`Term::restage`), as the
+/// warping schemes of Brox et al. (2004) and DeepFlow do within a warp:
+///   S_c(x + V) ≈ S_c(x + V₀) + ∇S_c(x + V₀)·(V − V₀),
+/// so r_c(V) = n(x)·(S_c(x + V₀) − R_c(x)) + n(x)∇S_c(x + V₀)·(V − V₀), and
+///   E = w/|Ω_v| Σ_x m(x) Σ_c ρ(r_c(V)),  ∂E/∂V(x) = w/|Ω_v| m(x) Σ_c ρ'(r_c) n∇S_c(x + V₀),
+/// with m the visibility times the in-frame mask at V₀. At V = V₀ the value and the gradient are
+/// the exact term's; an evaluation reads 1 + 3C floats a pixel instead of interpolating the second
+/// frame (the bicubic gradient channels: 16 taps of two channels), which is most of a solve's
+/// time. Within one level of a fine pyramid the flow moves by a fraction of a pixel, where the
+/// linear model holds.
+pub(super) struct Linear {
+    /// Per pixel [m, b_1, g_x1, g_y1, …, b_C, g_xC, g_yC], b_c = n(S_c(x + V₀) − R_c), g = n∇S_c.
+    coef: Vec<f32>,
+    /// V₀.
+    at: Flow,
+}
+
+impl Linear {
+    /// Floats per pixel for C channels.
+    const fn stride(c: usize) -> usize {
+        1 + 3 * c
+    }
+}
+
+/// Linearises the term over `channels` at `flow` (see [`Linear`]).
+pub(super) fn linearize<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow) -> Linear {
+    with_sampler!(channels, |sample| linearize_with(level, channels.reference, sample, data, flow))
+}
+
+fn linearize_with<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow) -> Linear {
+    let (w, h) = (level.width(), level.height());
+    let stride = Linear::stride(C);
+    let (u, v) = (flow.u(), flow.v());
+    let table = normalisation_table(level, data.zeta);
+    let mut coef = vec![0.0f32; stride * w * h];
+    coef.par_chunks_mut(stride * w).enumerate().for_each(|(y, row)| {
+        for (x, c) in row.chunks_exact_mut(stride).enumerate() {
+            let i = y * w + x;
+            let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
+            let nrm = normalisation(level, table, data.zeta, i);
+            c[0] = if inside { level.visible[i] } else { 0.0 };
+            for (k, ((value, sx, sy), r)) in sample(&st).into_iter().zip(reference).enumerate() {
+                c[1 + 3 * k] = nrm * (value - r.data[i]);
+                c[2 + 3 * k] = nrm * sx;
+                c[3 + 3 * k] = nrm * sy;
             }
-            x0 += n;
         }
-        acc
+    });
+    Linear { coef, at: flow.clone() }
+}
+
+/// Evaluates the linearised term (see [`Linear`]); branch-free runs as in [`eval`].
+pub(super) fn eval_linear<const C: usize>(level: &Level, lin: &Linear, data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
+    let Data { penalty, weight, .. } = data;
+    let w = level.width();
+    let stride = Linear::stride(C);
+    let scale = weight as f64 / level.visible_count;
+    let s = scale as f32;
+    let (u, v) = (flow.u(), flow.v());
+    let (u0, v0) = (lin.at.u(), lin.at.v());
+    let total = sum_rows(grad, |y, gu, gv| {
+        let row = y * w;
+        let coef = &lin.coef[row * stride..(row + w) * stride];
+        row_in_runs(w, |x| {
+            let i = row + x;
+            let c = &coef[x * stride..(x + 1) * stride];
+            let (du, dv) = (u[i] - u0[i], v[i] - v0[i]);
+            let mut pixel_value = 0.0f32;
+            let (mut gsu, mut gsv) = (0.0f32, 0.0f32);
+            for ch in 0..C {
+                let (b, sx, sy) = (c[1 + 3 * ch], c[2 + 3 * ch], c[3 + 3 * ch]);
+                let (r, d) = penalty.value_derivative(b + sx * du + sy * dv);
+                pixel_value += r;
+                gsu += d * sx;
+                gsv += d * sy;
+            }
+            let m = c[0];
+            gu[x] += s * m * gsu;
+            gv[x] += s * m * gsv;
+            m * pixel_value
+        })
     });
     total * scale
 }

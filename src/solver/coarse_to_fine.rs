@@ -335,7 +335,10 @@ fn direction_energy<'a>(from: &'a Frame, to: &'a Frame, flow: &Flow, visible: Op
     if let Some(v) = visible {
         level.set_visible(v);
     }
-    let mut energy = Energy::from_params(&direction_params(cfg, backward), &level);
+    let mut params = direction_params(cfg, backward);
+    // Linearised data terms only where the level's updates are small (see `linearize_min_scale`).
+    params.linearize &= scale >= cfg.linearize_min_scale;
+    let mut energy = Energy::from_params(&params, &level);
     energy.restage(&level, flow);
     (level, energy)
 }
@@ -359,8 +362,8 @@ fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &Ref
     // tenth of a pixel at the coarse levels, below what those levels' flow can be trusted to,
     // and mask most of the data there (measured: data_synth EPE-noc 0.71 against 0.34).
     let visible = visibility(&flow, other, cfg.occlusion, 1.0);
-    let (level, energy) = direction_energy(from, to, &flow, Some(visible), cfg, scale, backward);
-    let (flow, mut rep) = minimize(&energy, &level, flow, cfg, iterations)?;
+    let (level, mut energy) = direction_energy(from, to, &flow, Some(visible), cfg, scale, backward);
+    let (flow, mut rep) = minimize(&mut energy, &level, flow, cfg, iterations)?;
     rep.direction = if backward { "backward" } else { "forward" };
     rep.stage = stage;
     Ok((flow, rep))

@@ -30,6 +30,19 @@ pub struct RefineConfig {
     pub skip_finest: usize,
     /// Warping stages per level (occlusion masks are recomputed between stages).
     pub stages: usize,
+    /// With linearised data terms (`EnergyParams::linearize`): how many times each solve
+    /// linearises them, at evenly spaced iterations (the first at its start). 3 by measurement
+    /// (Middlebury, every level linearised, 10 iterations: 1 → 0.260, 2 → 0.252, 3 → 0.251;
+    /// 3 with 12 iterations → 0.245; exact 0.248).
+    #[serde(default = "three")]
+    pub linearizations: usize,
+    /// Levels below this fraction of full size keep the exact data terms even with
+    /// `EnergyParams::linearize`: there a level's update can span pixels (the coarse levels
+    /// resolve the large motions), and they cost little.
+    /// 0.3 by measurement: linearised on every level, Chairs 2.648 and Sintel clean 5.369
+    /// (market_5 lost), against 2.490 and 3.692 from 0.3 on and 2.502 and 3.631 exact.
+    #[serde(default = "three_tenths")]
+    pub linearize_min_scale: f32,
     /// L-BFGS iterations per stage and direction.
     pub iterations: u64,
     /// Iterations at the finest solved level (it dominates the cost).
@@ -107,6 +120,14 @@ fn tenth() -> f32 {
     0.1
 }
 
+fn three() -> usize {
+    3
+}
+
+fn three_tenths() -> f32 {
+    0.3
+}
+
 fn two() -> usize {
     2
 }
@@ -124,6 +145,8 @@ impl Default for RefineConfig {
             levels: None,
             skip_finest: 0,
             stages: 1,
+            linearizations: 3,
+            linearize_min_scale: 0.3,
             iterations: 10,
             finest_iterations: 6,
             memory: 5,
@@ -156,6 +179,12 @@ impl RefineConfig {
     /// Rejects settings that cannot work.
     pub fn validate(&self) -> Result<()> {
         let e = &self.energy;
+        if self.linearizations == 0 {
+            return Err(Error::Invalid("linearizations must be at least 1".into()));
+        }
+        if !(0.0..=1.0).contains(&self.linearize_min_scale) {
+            return Err(Error::Invalid(format!("linearize min scale {} outside [0, 1]", self.linearize_min_scale)));
+        }
         let weights = [e.intensity, e.gradient, e.census, e.smooth1, e.smooth2, e.alpha1, e.alpha2, e.zeta];
         if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
             return Err(Error::Invalid("energy weights must be finite and non-negative".into()));

@@ -45,6 +45,8 @@ pub struct Lbfgs {
     precond: Option<Preconditioner>,
     /// The held scaling γ of a Gauss–Seidel H₀ (set by the first correction pair).
     gamma: Option<f64>,
+    /// Iterations at whose start the problem's linearised terms are linearised again.
+    relinearize_at: Vec<u64>,
 }
 
 impl Lbfgs {
@@ -68,6 +70,7 @@ impl Lbfgs {
             converged: false,
             precond: None,
             gamma: None,
+            relinearize_at: Vec::new(),
         }
     }
 
@@ -76,6 +79,15 @@ impl Lbfgs {
     /// the badly scaled variational energy (flat regions, strong edges).
     pub fn with_preconditioner(mut self, p: Preconditioner) -> Self {
         self.precond = Some(p);
+        self
+    }
+
+    /// Linearises the problem's linearised data terms again at the start of these iterations,
+    /// at the current flow (whose energy and gradient are then evaluated again). The correction
+    /// pairs, γ and the preconditioner are kept: the new linear model's curvature is the old
+    /// one's but for the warp's small move.
+    pub fn with_relinearization(mut self, iterations: Vec<u64>) -> Self {
+        self.relinearize_at = iterations;
         self
     }
 
@@ -189,8 +201,14 @@ impl Solver<FlowProblem<'_>, FlowState> for Lbfgs {
 
     fn next_iter(&mut self, problem: &mut Problem<FlowProblem>, mut state: FlowState) -> Result<(FlowState, Option<KV>), ArgminError> {
         let x = state.take_param().expect("param set in init");
-        let g = state.take_gradient().expect("gradient set in init");
-        let f = state.get_cost();
+        let mut g = state.take_gradient().expect("gradient set in init");
+        let mut f = state.get_cost();
+        if self.relinearize_at.contains(&state.get_iter()) {
+            problem.problem.as_mut().expect("problem").relinearize(&x);
+            f = evaluate(problem, &x, &mut g)?;
+            // The step's decrease is measured from the new model's value here.
+            state = state.cost(f);
+        }
         self.direction(&g.data);
         let mut dg = dot(&g.data, &self.dir);
         if dg >= 0.0 || !dg.is_finite() {

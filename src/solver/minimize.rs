@@ -13,16 +13,26 @@ use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use std::time::Instant;
 
-/// Minimises `energy` on `level` from `init` for at most `iterations` iterations.
-pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, iterations: u64) -> Result<(Flow, SolveReport)> {
+/// Minimises `energy` on `level` from `init` for at most `iterations` iterations. With
+/// linearised data terms (`EnergyParams::linearize`) the in-place solver linearises them again
+/// `cfg.linearizations − 1` times, at evenly spaced iterations, where the flow then is (keeping
+/// its correction pairs and preconditioner): a warp of the second frame every few iterations
+/// instead of one per evaluation.
+pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConfig, iterations: u64) -> Result<(Flow, SolveReport)> {
     let t0 = Instant::now();
     let (w, h) = (init.width, init.height);
+    let relinearize_at: Vec<u64> = if cfg.energy.linearize && level.scale >= cfg.linearize_min_scale as f64 {
+        let k = cfg.linearizations.max(1) as u64;
+        (1..k).map(|i| i * iterations / k).filter(|&i| i > 0).collect()
+    } else {
+        Vec::new()
+    };
     let problem = FlowProblem::new(energy, level);
     let (flow, iters, evals, reason, energy_s, energy_start, terms) = match cfg.optimizer {
         Optimizer::InPlace => {
-            let mut solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0);
+            let mut solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0).with_relinearization(relinearize_at);
             if cfg.precondition {
-                solver = solver.with_preconditioner(preconditioner(energy, level, &init, cfg.precondition_iterations));
+                solver = solver.with_preconditioner(preconditioner(problem.energy, level, &init, cfg.precondition_iterations));
             }
             let res = Executor::new(problem, solver)
                 .configure(|s| s.param(init).max_iters(iterations))
@@ -57,7 +67,7 @@ pub fn minimize(energy: &Energy, level: &Level, init: Flow, cfg: &RefineConfig, 
             let p = res.problem.problem.as_ref().ok_or_else(|| Error::Solver("no problem".into()))?;
             let start = p.inner.first_cost().ok_or_else(|| Error::Solver("no evaluation".into()))?;
             // The f64 best point rounded to f32 is not a point argmin evaluated: evaluate it.
-            let terms = energy.eval_terms(level, &flow);
+            let terms = p.inner.energy.eval_terms(level, &flow);
             (flow, iters, evals, reason, p.inner.seconds(), start, terms)
         }
     };
@@ -111,7 +121,7 @@ mod tests {
         let mut grad = Flow::zeros(w, h);
         for optimizer in [Optimizer::InPlace, Optimizer::Stock] {
             let cfg = RefineConfig { optimizer, ..RefineConfig::default() };
-            let (flow, rep) = minimize(&energy, &level, init.clone(), &cfg, 5).unwrap();
+            let (flow, rep) = minimize(&mut Energy::from_params(&EnergyParams::default(), &level), &level, init.clone(), &cfg, 5).unwrap();
             assert!(rep.iterations > 0 && rep.energy_end < rep.energy_start, "{optimizer:?}: {rep:?}");
             assert_eq!(rep.energy_start.to_bits(), energy.eval(&level, &init, &mut grad).to_bits(), "{optimizer:?}");
             assert_eq!(rep.energy_end.to_bits(), energy.eval(&level, &flow, &mut grad).to_bits(), "{optimizer:?}");
@@ -123,7 +133,7 @@ mod tests {
         let flat = crate::energy::Frame::new(crate::plane::Plane::from_vec(w, h, vec![0.5; w * h]));
         let still = Level::new(&flat, &flat);
         let energy = Energy::from_params(&EnergyParams::default(), &still);
-        let (flow, rep) = minimize(&energy, &still, Flow::zeros(w, h), &RefineConfig::default(), 5).unwrap();
+        let (flow, rep) = minimize(&mut Energy::from_params(&EnergyParams::default(), &still), &still, Flow::zeros(w, h), &RefineConfig::default(), 5).unwrap();
         assert!(flow.data.iter().all(|&x| x == 0.0));
         assert_eq!(rep.energy_start.to_bits(), rep.energy_end.to_bits());
         assert_eq!(rep.energy_end.to_bits(), energy.eval(&still, &flow, &mut grad).to_bits());

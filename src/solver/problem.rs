@@ -12,8 +12,8 @@ use std::time::Instant;
 
 /// E(V) at one level for one direction.
 pub struct FlowProblem<'a> {
-    /// The terms.
-    pub energy: &'a Energy,
+    /// The terms (mutable so that linearised data terms can linearise again mid-solve).
+    pub energy: &'a mut Energy,
     /// Frames and masks.
     pub level: &'a Level<'a>,
     /// Nanoseconds spent in evaluations, to measure what the optimiser itself costs.
@@ -34,7 +34,7 @@ struct Record {
 
 impl<'a> FlowProblem<'a> {
     /// The problem of minimising `energy` on `level`.
-    pub fn new(energy: &'a Energy, level: &'a Level<'a>) -> Self {
+    pub fn new(energy: &'a mut Energy, level: &'a Level<'a>) -> Self {
         FlowProblem { energy, level, nanos: AtomicU64::new(0), record: Mutex::default() }
     }
 
@@ -48,6 +48,14 @@ impl<'a> FlowProblem<'a> {
         r.last = e;
         self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
         e
+    }
+
+    /// Linearises the linearised terms again at `flow` (`Energy::relinearize`); the time counts
+    /// as evaluation time.
+    pub fn relinearize(&mut self, flow: &Flow) {
+        let t = Instant::now();
+        self.energy.relinearize(self.level, flow);
+        self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
     }
 
     /// Seconds spent in evaluations so far.
