@@ -119,11 +119,12 @@ pub struct SolverArgs {
     /// interpolate the second frame at every evaluation (false).
     #[arg(long)]
     pub linearize: Option<bool>,
-    /// Rounds of each solve with linearised data terms, each linearised again where the last
-    /// one ended.
+    /// With --linearize true: how many times each solve linearises the data terms, at evenly
+    /// spaced iterations (default 3).
     #[arg(long)]
     pub linearizations: Option<usize>,
-    /// Levels below this fraction of full size keep the exact data terms.
+    /// With --linearize true: levels below this fraction of full size keep the exact data terms
+    /// (default 0.3).
     #[arg(long)]
     pub linearize_min_scale: Option<f32>,
     /// ε of the intensity and gradient constancy penalty.

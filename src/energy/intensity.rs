@@ -7,11 +7,7 @@ use crate::flow::Flow;
 use crate::warp::Kernel;
 
 /// The brightness-constancy term.
-pub struct Intensity {
-    data: photometric::Data,
-    /// The linearisation of the current warping stage (with `data.linear`, after `restage`).
-    linear: Option<photometric::Linear>,
-}
+pub struct Intensity(photometric::Constancy);
 
 impl Intensity {
     /// A term with the given weight and penalty, without data normalisation.
@@ -21,13 +17,18 @@ impl Intensity {
 
     /// The same term, linearised at each warping stage's flow (see `photometric::Linear`).
     pub fn linearised(mut self, linear: bool) -> Self {
-        self.data.linear = linear;
+        self.0.linearise = linear;
         self
     }
 
     /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see `photometric`).
     pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32, kernel: Kernel) -> Self {
-        Intensity { data: photometric::Data { penalty, weight, zeta, kernel, linear: false }, linear: None }
+        Intensity(photometric::Constancy::new(photometric::Data { penalty, weight, zeta, kernel }))
+    }
+
+    /// The channels this term compares.
+    fn channels<'a>(&self, level: &Level<'a>) -> photometric::Channels<'a, 1> {
+        photometric::Channels::image(level, self.0.data.kernel)
     }
 }
 
@@ -37,28 +38,21 @@ impl Term for Intensity {
     }
 
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
-        if let Some(lin) = &self.linear {
-            return photometric::eval_linear::<1>(level, lin, self.data, flow, grad);
-        }
-        photometric::eval(level, &photometric::Channels::image(level, self.data.kernel), self.data, flow, grad)
+        self.0.eval(level, &self.channels(level), flow, grad)
     }
 
     fn restage(&mut self, level: &Level, flow: &Flow) {
-        if self.data.linear {
-            // The old linearisation goes first: two alive at once would be the solve's peak.
-            self.linear = None;
-            self.linear = Some(photometric::linearize(level, &photometric::Channels::image(level, self.data.kernel), self.data, flow));
-        }
+        let channels = self.channels(level);
+        self.0.restage(level, &channels, flow);
     }
 
     fn relinearize(&mut self, level: &Level, flow: &Flow) {
-        if self.linear.is_some() {
-            self.restage(level, flow);
-        }
+        let channels = self.channels(level);
+        self.0.relinearize(level, &channels, flow);
     }
 
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
-        photometric::curvature(level, &photometric::Channels::image(level, self.data.kernel), self.data, flow, c);
+        self.0.curvature(level, &self.channels(level), flow, c);
     }
 }
 

@@ -61,9 +61,54 @@ pub(super) struct Data {
     pub zeta: f32,
     /// How the second frame's channels are interpolated at x + V(x).
     pub kernel: Kernel,
-    /// Linearise at each warping stage's flow ([`Linear`]) instead of interpolating at every
-    /// evaluation.
-    pub linear: bool,
+}
+
+/// The state a constancy term keeps: its settings and, when it is linearised, the
+/// linearisation of the current warp. The intensity and gradient terms differ only in the
+/// channels they hand to it.
+pub(super) struct Constancy {
+    /// How the term compares the frames.
+    pub data: Data,
+    /// Linearise at each warp's flow ([`Linear`]) instead of interpolating at every evaluation.
+    pub linearise: bool,
+    /// The linearisation of the current warp (with `linearise`, after `restage`).
+    linear: Option<Linear>,
+}
+
+impl Constancy {
+    /// An exact (not linearised) term.
+    pub fn new(data: Data) -> Self {
+        Constancy { data, linearise: false, linear: None }
+    }
+
+    /// E and ∂E/∂V: from the linearisation when there is one, else by interpolation.
+    pub fn eval<const C: usize>(&self, level: &Level, channels: &Channels<C>, flow: &Flow, grad: &mut Flow) -> f64 {
+        match &self.linear {
+            Some(lin) => eval_linear::<C>(level, lin, self.data, flow, grad),
+            None => eval(level, channels, self.data, flow, grad),
+        }
+    }
+
+    /// A new warp: linearise at `flow` (when linearising).
+    pub fn restage<const C: usize>(&mut self, level: &Level, channels: &Channels<C>, flow: &Flow) {
+        if self.linearise {
+            // The old linearisation goes first: two alive at once would be the solve's peak.
+            self.linear = None;
+            self.linear = Some(linearize(level, channels, self.data, flow));
+        }
+    }
+
+    /// Within a warp: linearise again at `flow`, if linearised at all.
+    pub fn relinearize<const C: usize>(&mut self, level: &Level, channels: &Channels<C>, flow: &Flow) {
+        if self.linear.is_some() {
+            self.restage(level, channels, flow);
+        }
+    }
+
+    /// The Gauss–Newton blocks (see [`curvature`]).
+    pub fn curvature<const C: usize>(&self, level: &Level, channels: &Channels<C>, flow: &Flow, c: &mut Curvature) {
+        curvature(level, channels, self.data, flow, c);
+    }
 }
 
 /// The channels a constancy term compares: the first frame's, read at x, and the second

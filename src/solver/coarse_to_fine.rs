@@ -337,7 +337,7 @@ fn direction_energy<'a>(from: &'a Frame, to: &'a Frame, flow: &Flow, visible: Op
     }
     let mut params = direction_params(cfg, backward);
     // Linearised data terms only where the level's updates are small (see `linearize_min_scale`).
-    params.linearize &= scale >= cfg.linearize_min_scale;
+    params.linearize = cfg.linearizes_at(level.scale);
     let mut energy = Energy::from_params(&params, &level);
     energy.restage(&level, flow);
     (level, energy)

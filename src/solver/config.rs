@@ -176,6 +176,12 @@ impl RefineConfig {
         self.backward || self.occlusion != OcclusionCheck::None
     }
 
+    /// Whether the data terms are linearised on a level of this size relative to full
+    /// resolution (`energy.linearize`, from `linearize_min_scale` on).
+    pub fn linearizes_at(&self, scale: f64) -> bool {
+        self.energy.linearize && scale >= self.linearize_min_scale as f64
+    }
+
     /// Rejects settings that cannot work.
     pub fn validate(&self) -> Result<()> {
         let e = &self.energy;

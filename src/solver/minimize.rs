@@ -21,8 +21,8 @@ use std::time::Instant;
 pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConfig, iterations: u64) -> Result<(Flow, SolveReport)> {
     let t0 = Instant::now();
     let (w, h) = (init.width, init.height);
-    let relinearize_at: Vec<u64> = if cfg.energy.linearize && level.scale >= cfg.linearize_min_scale as f64 {
-        let k = cfg.linearizations.max(1) as u64;
+    let relinearize_at: Vec<u64> = if cfg.linearizes_at(level.scale) {
+        let k = cfg.linearizations as u64;
         (1..k).map(|i| i * iterations / k).filter(|&i| i > 0).collect()
     } else {
         Vec::new()
