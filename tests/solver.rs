@@ -111,7 +111,7 @@ fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
     // A smooth, rotating flow: about 1 px at the border.
     let (cx, cy, a) = (w as f64 / 2.0, h as f64 / 2.0, 0.02f64);
     let map = |x: f64, y: f64| (cx + (x - cx) * a.cos() - (y - cy) * a.sin(), cy + (x - cx) * a.sin() + (y - cy) * a.cos());
-    let f2 = render(&tex, w, h, |x, y| map(x, y));
+    let f2 = render(&tex, w, h, map);
     // Exact flow: frame2(x + V) = frame1(x), and frame2(p) samples the texture at map(p), so
     // map(x + V) = x, x + V = map⁻¹(x): rotation by −a.
     let mut gt = Flow::zeros(w, h);
@@ -164,7 +164,7 @@ fn backward_solves_are_made_only_where_needed() {
     assert_eq!(directions(&lean, last), ["forward"]);
     for i in 0..last {
         let level = full.report.levels[i].level;
-        let expect: &[&str] = if level % 2 == 0 { &["forward", "backward"] } else { &["forward"] };
+        let expect: &[&str] = if level.is_multiple_of(2) { &["forward", "backward"] } else { &["forward"] };
         assert_eq!(directions(&lean, i), expect, "level {level}");
         assert_eq!(directions(&full, i), expect, "level {level}");
     }

@@ -10,7 +10,7 @@
 //!    of motions or, without one, into `max_motions` clusters that step 5 prunes.
 //! 4. One F per cluster (robust 8-point). The clusters only propose motions; the labels come
 //!    from minimising over every pixel
-//!      E(l, F) = Σ_p min(d_S(p; F_{l_p}), cap) + Σ_{p~q} w_pq [l_p ≠ l_q] + h·#motions,
+//!    `E(l, F) = Σ_p min(d_S(p; F_{l_p}), cap) + Σ_{p~q} w_pq [l_p ≠ l_q] + h·#motions`,
 //!    d_S the Sampson distance, w_pq the contrast-sensitive Potts weight of `expansion` (a label
 //!    boundary is cheap on an image edge, dear in a flat region), h a cost per motion. The
 //!    rounds alternate α-expansion on l, a refit of each F from its pixels, and (without a

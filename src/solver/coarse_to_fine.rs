@@ -213,7 +213,7 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         let backward = match (l == finest, cfg.backward) {
             (true, true) => Backward::Output,
             (true, false) => Backward::Drop,
-            (false, _) if deciding || (l - finest) % cfg.backward_every == 0 => Backward::Solve,
+            (false, _) if deciding || (l - finest).is_multiple_of(cfg.backward_every) => Backward::Solve,
             (false, _) => Backward::Carry,
         };
         let lr;

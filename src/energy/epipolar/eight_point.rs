@@ -77,7 +77,7 @@ pub fn fit(flow: &Flow, corr: &Correspondences) -> Option<Matrix3<f64>> {
 fn grid_weights(flow: &Flow, w: &[f32]) -> Vec<f32> {
     let step = ((flow.pixels() as f64 / FIT_PIXELS as f64).sqrt().ceil() as usize).max(1);
     let width = flow.width;
-    w.iter().enumerate().map(|(i, &wi)| if (i % width) % step == 0 && (i / width) % step == 0 { wi } else { 0.0 }).collect()
+    w.iter().enumerate().map(|(i, &wi)| if (i % width).is_multiple_of(step) && (i / width).is_multiple_of(step) { wi } else { 0.0 }).collect()
 }
 
 /// The best MSAC hypothesis over the pixels `candidates`, or None with fewer than 8.

@@ -102,7 +102,7 @@ impl EpipolarParams {
     pub fn reversed(&self) -> Self {
         let mode = match &self.mode {
             EpipolarMode::GtF(f) => EpipolarMode::GtF(f.transpose()),
-            m => m.clone(),
+            m => *m,
         };
         EpipolarParams { mode, ..self.clone() }
     }
