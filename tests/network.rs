@@ -285,6 +285,15 @@ fn refine_initialisers_and_bad_model_files() {
     assert!(m.info.get("data").is_some_and(|d| d.contains("dead-leaves")), "{:?}", m.info);
     ok(bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("leaves.flo")).arg("--model").arg(&leaves));
     assert!(epiflow::io::flo::read(&d.join("leaves.flo")).unwrap().is_finite());
+    // So does the student distilled from the solver (session 16), which says it learned from
+    // teacher flows.
+    let distilled = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwc-distilled.safetensors");
+    let m = weights::load(&distilled).unwrap();
+    assert_eq!((m.net.len, m.params.len()), (builtin.net.len, builtin.params.len()));
+    assert_ne!(m.params, builtin.params);
+    assert!(m.info.get("data").is_some_and(|d| d.contains("teacher flows")), "{:?}", m.info);
+    ok(bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("distilled.flo")).arg("--model").arg(&distilled));
+    assert!(epiflow::io::flo::read(&d.join("distilled.flo")).unwrap().is_finite());
     let bad = d.join("bad.safetensors");
     std::fs::write(&bad, b"\x08\x00\x00\x00\x00\x00\x00\x00{}garbage").unwrap();
     for args in [vec!["--init", "net", "--model"], vec!["--init"]] {

@@ -294,3 +294,29 @@ fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
         assert!(bit_identical(&run.forward.data, &r.forward.data), "scene {seed}: the trigger changed the second solve");
     }
 }
+
+/// The flow does not depend on the number of threads: every parallel sum adds fixed chunks in a
+/// fixed order, and the network's GEMM splits its work over outputs, not over the sums. (Across
+/// machines this is not promised: the GEMM picks its kernel and blocking from the CPU.)
+#[test]
+fn thread_count_does_not_change_the_flow() {
+    let tex = texture(5);
+    let (w, h) = (96, 72);
+    let f1 = render(&tex, w, h, |x, y| (x, y));
+    let f2 = render(&tex, w, h, |x, y| (x - 2.0 + 0.02 * y, y + 0.7));
+    let model = epiflow::net::default_model::default_model().unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let init = model.net.infer(&model.params, &f1, &f2).unwrap();
+            let refined = refine(&f1, &f2, &RefineConfig::default(), Some(&init)).unwrap();
+            (init, refined.forward)
+        })
+    };
+    let (init1, flow1) = run(1);
+    for threads in [2, 3] {
+        let (init, flow) = run(threads);
+        assert!(bit_identical(&init1.data, &init.data), "the network's flow differs with {threads} threads");
+        assert!(bit_identical(&flow1.data, &flow.data), "the refined flow differs with {threads} threads");
+    }
+}
