@@ -12,9 +12,8 @@ use epiflow::plane::Plane;
 use epiflow::solver::precondition::Preconditioner;
 use std::time::Instant;
 
-fn median(mut t: Vec<f64>) -> f64 {
-    t.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    t[t.len() / 2]
+fn median(t: Vec<f64>) -> f64 {
+    epiflow::eval::metrics::median(&t).expect("timed at least once")
 }
 
 fn main() {

@@ -72,10 +72,7 @@ fn main() {
             println!("{line}");
         }
     }
-    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of 8, from the network {} of 8; mean agreement {:.3} and {:.3}; segmentation median {:.2} s", tally[0], tally[1], mean[0], mean[1], {
-        seconds.sort_by(f64::total_cmp);
-        seconds[seconds.len() / 2]
-    });
+    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of 8, from the network {} of 8; mean agreement {:.3} and {:.3}; segmentation median {:.2} s", tally[0], tally[1], mean[0], mean[1], epiflow::eval::metrics::median(&seconds).unwrap_or(f64::NAN));
 }
 
 /// The refined forward flow and visibility of a scene, from zero or from the network; with

@@ -7,7 +7,7 @@ use super::solver_args::SolverArgs;
 use anyhow::{bail, Result};
 use clap::Args;
 use epiflow::eval::datasets::{self, Pair};
-use epiflow::eval::metrics::{score, sparsification, Scores, Sparsification};
+use epiflow::eval::metrics::{median, score, sparsification, Scores, Sparsification};
 use epiflow::io::{atomic, flo};
 use epiflow::solver;
 use epiflow::train::adapt::{adapt, AdaptConfig};
@@ -233,13 +233,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let epe = mean(&|r| r.all.map(|s| s.epe));
         let noc = mean(&|r| r.noc.map(|s| s.epe));
         let fl = mean(&|r| r.all.map(|s| s.fl));
-        let mut secs: Vec<f64> = rs.iter().map(|r| r.seconds).collect();
-        secs.sort_by(f64::total_cmp);
-        let med = secs[secs.len() / 2];
+        let med = median(&rs.iter().map(|r| r.seconds).collect::<Vec<_>>()).unwrap_or(f64::NAN);
         let init_epe = mean(&|r| r.init.map(|s| s.epe));
-        let mut isecs: Vec<f64> = rs.iter().map(|r| r.init_seconds).collect();
-        isecs.sort_by(f64::total_cmp);
-        let imed = isecs[isecs.len() / 2];
+        let imed = median(&rs.iter().map(|r| r.init_seconds).collect::<Vec<_>>()).unwrap_or(f64::NAN);
         println!("| {g} | {} | {} | {} | {} | {med:.3} | {} | {imed:.3} |", rs.len(), fmt(epe), fmt(noc), fmt(fl), fmt(init_epe));
         summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med, "start_epe": init_epe, "start_median_seconds": imed}));
     }
