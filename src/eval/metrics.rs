@@ -143,7 +143,7 @@ impl Acc {
 }
 
 /// The median of `values` (NaN-free): the middle one, or the mean of the middle two for an even
-/// count, as Python's `statistics.median` and the peers' harness take it; None when empty.
+/// count, as Python's `statistics.median` takes it; None when empty.
 pub fn median(values: &[f64]) -> Option<f64> {
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
