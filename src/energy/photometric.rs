@@ -8,7 +8,7 @@
 //! S_c(x + V(x)) and its ∇ come from the term's interpolation kernel (`warp::Kernel`).
 
 use super::penalty::Charbonnier;
-use super::{sum_rows, Curvature, Level};
+use super::{sum_rows, Curvature, Level, Term};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
@@ -111,9 +111,75 @@ impl Constancy {
     }
 }
 
+/// A pointwise constancy term over C channels: `intensity::Intensity` (C = 1, the intensities)
+/// and `gradient::GradientConstancy` (C = 2, ∂ₓI and ∂ᵧI) are this one term, told apart only by
+/// the channels [`Compared`] picks for their count.
+pub struct ConstancyTerm<const C: usize>(Constancy);
+
+impl<const C: usize> ConstancyTerm<C>
+where
+    for<'a> Channels<'a, C>: Compared<'a>,
+{
+    /// A term with the given weight and penalty, without data normalisation.
+    pub fn new(weight: f32, penalty: Charbonnier) -> Self {
+        Self::normalised(weight, penalty, 0.0, Kernel::Bilinear)
+    }
+
+    /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see the module's equation).
+    pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32, kernel: Kernel) -> Self {
+        ConstancyTerm(Constancy::new(Data { penalty, weight, zeta, kernel }))
+    }
+
+    /// The same term, linearised at each warping stage's flow (see [`Linear`]).
+    pub fn linearised(mut self, linear: bool) -> Self {
+        self.0.linearise = linear;
+        self
+    }
+
+    /// The channels this term compares.
+    fn channels<'a>(&self, level: &Level<'a>) -> Channels<'a, C> {
+        Channels::of(level, self.0.data.kernel)
+    }
+}
+
+impl<const C: usize> Term for ConstancyTerm<C>
+where
+    for<'a> Channels<'a, C>: Compared<'a>,
+{
+    fn name(&self) -> &'static str {
+        <Channels<'static, C> as Compared<'static>>::NAME
+    }
+
+    fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
+        self.0.eval(level, &self.channels(level), flow, grad)
+    }
+
+    fn restage(&mut self, level: &Level, flow: &Flow) {
+        let channels = self.channels(level);
+        self.0.restage(level, &channels, flow);
+    }
+
+    fn relinearize(&mut self, level: &Level, flow: &Flow) {
+        let channels = self.channels(level);
+        self.0.relinearize(level, &channels, flow);
+    }
+
+    fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
+        self.0.curvature(level, &self.channels(level), flow, c);
+    }
+}
+
+/// The channels of a constancy term with C of them, and the term's name.
+pub trait Compared<'a> {
+    /// The term's name in reports.
+    const NAME: &'static str;
+    /// The channels of `level`, the second frame's read with `kernel`.
+    fn of(level: &Level<'a>, kernel: Kernel) -> Self;
+}
+
 /// The channels a constancy term compares: the first frame's, read at x, and the second
 /// frame's, interpolated at x + V(x) with the term's kernel.
-pub(super) struct Channels<'a, const C: usize> {
+pub struct Channels<'a, const C: usize> {
     reference: [&'a Plane; C],
     warped: Warped<'a, C>,
 }
@@ -125,9 +191,11 @@ enum Warped<'a, const C: usize> {
     Bicubic(&'a CubicPlanes<C>),
 }
 
-impl<'a> Channels<'a, 1> {
-    /// The intensities.
-    pub fn image(level: &Level<'a>, kernel: Kernel) -> Self {
+/// One channel: the intensities (brightness constancy).
+impl<'a> Compared<'a> for Channels<'a, 1> {
+    const NAME: &'static str = "intensity";
+
+    fn of(level: &Level<'a>, kernel: Kernel) -> Self {
         let warped = match kernel {
             Kernel::Bilinear => Warped::Bilinear([&level.second.image]),
             Kernel::Bicubic => Warped::Bicubic(level.second.cubic_image()),
@@ -136,9 +204,11 @@ impl<'a> Channels<'a, 1> {
     }
 }
 
-impl<'a> Channels<'a, 2> {
-    /// The two derivative channels ∂ₓI, ∂ᵧI.
-    pub fn gradients(level: &Level<'a>, kernel: Kernel) -> Self {
+/// Two channels: the derivatives ∂ₓI, ∂ᵧI (gradient constancy).
+impl<'a> Compared<'a> for Channels<'a, 2> {
+    const NAME: &'static str = "gradient";
+
+    fn of(level: &Level<'a>, kernel: Kernel) -> Self {
         let warped = match kernel {
             Kernel::Bilinear => Warped::Bilinear([&level.second.gx, &level.second.gy]),
             Kernel::Bicubic => Warped::Bicubic(level.second.cubic_gradients()),
