@@ -63,58 +63,18 @@ pub(super) struct Data {
     pub kernel: Kernel,
 }
 
-/// The state a constancy term keeps: its settings and, when it is linearised, the
-/// linearisation of the current warp. The intensity and gradient terms differ only in the
-/// channels they hand to it.
-pub(super) struct Constancy {
+/// A pointwise constancy term over C channels: `intensity::Intensity` (C = 1, the intensities)
+/// and `gradient::GradientConstancy` (C = 2, ∂ₓI and ∂ᵧI) are this one term, told apart only by
+/// the channels [`Compared`] picks for their count. It keeps its settings and, when linearised,
+/// the linearisation of the current warp.
+pub struct ConstancyTerm<const C: usize> {
     /// How the term compares the frames.
-    pub data: Data,
+    data: Data,
     /// Linearise at each warp's flow ([`Linear`]) instead of interpolating at every evaluation.
-    pub linearise: bool,
+    linearise: bool,
     /// The linearisation of the current warp (with `linearise`, after `restage`).
     linear: Option<Linear>,
 }
-
-impl Constancy {
-    /// An exact (not linearised) term.
-    pub fn new(data: Data) -> Self {
-        Constancy { data, linearise: false, linear: None }
-    }
-
-    /// E and ∂E/∂V: from the linearisation when there is one, else by interpolation.
-    pub fn eval<const C: usize>(&self, level: &Level, channels: &Channels<C>, flow: &Flow, grad: &mut Flow) -> f64 {
-        match &self.linear {
-            Some(lin) => eval_linear::<C>(level, lin, self.data, flow, grad),
-            None => eval(level, channels, self.data, flow, grad),
-        }
-    }
-
-    /// A new warp: linearise at `flow` (when linearising).
-    pub fn restage<const C: usize>(&mut self, level: &Level, channels: &Channels<C>, flow: &Flow) {
-        if self.linearise {
-            // The old linearisation goes first: two alive at once would be the solve's peak.
-            self.linear = None;
-            self.linear = Some(linearize(level, channels, self.data, flow));
-        }
-    }
-
-    /// Within a warp: linearise again at `flow`, if linearised at all.
-    pub fn relinearize<const C: usize>(&mut self, level: &Level, channels: &Channels<C>, flow: &Flow) {
-        if self.linear.is_some() {
-            self.restage(level, channels, flow);
-        }
-    }
-
-    /// The Gauss–Newton blocks (see [`curvature`]).
-    pub fn curvature<const C: usize>(&self, level: &Level, channels: &Channels<C>, flow: &Flow, c: &mut Curvature) {
-        curvature(level, channels, self.data, flow, c);
-    }
-}
-
-/// A pointwise constancy term over C channels: `intensity::Intensity` (C = 1, the intensities)
-/// and `gradient::GradientConstancy` (C = 2, ∂ₓI and ∂ᵧI) are this one term, told apart only by
-/// the channels [`Compared`] picks for their count.
-pub struct ConstancyTerm<const C: usize>(Constancy);
 
 impl<const C: usize> ConstancyTerm<C>
 where
@@ -127,18 +87,18 @@ where
 
     /// A term whose residuals are scaled by n(x) = ζ/√(|∇I₁|² + ζ²) (see the module's equation).
     pub fn normalised(weight: f32, penalty: Charbonnier, zeta: f32, kernel: Kernel) -> Self {
-        ConstancyTerm(Constancy::new(Data { penalty, weight, zeta, kernel }))
+        ConstancyTerm { data: Data { penalty, weight, zeta, kernel }, linearise: false, linear: None }
     }
 
     /// The same term, linearised at each warping stage's flow (see [`Linear`]).
     pub fn linearised(mut self, linear: bool) -> Self {
-        self.0.linearise = linear;
+        self.linearise = linear;
         self
     }
 
     /// The channels this term compares.
     fn channels<'a>(&self, level: &Level<'a>) -> Channels<'a, C> {
-        Channels::of(level, self.0.data.kernel)
+        Channels::of(level, self.data.kernel)
     }
 }
 
@@ -150,22 +110,33 @@ where
         <Channels<'static, C> as Compared<'static>>::NAME
     }
 
+    /// E and ∂E/∂V: from the linearisation when there is one, else by interpolation.
     fn eval(&self, level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
-        self.0.eval(level, &self.channels(level), flow, grad)
+        match &self.linear {
+            Some(lin) => eval_linear::<C>(level, lin, self.data, flow, grad),
+            None => eval(level, &self.channels(level), self.data, flow, grad),
+        }
     }
 
+    /// A new warp: linearise at `flow` (when linearising).
     fn restage(&mut self, level: &Level, flow: &Flow) {
-        let channels = self.channels(level);
-        self.0.restage(level, &channels, flow);
+        if self.linearise {
+            // The old linearisation goes first: two alive at once would be the solve's peak.
+            self.linear = None;
+            self.linear = Some(linearize(level, &self.channels(level), self.data, flow));
+        }
     }
 
+    /// Within a warp: linearise again at `flow`, if linearised at all.
     fn relinearize(&mut self, level: &Level, flow: &Flow) {
-        let channels = self.channels(level);
-        self.0.relinearize(level, &channels, flow);
+        if self.linear.is_some() {
+            self.restage(level, flow);
+        }
     }
 
+    /// The Gauss–Newton blocks (see [`curvature`]).
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
-        self.0.curvature(level, &self.channels(level), flow, c);
+        curvature(level, &self.channels(level), self.data, flow, c);
     }
 }
 
