@@ -301,7 +301,9 @@ fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
 #[test]
 fn thread_count_does_not_change_the_flow() {
     let tex = texture(5);
-    let (w, h) = (96, 72);
+    // Large enough that the network's biggest products cross `net::gemm`'s threshold for
+    // running in parallel (2²¹ multiply-adds: the 1/4 level's 64×48 pixels × 16 × 108).
+    let (w, h) = (256, 192);
     let f1 = render(&tex, w, h, |x, y| (x, y));
     let f2 = render(&tex, w, h, |x, y| (x - 2.0 + 0.02 * y, y + 0.7));
     let model = epiflow::net::default_model::default_model().unwrap();
