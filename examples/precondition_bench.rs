@@ -38,6 +38,10 @@ fn main() {
     let reps = std::env::var("REPS").ok().and_then(|r| r.parse().ok()).unwrap_or(15);
     let t_energy = median((0..reps).map(|_| time(&mut || { energy.eval(&level, &flow, &mut grad); })).collect());
     println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);
+    // What each solve pays once: the Hessian model and the preconditioner's set-up.
+    let t_build = median((0..15).map(|_| time(&mut || drop(Preconditioner::red_black(&c, 16)))).collect());
+    let t_curv = median((0..15).map(|_| time(&mut || { let mut c2 = Curvature::zeros(w, h); energy.curvature(&level, &flow, &mut c2); })).collect());
+    println!("  Hessian model {:.2} ms, red-black set-up {:.2} ms", t_curv * 1e3, t_build * 1e3);
     // Each term alone, to see where an evaluation goes.
     let params = EnergyParams::default();
     let mut terms: Vec<Box<dyn Term>> = vec![
@@ -55,6 +59,7 @@ fn main() {
     let labels = ["", "", "", " (bilinear)", " (linearised)", " (linearised)"];
     for (t, label) in terms.iter().zip(labels) {
         let ms = median((0..reps).map(|_| time(&mut || { grad.clear(); t.eval(&level, &flow, &mut grad); })).collect());
-        println!("  {:<12} {:.2} ms{label}", t.name(), ms * 1e3);
+        let cms = median((0..reps).map(|_| time(&mut || { c.clear(); t.curvature(&level, &flow, &mut c); })).collect());
+        println!("  {:<12} {:.2} ms{label}, its Hessian model {:.2} ms", t.name(), ms * 1e3, cms * 1e3);
     }
 }

@@ -53,9 +53,15 @@ impl Curvature {
     /// Laplacian's diagonal.
     #[inline]
     pub fn edge_sum(&self, p: usize, i: usize) -> f32 {
+        self.edge_sum_at(p, i % self.width, i / self.width)
+    }
+
+    /// [`Curvature::edge_sum`] of pixel (x, y) (no division by the width).
+    #[inline]
+    fn edge_sum_at(&self, p: usize, x: usize, y: usize) -> f32 {
         let (w, n) = (self.width, self.width * self.height);
         let (wx, wy) = (&self.wx.data[p * n..(p + 1) * n], &self.wy.data[p * n..(p + 1) * n]);
-        let (x, y) = (i % w, i / w);
+        let i = y * w + x;
         let mut s = 0.0;
         if x + 1 < w {
             s += wx[i];
@@ -74,8 +80,29 @@ impl Curvature {
 
     /// The diagonal of A, planar: uu + Σ edges (u), vv + Σ edges (v).
     pub fn full_diagonal(&self) -> Vec<f32> {
+        let mut d = Vec::with_capacity(2 * self.width * self.height);
+        self.for_each_diagonal(|x| d.push(x));
+        d
+    }
+
+    /// The mean of [`Curvature::full_diagonal`]'s entries, summed in their order in f64,
+    /// without building it (the preconditioners' floor).
+    pub fn diagonal_mean(&self) -> f64 {
+        let mut sum = 0.0f64;
+        self.for_each_diagonal(|x| sum += x as f64);
+        sum / (2 * self.width * self.height).max(1) as f64
+    }
+
+    /// Calls `f` on each diagonal entry of A in planar order.
+    fn for_each_diagonal(&self, mut f: impl FnMut(f32)) {
         let n = self.width * self.height;
-        (0..2 * n).map(|k| self.diag.data[k] + self.edge_sum(k / n, k % n)).collect()
+        for p in 0..2 {
+            for y in 0..self.height {
+                for x in 0..self.width {
+                    f(self.diag.data[p * n + y * self.width + x] + self.edge_sum_at(p, x, y));
+                }
+            }
+        }
     }
 
     /// out = A x (planar fields). A reference for tests and for scaling; not on a hot path.

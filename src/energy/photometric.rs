@@ -36,20 +36,6 @@ fn normalisation_table<'a>(level: &Level<'a>, zeta: f32) -> Option<&'a [f32]> {
     (zeta > 0.0).then(|| level.first.normalisation(zeta)).flatten()
 }
 
-/// A pixel that contributes — visible, with its target x + V(x) inside the second frame (pixels
-/// that leave the frame are masked) — as (visibility, stencil at the target, n(x)).
-#[inline]
-fn contributing(level: &Level, table: Option<&[f32]>, zeta: f32, u: &[f32], v: &[f32], x: usize, y: usize) -> Option<(f32, Stencil, f32)> {
-    let (w, h) = (level.width(), level.height());
-    let i = y * w + x;
-    let vis = level.visible[i];
-    if vis == 0.0 {
-        return None;
-    }
-    let st = Stencil::locate(w, h, x as f32 + u[i], y as f32 + v[i])?;
-    Some((vis, st, normalisation(level, table, zeta, i)))
-}
-
 /// How a constancy term compares the frames.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Data {
@@ -365,15 +351,19 @@ pub(super) fn curvature<const C: usize>(level: &Level, channels: &Channels<C>, d
 
 fn curvature_with<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, c: &mut Curvature) {
     let Data { penalty, weight, zeta, .. } = data;
-    let w = level.width();
+    let (w, h) = (level.width(), level.height());
     let s = (weight as f64 / level.visible_count) as f32;
     let (u, v) = (flow.u(), flow.v());
     let table = normalisation_table(level, zeta);
     let (duu, dvv) = c.diag.planes_mut();
+    // Branch-free, as in `eval`: a pixel that does not contribute is sampled at the clamped
+    // target with weight 0, which adds exactly 0 (2.5× faster than skipping it, same blocks).
     duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)).enumerate().for_each(|(y, ((duu, dvv), duv))| {
         for x in 0..w {
             let i = y * w + x;
-            let Some((vis, st, nrm)) = contributing(level, table, zeta, u, v, x, y) else { continue };
+            let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
+            let vis = if inside { level.visible[i] } else { 0.0 };
+            let nrm = normalisation(level, table, zeta, i);
             for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
                 let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - r.data[i]), PRECOND_RESIDUAL);
                 duu[x] += k * sx * sx;

@@ -233,17 +233,23 @@ impl Term for Smoothness {
         for (p, ch) in [flow.u(), flow.v()].into_iter().enumerate() {
             let o = p * n;
             let (ex, ey, dg) = (&mut c.wx.data[o..o + n], &mut c.wy.data[o..o + n], &mut c.diag.data[o..o + n]);
+            // One loop per kind of edge, so that the border tests leave the pixel loops (which
+            // then vectorise); each entry gets the same additions as pixel by pixel.
             ex.par_chunks_mut(w).zip(ey.par_chunks_mut(w)).zip(dg.par_chunks_mut(w)).enumerate().for_each(|(y, ((ex, ey), dg))| {
-                for x in 0..w {
-                    let i = y * w + x;
-                    if x + 1 < w {
-                        ex[x] += s * l1 * self.wx1[i] * rho.irls_weight_at_least(ch[i + 1] - ch[i], PRECOND_DIFF);
-                    }
-                    if y + 1 < h {
+                let row = y * w;
+                for x in 0..w.saturating_sub(1) {
+                    let i = row + x;
+                    ex[x] += s * l1 * self.wx1[i] * rho.irls_weight_at_least(ch[i + 1] - ch[i], PRECOND_DIFF);
+                }
+                if y + 1 < h {
+                    for x in 0..w {
+                        let i = row + x;
                         ey[x] += s * l1 * self.wy1[i] * rho.irls_weight_at_least(ch[i + w] - ch[i], PRECOND_DIFF);
                     }
-                    if self.lambda2 > 0.0 {
-                        dg[x] += s * self.second_order_diagonal(ch, w, h, x, y);
+                }
+                if self.lambda2 > 0.0 {
+                    for (x, d) in dg.iter_mut().enumerate() {
+                        *d += s * self.second_order_diagonal(ch, w, h, x, y);
                     }
                 }
             });

@@ -31,7 +31,7 @@ impl Preconditioner {
     /// Jacobi: the inverse of A's diagonal.
     pub fn diagonal(c: &Curvature) -> Self {
         let d = c.full_diagonal();
-        let floor = floor_of(&d);
+        let floor = floor_of(c);
         Preconditioner::Diagonal(d.iter().map(|&x| 1.0 / x.max(floor)).collect())
     }
 
@@ -56,9 +56,8 @@ impl Preconditioner {
     }
 }
 
-fn floor_of(d: &[f32]) -> f32 {
-    let mean = d.iter().map(|&x| x as f64).sum::<f64>() / d.len().max(1) as f64;
-    (1e-3 * mean).max(1e-30) as f32
+fn floor_of(c: &Curvature) -> f32 {
+    (1e-3 * c.diagonal_mean()).max(1e-30) as f32
 }
 
 /// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows), each
@@ -92,8 +91,7 @@ impl RedBlack {
         let (w, h) = (c.width, c.height);
         let n = w * h;
         let (half, s) = (w.div_ceil(2), w + 2);
-        let diag = c.full_diagonal();
-        let floor = floor_of(&diag);
+        let floor = floor_of(c);
         // Edge weights, the mean of the u and v channels' (one Laplacian for both halves the
         // bytes the sweeps stream), on the full grid with a ring of zeros: (h + 2) rows of w + 2;
         // `ex` at (y + 1)(w + 2) + x + 1 joins (x, y) and (x + 1, y), `ey` there joins (x, y) and
