@@ -1,5 +1,7 @@
 //! A single-channel f32 image plane, row-major, the type every image-side computation works on.
 
+use rayon::prelude::*;
+
 /// A `width × height` single-channel f32 image, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plane {
@@ -53,12 +55,12 @@ pub fn box_sum(v: &[f64], w: usize, h: usize, r: usize) -> Vec<f64> {
         }
     }
     let mut out = vec![0.0; w * h];
-    for y in 0..h {
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
         let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
-        for x in 0..w {
+        for (x, o) in row.iter_mut().enumerate() {
             let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
-            out[y * w + x] = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0] + sat[y0 * (w + 1) + x0];
+            *o = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0] + sat[y0 * (w + 1) + x0];
         }
-    }
+    });
     out
 }

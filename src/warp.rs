@@ -165,6 +165,7 @@ impl<const C: usize> CubicPlanes<C> {
         assert!(planes.iter().all(|p| (p.width, p.height) == (w, h)), "channels of different sizes");
         let stride = w + 2 * PAD;
         let data = (0..(h + 2 * PAD) * stride)
+            .into_par_iter()
             .map(|i| {
                 let (x, y) = ((i % stride) as isize - PAD as isize, (i / stride) as isize - PAD as isize);
                 planes.map(|p| p.at_clamped(x, y))

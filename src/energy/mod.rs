@@ -57,7 +57,7 @@ impl Frame {
     /// per pixel and term that every evaluation would otherwise repeat. None for another ζ.
     pub fn normalisation(&self, zeta: f32) -> Option<&[f32]> {
         let (z, n) = self.normalisation.get_or_init(|| {
-            let n = self.gx.data.iter().zip(&self.gy.data).map(|(&gx, &gy)| photometric::normalisation_of(gx, gy, zeta)).collect();
+            let n = self.gx.data.par_iter().zip(&self.gy.data).map(|(&gx, &gy)| photometric::normalisation_of(gx, gy, zeta)).collect();
             (zeta, n)
         });
         (z.to_bits() == zeta.to_bits()).then_some(n.as_slice())

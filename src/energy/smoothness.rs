@@ -33,23 +33,26 @@ impl Smoothness {
         let img = &level.first.image.data;
         let n = w * h;
         let (mut wx1, mut wy1, mut wx2, mut wy2) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        for y in 0..h {
+        // Row by row in parallel (each weight is its own pixel's: the same values on any number
+        // of threads).
+        let rows = wx1.par_chunks_mut(w).zip(wy1.par_chunks_mut(w)).zip(wx2.par_chunks_mut(w).zip(wy2.par_chunks_mut(w)));
+        rows.enumerate().for_each(|(y, ((wx1, wy1), (wx2, wy2)))| {
             for x in 0..w {
                 let i = y * w + x;
                 if x + 1 < w {
-                    wx1[i] = (-p.alpha1 * (img[i + 1] - img[i]).abs()).exp();
+                    wx1[x] = (-p.alpha1 * (img[i + 1] - img[i]).abs()).exp();
                 }
                 if y + 1 < h {
-                    wy1[i] = (-p.alpha1 * (img[i + w] - img[i]).abs()).exp();
+                    wy1[x] = (-p.alpha1 * (img[i + w] - img[i]).abs()).exp();
                 }
                 if x >= 1 && x + 1 < w {
-                    wx2[i] = (-p.alpha2 * (img[i - 1] - 2.0 * img[i] + img[i + 1]).abs()).exp();
+                    wx2[x] = (-p.alpha2 * (img[i - 1] - 2.0 * img[i] + img[i + 1]).abs()).exp();
                 }
                 if y >= 1 && y + 1 < h {
-                    wy2[i] = (-p.alpha2 * (img[i - w] - 2.0 * img[i] + img[i + w]).abs()).exp();
+                    wy2[x] = (-p.alpha2 * (img[i - w] - 2.0 * img[i] + img[i + w]).abs()).exp();
                 }
             }
-        }
+        });
         Smoothness { lambda1: p.smooth1, lambda2: p.smooth2, penalty: p.smooth_penalty, wx1, wy1, wx2, wy2 }
     }
 

@@ -162,6 +162,7 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
     let (su, sv) = src.split_at(n);
     // Discontinuities, widened by the window: the pixels whose window crosses one.
     let edges: Vec<f64> = (0..n)
+        .into_par_iter()
         .map(|i| {
             let (x, y) = (i % w, i / w);
             let jump = |j: usize| (su[i] - su[j]).abs().max((sv[i] - sv[j]).abs()) > p.edge;

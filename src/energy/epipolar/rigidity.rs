@@ -13,6 +13,7 @@
 //! 0.07–0.35 px; moving parts: 0.41 px and up, measured on the first level of at least 0.7 of
 //! full resolution; see the README).
 
+use rayon::prelude::*;
 use super::gram::Correspondences;
 use super::sampson::{fit_textured, residual};
 use crate::energy::Frame;
@@ -27,14 +28,17 @@ pub const RIGID_P90_PX: f64 = 0.38;
 pub fn residual_quantile(flow: &Flow, first: &Frame, visible: &[f32], scale: f64, q: f64) -> Option<f64> {
     let (f, corr) = fit_textured(flow, first, &Correspondences::new(flow, visible))?;
     let w = flow.width;
+    // In parallel: the collected order is the pixels' order, and the sort is stable, so the
+    // quantile is the serial one.
     let mut r: Vec<(f64, f64)> = (0..flow.pixels())
+        .into_par_iter()
         .filter(|&i| corr.w[i] > 0.0)
         .map(|i| {
             let (x, y) = ((i % w) as f64, (i / w) as f64);
             (residual(&f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs() / scale, corr.w[i] as f64)
         })
         .collect();
-    r.sort_by(|a, b| a.0.total_cmp(&b.0));
+    r.par_sort_by(|a, b| a.0.total_cmp(&b.0));
     let total: f64 = r.iter().map(|p| p.1).sum();
     let mut acc = 0.0;
     r.iter().find(|p| {
