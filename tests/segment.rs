@@ -30,6 +30,32 @@ fn exact_flow_of_multi_motion_scenes_is_segmented() {
     }
 }
 
+/// `--motions K`: given the number of motions, the labels agree as well as when it is found, on
+/// scenes where clustering straight into K clusters mixed the motions (seeds 61 and 92, before
+/// the proposals were made as many as without K: 0.662 and 0.577).
+#[test]
+fn exact_flow_with_the_number_of_motions_given_is_segmented() {
+    for (objects, seed, index) in [(1usize, 61u64, 1u64), (1, 92, 3), (2, 52, 0), (2, 52, 1)] {
+        let mut cfg = data_synth::Config::default();
+        cfg.scene.width = 256;
+        cfg.scene.height = 192;
+        cfg.scene.objects = (objects, objects);
+        cfg.scene.depth = (6.0, 9.0);
+        let s = data_synth::generate(&cfg, seed, index);
+        let flow = Flow::from_vec(256, 192, s.forward.clone());
+        let visible: Vec<f32> = s.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
+        let image = epiflow::plane::Plane::from_vec(256, 192, s.frame1.clone());
+        let present = s.meta.objects.iter().filter(|o| o.coverage > 0.005).count();
+        let known = SegmentParams { motions: Some(present), ..Default::default() };
+        let seg = segment(&flow, &visible, &image, &known).unwrap();
+        let mask: Vec<bool> = s.occluded.iter().map(|&o| !o).collect();
+        let a = agreement(&seg.labels, &s.labels, &mask);
+        println!("seed {seed} scene {index}: {present} motions given, agreement {a:.3}");
+        assert_eq!(seg.fundamentals.len(), present);
+        assert!(a >= 0.9, "seed {seed} scene {index}: agreement {a}");
+    }
+}
+
 #[test]
 fn too_few_pixels_is_an_error_not_a_panic() {
     let flow = Flow::zeros(8, 8);

@@ -118,7 +118,11 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     let cstar = self_expression(&hm, p.lambda);
     let affinity = DMatrix::from_fn(n, n, |i, j| if i == j { 0.0 } else { cstar[(i, j)].abs() + cstar[(j, i)].abs() });
     let (spectrum, vectors) = spectral::laplacian_spectrum(&affinity)?;
-    let k = p.motions.unwrap_or(p.max_motions).clamp(1, n.min(20));
+    // With K given, still `max_motions` proposals (or K if more): clustering into exactly K
+    // mixes motions whenever a cluster boundary is wrong, and the refits cannot undo that (exact
+    // flow, seed 61 scene 1: 0.662 with K = 2 proposals, 1.000 from five). The energy then
+    // drops the weakest proposals until K are left.
+    let k = p.motions.map_or(p.max_motions, |m| m.max(p.max_motions)).clamp(1, n.min(20));
     let clusters = spectral::kmeans_rows(&vectors.columns(0, k).into_owned(), k, &mut rng);
     // One F per cluster from its samples: the proposals.
     let mut fs: Vec<Matrix3<f64>> = (0..k).filter_map(|c| fit_subset(flow, picks.iter().zip(&clusters).filter(|(_, &l)| l == c).map(|(&i, _)| i))).collect();
@@ -175,6 +179,16 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
         data = data_of(&fs);
         relabel(&mut labels, &kept, &data);
         // (Selection compares energies, so it waits for labels that expansion has optimised.)
+        if let (Some(wanted), true) = (p.motions, round > 0) {
+            // K given: the motion whose pixels the others take over most cheaply goes, until K
+            // are left.
+            while fs.len() > wanted.max(1) {
+                let e = potts.energy(&data, &labels);
+                let weakest = (0..fs.len()).map(|j| (j, removal_cost(&potts, &data, &labels, e, &inside, j).0)).min_by(|a, b| a.1.total_cmp(&b.1));
+                let Some((drop, _)) = weakest else { break };
+                drop_motion(&mut fs, &mut data, &mut labels, drop);
+            }
+        }
         if p.motions.is_none() && round > 0 {
             // Greedy model selection: a motion must save, against its pixels going each to its
             // best other motion, more than h in all and more than `motion_gain` per pixel of
@@ -183,21 +197,12 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
                 let e = potts.energy(&data, &labels);
                 let weakest = (0..fs.len())
                     .filter_map(|j| {
-                        let mut l = labels.clone();
-                        let mut own = 0usize;
-                        l.iter_mut().enumerate().filter(|(_, x)| **x == j as u8).for_each(|(i, x)| {
-                            *x = nearest(&data, i, j);
-                            own += inside[i] as usize;
-                        });
-                        let saving = potts.energy(&data, &l) - e;
+                        let (saving, own) = removal_cost(&potts, &data, &labels, e, &inside, j);
                         (saving < motion_cost || saving < p.motion_gain * own as f64).then_some((j, saving))
                     })
                     .min_by(|a, b| a.1.total_cmp(&b.1));
                 let Some((drop, _)) = weakest else { break };
-                let kept: Vec<usize> = (0..fs.len()).filter(|&j| j != drop).collect();
-                fs.remove(drop);
-                data.remove(drop);
-                relabel(&mut labels, &kept, &data);
+                drop_motion(&mut fs, &mut data, &mut labels, drop);
             }
         }
     }
@@ -213,6 +218,26 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     labels.iter_mut().filter(|l| (**l as usize) < fs.len()).for_each(|l| *l = rank[*l as usize]);
     let fundamentals = order.iter().map(|&j| fs[j]).collect();
     Ok(Segmentation { labels, fundamentals, samples: picks.into_iter().zip(clusters).collect(), spectrum })
+}
+
+/// Removes motion `drop`; its pixels go to their nearest remaining motion.
+fn drop_motion(fs: &mut Vec<Matrix3<f64>>, data: &mut Vec<Vec<f64>>, labels: &mut [u8], drop: usize) {
+    let kept: Vec<usize> = (0..fs.len()).filter(|&j| j != drop).collect();
+    fs.remove(drop);
+    data.remove(drop);
+    relabel(labels, &kept, data);
+}
+
+/// What motion j saves: the energy with each of its pixels given to its best other motion, less
+/// `energy`, that of `labels`; and how many usable pixels it holds.
+fn removal_cost(potts: &Potts, data: &[Vec<f64>], labels: &[u8], energy: f64, inside: &[bool], j: usize) -> (f64, usize) {
+    let mut l = labels.to_vec();
+    let mut own = 0usize;
+    l.iter_mut().enumerate().filter(|(_, x)| **x == j as u8).for_each(|(i, x)| {
+        *x = nearest(data, i, j);
+        own += inside[i] as usize;
+    });
+    (potts.energy(data, &l) - energy, own)
 }
 
 /// The motion of smallest data cost at pixel i, other than `except`.
