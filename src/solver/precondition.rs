@@ -56,6 +56,7 @@ impl Preconditioner {
     }
 }
 
+/// The floor of the diagonal entries: 1e-3 of their mean (see the module's doc).
 fn floor_of(c: &Curvature) -> f32 {
     (1e-3 * c.diagonal_mean()).max(1e-30) as f32
 }
