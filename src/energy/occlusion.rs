@@ -5,8 +5,7 @@
 //! The mask is held fixed within one warping stage, which keeps the energy smooth in V.
 
 use crate::flow::Flow;
-use crate::plane::Plane;
-use crate::warp;
+use crate::warp::Stencil;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -40,15 +39,15 @@ impl OcclusionCheck {
 /// forward-backward test compares.
 pub fn consistency(fwd: &Flow, bwd: &Flow) -> Vec<(f32, f32)> {
     let (w, h) = (fwd.width, fwd.height);
-    let bu = Plane::from_vec(w, h, bwd.u().to_vec());
-    let bv = Plane::from_vec(w, h, bwd.v().to_vec());
+    let (bu, bv) = (bwd.u(), bwd.v());
     let (fu, fv) = (fwd.u(), fwd.v());
     let mut out = vec![(0.0f32, 0.0f32); w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, o) in row.iter_mut().enumerate() {
             let i = y * w + x;
-            let (px, py) = (x as f32 + fu[i], y as f32 + fv[i]);
-            let (ub, vb) = (warp::sample(&bu, px, py).value, warp::sample(&bv, px, py).value);
+            // One clamped stencil for both channels: the values of `warp::sample` at the point.
+            let (_, st) = Stencil::locate_clamped(w, h, x as f32 + fu[i], y as f32 + fv[i]);
+            let (ub, vb) = (st.sample(bu).0, st.sample(bv).0);
             let (du, dv) = (fu[i] + ub, fv[i] + vb);
             *o = (du * du + dv * dv, fu[i] * fu[i] + fv[i] * fv[i] + ub * ub + vb * vb);
         }
