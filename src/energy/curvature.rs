@@ -130,3 +130,35 @@ impl Curvature {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The diagonal, entry by entry, is uu/vv plus the pixel's edges (the Laplacian's row sum),
+    /// checked against A applied to unit vectors; and `diagonal_mean` is the f64 mean of those
+    /// entries in their order, bit for bit (the preconditioners' floor depends on it).
+    #[test]
+    fn diagonal_is_that_of_a_and_its_mean_is_exact() {
+        let (w, h) = (5, 4);
+        let n = w * h;
+        let mut rng = data_synth::rng::Rng::new(3);
+        let mut c = Curvature::zeros(w, h);
+        for k in 0..2 * n {
+            c.diag.data[k] = rng.uniform() as f32;
+            c.wx.data[k] = if k % w + 1 < w { rng.uniform() as f32 } else { 0.0 };
+            c.wy.data[k] = if (k % n) / w + 1 < h { rng.uniform() as f32 } else { 0.0 };
+        }
+        c.cross.iter_mut().for_each(|x| *x = 0.1 * rng.uniform() as f32);
+        let d = c.full_diagonal();
+        for (k, &dk) in d.iter().enumerate() {
+            let mut e = vec![0.0f32; 2 * n];
+            e[k] = 1.0;
+            let mut out = vec![0.0f32; 2 * n];
+            c.apply(&e, &mut out);
+            assert!((out[k] - dk).abs() <= 1e-6 * dk.abs().max(1.0), "entry {k}: A e_k gives {} against {dk}", out[k]);
+        }
+        let mean = d.iter().map(|&x| x as f64).sum::<f64>() / d.len() as f64;
+        assert_eq!(c.diagonal_mean().to_bits(), mean.to_bits());
+    }
+}

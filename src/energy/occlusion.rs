@@ -88,6 +88,28 @@ pub fn occluded_fraction(visible: &[f32]) -> f64 {
 mod tests {
     use super::*;
 
+    /// The backward flow at x + V_f(x) is `warp::sample`'s bilinear value, bit for bit, inside the
+    /// frame, beyond its borders (clamped) and at non-finite targets.
+    #[test]
+    fn consistency_samples_the_backward_flow_as_warp_does() {
+        let (w, h) = (9, 7);
+        let mut rng = data_synth::rng::Rng::new(4);
+        let mut field = |scale: f64| Flow::from_vec(w, h, (0..2 * w * h).map(|_| ((rng.uniform() - 0.5) * scale) as f32).collect());
+        let mut fwd = field(12.0);
+        let bwd = field(3.0);
+        fwd.data[3] = f32::NAN;
+        fwd.data[w * h + 5] = f32::INFINITY;
+        let planes = [crate::plane::Plane::from_vec(w, h, bwd.u().to_vec()), crate::plane::Plane::from_vec(w, h, bwd.v().to_vec())];
+        for (i, &(d2, m2)) in consistency(&fwd, &bwd).iter().enumerate() {
+            let (fu, fv) = (fwd.u()[i], fwd.v()[i]);
+            let (px, py) = ((i % w) as f32 + fu, (i / w) as f32 + fv);
+            let [ub, vb] = [0, 1].map(|c| crate::warp::sample(&planes[c], px, py).value);
+            let (du, dv) = (fu + ub, fv + vb);
+            assert_eq!(d2.to_bits(), (du * du + dv * dv).to_bits(), "pixel {i}");
+            assert_eq!(m2.to_bits(), (fu * fu + fv * fv + ub * ub + vb * vb).to_bits(), "pixel {i}");
+        }
+    }
+
     #[test]
     fn consistent_translation_is_visible_and_inconsistent_is_not() {
         let f = Flow::constant(10, 8, 2.0, 1.0);
