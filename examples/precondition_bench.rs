@@ -42,6 +42,11 @@ fn main() {
     let t_build = median((0..15).map(|_| time(&mut || drop(Preconditioner::red_black(&c, 16)))).collect());
     let t_curv = median((0..15).map(|_| time(&mut || { let mut c2 = Curvature::zeros(w, h); energy.curvature(&level, &flow, &mut c2); })).collect());
     println!("  Hessian model {:.2} ms, red-black set-up {:.2} ms", t_curv * 1e3, t_build * 1e3);
+    // The solve's first evaluation and the model at the same flow, apart and in one pass.
+    let mut parts = Vec::new();
+    let t_apart = median((0..15).map(|_| time(&mut || { energy.eval_parts(&level, &flow, &mut grad, &mut parts); energy.curvature(&level, &flow, &mut c); })).collect());
+    let t_fused = median((0..15).map(|_| time(&mut || { energy.eval_parts_with_curvature(&level, &flow, &mut grad, &mut parts, &mut c); })).collect());
+    println!("  first evaluation + Hessian model: {:.2} ms apart, {:.2} ms in one pass", t_apart * 1e3, t_fused * 1e3);
     // Each term alone, to see where an evaluation goes.
     let params = EnergyParams::default();
     let mut terms: Vec<Box<dyn Term>> = vec![

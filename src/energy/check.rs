@@ -104,3 +104,21 @@ pub fn linearised_errors(make: &dyn Fn(bool) -> Box<dyn Term>, seed: u64) -> (f6
     let delta = Flow::from_vec(w, h, v0.data.iter().map(|&x| x + rng.uniform_in(-0.25, 0.25) as f32).collect());
     (value, (num / den).sqrt(), gradient_error(linear.as_ref(), &level, &delta))
 }
+
+/// Whether `term`'s one-pass `eval_with_curvature` gives `eval`'s value and gradient and
+/// `curvature`'s blocks to the bit, on a random 23×17 level with a random visibility mask and a
+/// flow large enough that some targets leave the frame (those pixels must add exactly 0).
+pub fn one_pass_matches_two(term: &dyn Term, seed: u64) -> bool {
+    let mut rng = Rng::new(seed);
+    let (w, h) = (23, 17);
+    let (f1, f2) = (random_frame(&mut rng, w, h), random_frame(&mut rng, w, h));
+    let level = random_level(&mut rng, &f1, &f2);
+    let flow = random_flow(&mut rng, w, h, 4.0);
+    let (mut g1, mut g2) = (Flow::zeros(w, h), Flow::zeros(w, h));
+    let (mut c1, mut c2) = (super::Curvature::zeros(w, h), super::Curvature::zeros(w, h));
+    let v1 = term.eval(&level, &flow, &mut g1);
+    term.curvature(&level, &flow, &mut c1);
+    let v2 = term.eval_with_curvature(&level, &flow, &mut g2, &mut c2);
+    let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    v1.to_bits() == v2.to_bits() && bits(&g1.data) == bits(&g2.data) && bits(&c1.diag.data) == bits(&c2.diag.data) && bits(&c1.cross) == bits(&c2.cross)
+}

@@ -131,6 +131,14 @@ pub trait Term: Send + Sync {
     /// data terms, the IRLS weights of the robust penalties; see `Curvature`). Only the
     /// solver's preconditioner uses it, so a term may leave it out (the default).
     fn curvature(&self, _level: &Level, _flow: &Flow, _c: &mut Curvature) {}
+    /// `eval` and `curvature` at one flow (the solve's first evaluation, whose Hessian model builds
+    /// the preconditioner). A term that samples the frames for both may do it once; the result
+    /// must be the two calls' to the bit.
+    fn eval_with_curvature(&self, level: &Level, flow: &Flow, grad: &mut Flow, c: &mut Curvature) -> f64 {
+        let v = self.eval(level, flow, grad);
+        self.curvature(level, flow, c);
+        v
+    }
 }
 
 /// The total energy: the sum of its terms.
@@ -196,6 +204,22 @@ impl Energy {
             .map(|t| {
                 let v = t.eval(level, flow, grad);
                 each(v);
+                v
+            })
+            .sum()
+    }
+
+    /// [`Energy::eval_parts`] and [`Energy::curvature`] at one flow, each term doing both in one
+    /// call (`Term::eval_with_curvature`); `c` is overwritten. The same values, gradient and model.
+    pub fn eval_parts_with_curvature(&self, level: &Level, flow: &Flow, grad: &mut Flow, parts: &mut Vec<f64>, c: &mut Curvature) -> f64 {
+        parts.clear();
+        grad.clear();
+        c.clear();
+        self.terms
+            .iter()
+            .map(|t| {
+                let v = t.eval_with_curvature(level, flow, grad, c);
+                parts.push(v);
                 v
             })
             .sum()

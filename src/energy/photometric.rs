@@ -8,7 +8,7 @@
 //! S_c(x + V(x)) and its ∇ come from the term's interpolation kernel (`warp::Kernel`).
 
 use super::penalty::Charbonnier;
-use super::{sum_rows, Curvature, Level, Term};
+use super::{rows_per_task, sum_rows, Curvature, Level, Term};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
@@ -124,6 +124,19 @@ where
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
         curvature(level, &self.channels(level), self.data, flow, c);
     }
+
+    /// Both from one pass over the second frame's samples (see [`eval_with_curvature`]), when
+    /// the term interpolates; the linearised one reads no samples, and does the two apart.
+    fn eval_with_curvature(&self, level: &Level, flow: &Flow, grad: &mut Flow, c: &mut Curvature) -> f64 {
+        match &self.linear {
+            Some(_) => {
+                let v = self.eval(level, flow, grad);
+                self.curvature(level, flow, c);
+                v
+            }
+            None => eval_with_curvature(level, &self.channels(level), self.data, flow, grad, c),
+        }
+    }
 }
 
 /// The channels of a constancy term with C of them, and the term's name.
@@ -227,32 +240,63 @@ pub(super) fn eval<const C: usize>(level: &Level, channels: &Channels<C>, data: 
 
 fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
     let Data { penalty, weight, zeta, .. } = data;
-    let (w, h) = (level.width(), level.height());
     let scale = weight as f64 / level.visible_count;
-    let (u, v) = (flow.u(), flow.v());
     let s = scale as f32;
     let table = normalisation_table(level, zeta);
     let total = sum_rows(grad, |y, gu, gv| {
-        let row = y * w;
-        row_in_runs(w, |x| {
-            let i = row + x;
-            let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
-            let vis = if inside { level.visible[i] } else { 0.0 };
-            let nrm = normalisation(level, table, zeta, i);
-            let mut pixel_value = 0.0f32;
-            let (mut du, mut dv) = (0.0f32, 0.0f32);
-            for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
-                let (r, d) = penalty.value_derivative(nrm * (value - r.data[i]));
-                pixel_value += r;
-                du += nrm * d * sx;
-                dv += nrm * d * sy;
-            }
+        row_in_runs(level.width(), |x| {
+            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, flow, x, y);
+            let (pixel_value, du, dv) = value_and_slope(penalty, nrm, &ch);
             gu[x] += s * vis * du;
             gv[x] += s * vis * dv;
             vis * pixel_value
         })
     });
     total * scale
+}
+
+/// Pixel (x, y): its weight (the visibility, 0 where x + V(x) leaves the frame), n(x), and per
+/// channel the residual n(x)(S_c(x + V(x)) − R_c(x)) with ∇S_c there. Branch-free: a pixel that
+/// does not contribute is sampled at the clamped target and weighted 0, which adds exactly 0.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn samples_at<const C: usize>(level: &Level, reference: [&Plane; C], sample: &impl Fn(&Stencil) -> [(f32, f32, f32); C], table: Option<&[f32]>, zeta: f32, flow: &Flow, x: usize, y: usize) -> (f32, f32, [(f32, f32, f32); C]) {
+    let (w, h) = (level.width(), level.height());
+    let i = y * w + x;
+    let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + flow.u()[i], y as f32 + flow.v()[i]);
+    let vis = if inside { level.visible[i] } else { 0.0 };
+    let nrm = normalisation(level, table, zeta, i);
+    let mut out = [(0.0f32, 0.0f32, 0.0f32); C];
+    for (o, ((value, sx, sy), r)) in out.iter_mut().zip(sample(&st).into_iter().zip(reference)) {
+        *o = (nrm * (value - r.data[i]), sx, sy);
+    }
+    (vis, nrm, out)
+}
+
+/// Σ_c ρ(r_c) and Σ_c n ρ'(r_c) ∇S_c over one pixel's channels (see [`samples_at`]).
+#[inline(always)]
+fn value_and_slope<const C: usize>(penalty: Charbonnier, nrm: f32, channels: &[(f32, f32, f32); C]) -> (f32, f32, f32) {
+    let mut pixel_value = 0.0f32;
+    let (mut du, mut dv) = (0.0f32, 0.0f32);
+    for &(residual, sx, sy) in channels {
+        let (r, d) = penalty.value_derivative(residual);
+        pixel_value += r;
+        du += nrm * d * sx;
+        dv += nrm * d * sy;
+    }
+    (pixel_value, du, dv)
+}
+
+/// Adds one pixel's Gauss–Newton blocks s·vis·n²·w(r_c)∇S_c∇S_cᵀ, channel by channel, w the IRLS
+/// weight floored at [`PRECOND_RESIDUAL`] (see [`curvature`]).
+#[inline(always)]
+fn add_blocks<const C: usize>(penalty: Charbonnier, s: f32, vis: f32, nrm: f32, channels: &[(f32, f32, f32); C], (duu, duv, dvv): (&mut f32, &mut f32, &mut f32)) {
+    for &(residual, sx, sy) in channels {
+        let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(residual, PRECOND_RESIDUAL);
+        *duu += k * sx * sx;
+        *duv += k * sx * sy;
+        *dvv += k * sy * sy;
+    }
 }
 
 /// The constancy term linearised at the flow V₀ of its warping stage (`Term::restage`), as the
@@ -351,25 +395,73 @@ pub(super) fn curvature<const C: usize>(level: &Level, channels: &Channels<C>, d
 
 fn curvature_with<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, c: &mut Curvature) {
     let Data { penalty, weight, zeta, .. } = data;
-    let (w, h) = (level.width(), level.height());
+    let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
-    let (u, v) = (flow.u(), flow.v());
     let table = normalisation_table(level, zeta);
     let (duu, dvv) = c.diag.planes_mut();
-    // Branch-free, as in `eval`: a pixel that does not contribute is sampled at the clamped
-    // target with weight 0, which adds exactly 0 (2.5× faster than skipping it, same blocks).
+    // Branch-free, as in `eval` (2.5× faster than skipping the pixels that do not contribute).
     duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)).enumerate().for_each(|(y, ((duu, dvv), duv))| {
         for x in 0..w {
-            let i = y * w + x;
-            let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
-            let vis = if inside { level.visible[i] } else { 0.0 };
-            let nrm = normalisation(level, table, zeta, i);
-            for ((value, sx, sy), r) in sample(&st).into_iter().zip(reference) {
-                let k = s * vis * nrm * nrm * penalty.irls_weight_at_least(nrm * (value - r.data[i]), PRECOND_RESIDUAL);
-                duu[x] += k * sx * sx;
-                duv[x] += k * sx * sy;
-                dvv[x] += k * sy * sy;
-            }
+            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, flow, x, y);
+            add_blocks(penalty, s, vis, nrm, &ch, (&mut duu[x], &mut duv[x], &mut dvv[x]));
         }
     });
+}
+
+/// [`eval`] and [`curvature`] at one flow in one pass: each pixel's samples serve both, with the
+/// same operations in the same order as the two functions, so the value, the gradient and the
+/// blocks are theirs to the bit. The solver's first evaluation of each solve is at the flow whose
+/// blocks build its preconditioner; the bicubic samples are most of the cost of either.
+pub(super) fn eval_with_curvature<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow, grad: &mut Flow, c: &mut Curvature) -> f64 {
+    with_sampler!(channels, |sample| eval_curvature_runs(level, channels.reference, sample, data, flow, grad, c))
+}
+
+fn eval_curvature_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, grad: &mut Flow, c: &mut Curvature) -> f64 {
+    let Data { penalty, weight, zeta, .. } = data;
+    let w = level.width();
+    let scale = weight as f64 / level.visible_count;
+    let s = scale as f32;
+    let table = normalisation_table(level, zeta);
+    let (gu, gv) = grad.planes_mut();
+    let (duu, dvv) = c.diag.planes_mut();
+    let rows = gu.par_chunks_mut(w).zip(gv.par_chunks_mut(w)).zip(duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)));
+    // Row sums collected in order and added as `sum_rows` adds them.
+    let parts: Vec<f64> = rows
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .map(|(y, ((gu, gv), ((duu, dvv), duv)))| {
+            row_in_runs(w, |x| {
+                let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, flow, x, y);
+                let (pixel_value, du, dv) = value_and_slope(penalty, nrm, &ch);
+                add_blocks(penalty, s, vis, nrm, &ch, (&mut duu[x], &mut duv[x], &mut dvv[x]));
+                gu[x] += s * vis * du;
+                gv[x] += s * vis * dv;
+                vis * pixel_value
+            })
+        })
+        .collect();
+    parts.iter().sum::<f64>() * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::energy::check;
+    use crate::energy::gradient::GradientConstancy;
+    use crate::energy::intensity::Intensity;
+    use crate::energy::penalty::Charbonnier;
+    use crate::warp::Kernel;
+
+    /// The solve's first evaluation computes value, gradient and Hessian model in one pass
+    /// (`Term::eval_with_curvature`); it must be the separate calls' to the bit, for both terms,
+    /// both kernels, and with and without ζ.
+    #[test]
+    fn one_pass_evaluation_and_model_are_the_separate_ones() {
+        let penalty = Charbonnier::new(0.01, 0.45);
+        for kernel in [Kernel::Bilinear, Kernel::Bicubic] {
+            for zeta in [0.0, 0.05] {
+                assert!(check::one_pass_matches_two(&Intensity::normalised(1.0, penalty, zeta, kernel), 17), "intensity, {kernel:?}, ζ = {zeta}");
+                assert!(check::one_pass_matches_two(&GradientConstancy::normalised(1.0, penalty, zeta, kernel), 16), "gradient, {kernel:?}, ζ = {zeta}");
+            }
+        }
+    }
 }

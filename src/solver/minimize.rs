@@ -32,7 +32,10 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
         Optimizer::InPlace => {
             let mut solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0).with_relinearization(relinearize_at);
             if cfg.precondition {
-                solver = solver.with_preconditioner(preconditioner(problem.energy, level, &init, cfg.precondition_iterations));
+                // The Hessian model comes with the first evaluation, which the solver then reuses.
+                let mut c = Curvature::zeros(w, h);
+                problem.prime(&init, &mut c);
+                solver = solver.with_preconditioner(preconditioner(&c, cfg.precondition_iterations));
             }
             let res = Executor::new(problem, solver)
                 .configure(|s| s.param(init).max_iters(iterations))
@@ -90,15 +93,13 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
     Ok((flow, report))
 }
 
-/// H₀ from the energy's Hessian model at the level's starting flow: Jacobi, or `iterations`
+/// H₀ from the energy's Hessian model `c` at the level's starting flow: Jacobi, or `iterations`
 /// red-black Gauss–Seidel iterations (see `precondition`).
-fn preconditioner(energy: &Energy, level: &Level, flow: &Flow, iterations: usize) -> Preconditioner {
-    let mut c = Curvature::zeros(flow.width, flow.height);
-    energy.curvature(level, flow, &mut c);
+fn preconditioner(c: &Curvature, iterations: usize) -> Preconditioner {
     if iterations == 0 {
-        Preconditioner::diagonal(&c)
+        Preconditioner::diagonal(c)
     } else {
-        Preconditioner::red_black(&c, iterations)
+        Preconditioner::red_black(c, iterations)
     }
 }
 

@@ -3,7 +3,7 @@
 //! caller's buffer; `StockProblem` adapts it to argmin's `CostFunction` + `Gradient` on
 //! `Vec<f64>` so argmin's own L-BFGS can serve as a test oracle and a speed baseline.
 
-use crate::energy::{Energy, Level};
+use crate::energy::{Curvature, Energy, Level};
 use crate::flow::Flow;
 use argmin::core::{CostFunction, Error as ArgminError, Gradient};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -30,6 +30,9 @@ struct Record {
     first: Option<f64>,
     last: f64,
     last_parts: Vec<f64>,
+    /// An evaluation made ahead of the solver's first call (see [`FlowProblem::prime`]): the
+    /// point, E there, and ∂E/∂V.
+    primed: Option<(Flow, f64, Flow)>,
 }
 
 impl<'a> FlowProblem<'a> {
@@ -43,11 +46,34 @@ impl<'a> FlowProblem<'a> {
         let t = Instant::now();
         let mut record = self.record.lock().expect("record lock");
         let r = &mut *record;
+        if let Some((at, e, g)) = r.primed.take() {
+            if at.data == flow.data {
+                grad.data.copy_from_slice(&g.data);
+                r.last = e;
+                return e;
+            }
+        }
         let e = self.energy.eval_parts(self.level, flow, grad, &mut r.last_parts);
         r.first.get_or_insert(e);
         r.last = e;
         self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
         e
+    }
+
+    /// Evaluates E at `flow` and the energy's Hessian model there (into `c`) in one pass
+    /// (`Energy::eval_parts_with_curvature`), and keeps the evaluation for the solver's first
+    /// call, which is at the same point: the model that builds the preconditioner then costs
+    /// little more than that evaluation. The record is as if the solver had made it.
+    pub fn prime(&self, flow: &Flow, c: &mut Curvature) {
+        let t = Instant::now();
+        let mut record = self.record.lock().expect("record lock");
+        let r = &mut *record;
+        let mut grad = Flow::zeros(flow.width, flow.height);
+        let e = self.energy.eval_parts_with_curvature(self.level, flow, &mut grad, &mut r.last_parts, c);
+        r.first.get_or_insert(e);
+        r.last = e;
+        r.primed = Some((flow.clone(), e, grad));
+        self.nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
     }
 
     /// Linearises the linearised terms again at `flow` (`Energy::relinearize`); the time counts
