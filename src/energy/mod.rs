@@ -267,9 +267,27 @@ pub(crate) fn sum_rows<F>(grad: &mut Flow, row: F) -> f64
 where
     F: Fn(usize, &mut [f32], &mut [f32]) -> f64 + Sync,
 {
+    let h = grad.height;
+    sum_rows_with(grad, rayon::iter::repeat_n((), h), |y, gu, gv, ()| row(y, gu, gv))
+}
+
+/// [`sum_rows`] with a second per-row item handed to `row` beside the gradient's rows (`extra`
+/// yields one per row, e.g. the rows of other planes the pass writes), summed the same way.
+pub(crate) fn sum_rows_with<E, I, F>(grad: &mut Flow, extra: I, row: F) -> f64
+where
+    E: Send,
+    I: IndexedParallelIterator<Item = E>,
+    F: Fn(usize, &mut [f32], &mut [f32], E) -> f64 + Sync,
+{
     let w = grad.width;
     let (gu, gv) = grad.planes_mut();
-    let parts: Vec<f64> =
-        gu.par_chunks_mut(w).zip(gv.par_chunks_mut(w)).enumerate().with_min_len(rows_per_task(w)).map(|(y, (a, b))| row(y, a, b)).collect();
+    let parts: Vec<f64> = gu
+        .par_chunks_mut(w)
+        .zip(gv.par_chunks_mut(w))
+        .zip(extra)
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .map(|(y, ((a, b), e))| row(y, a, b, e))
+        .collect();
     parts.iter().sum()
 }

@@ -8,7 +8,7 @@
 //! S_c(x + V(x)) and its ∇ come from the term's interpolation kernel (`warp::Kernel`).
 
 use super::penalty::Charbonnier;
-use super::{rows_per_task, sum_rows, Curvature, Level, Term};
+use super::{sum_rows, sum_rows_with, Curvature, Level, Term};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
@@ -242,10 +242,11 @@ fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl
     let Data { penalty, weight, zeta, .. } = data;
     let scale = weight as f64 / level.visible_count;
     let s = scale as f32;
+    let (u, v) = (flow.u(), flow.v());
     let table = normalisation_table(level, zeta);
     let total = sum_rows(grad, |y, gu, gv| {
         row_in_runs(level.width(), |x| {
-            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, flow, x, y);
+            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x, y);
             let (pixel_value, du, dv) = value_and_slope(penalty, nrm, &ch);
             gu[x] += s * vis * du;
             gv[x] += s * vis * dv;
@@ -260,10 +261,10 @@ fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl
 /// does not contribute is sampled at the clamped target and weighted 0, which adds exactly 0.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn samples_at<const C: usize>(level: &Level, reference: [&Plane; C], sample: &impl Fn(&Stencil) -> [(f32, f32, f32); C], table: Option<&[f32]>, zeta: f32, flow: &Flow, x: usize, y: usize) -> (f32, f32, [(f32, f32, f32); C]) {
+fn samples_at<const C: usize>(level: &Level, reference: [&Plane; C], sample: &impl Fn(&Stencil) -> [(f32, f32, f32); C], table: Option<&[f32]>, zeta: f32, (u, v): (&[f32], &[f32]), x: usize, y: usize) -> (f32, f32, [(f32, f32, f32); C]) {
     let (w, h) = (level.width(), level.height());
     let i = y * w + x;
-    let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + flow.u()[i], y as f32 + flow.v()[i]);
+    let (inside, st) = Stencil::locate_clamped(w, h, x as f32 + u[i], y as f32 + v[i]);
     let vis = if inside { level.visible[i] } else { 0.0 };
     let nrm = normalisation(level, table, zeta, i);
     let mut out = [(0.0f32, 0.0f32, 0.0f32); C];
@@ -397,12 +398,13 @@ fn curvature_with<const C: usize>(level: &Level, reference: [&Plane; C], sample:
     let Data { penalty, weight, zeta, .. } = data;
     let w = level.width();
     let s = (weight as f64 / level.visible_count) as f32;
+    let (u, v) = (flow.u(), flow.v());
     let table = normalisation_table(level, zeta);
     let (duu, dvv) = c.diag.planes_mut();
     // Branch-free, as in `eval` (2.5× faster than skipping the pixels that do not contribute).
     duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)).enumerate().for_each(|(y, ((duu, dvv), duv))| {
         for x in 0..w {
-            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, flow, x, y);
+            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x, y);
             add_blocks(penalty, s, vis, nrm, &ch, (&mut duu[x], &mut duv[x], &mut dvv[x]));
         }
     });
@@ -421,26 +423,21 @@ fn eval_curvature_runs<const C: usize>(level: &Level, reference: [&Plane; C], sa
     let w = level.width();
     let scale = weight as f64 / level.visible_count;
     let s = scale as f32;
+    let (u, v) = (flow.u(), flow.v());
     let table = normalisation_table(level, zeta);
-    let (gu, gv) = grad.planes_mut();
     let (duu, dvv) = c.diag.planes_mut();
-    let rows = gu.par_chunks_mut(w).zip(gv.par_chunks_mut(w)).zip(duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w)));
-    // Row sums collected in order and added as `sum_rows` adds them.
-    let parts: Vec<f64> = rows
-        .enumerate()
-        .with_min_len(rows_per_task(w))
-        .map(|(y, ((gu, gv), ((duu, dvv), duv)))| {
-            row_in_runs(w, |x| {
-                let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, flow, x, y);
-                let (pixel_value, du, dv) = value_and_slope(penalty, nrm, &ch);
-                add_blocks(penalty, s, vis, nrm, &ch, (&mut duu[x], &mut duv[x], &mut dvv[x]));
-                gu[x] += s * vis * du;
-                gv[x] += s * vis * dv;
-                vis * pixel_value
-            })
+    let blocks = duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w));
+    let total = sum_rows_with(grad, blocks, |y, gu, gv, ((duu, dvv), duv)| {
+        row_in_runs(w, |x| {
+            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x, y);
+            let (pixel_value, du, dv) = value_and_slope(penalty, nrm, &ch);
+            add_blocks(penalty, s, vis, nrm, &ch, (&mut duu[x], &mut duv[x], &mut dvv[x]));
+            gu[x] += s * vis * du;
+            gv[x] += s * vis * dv;
+            vis * pixel_value
         })
-        .collect();
-    parts.iter().sum::<f64>() * scale
+    });
+    total * scale
 }
 
 #[cfg(test)]

@@ -179,26 +179,18 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
         data = data_of(&fs);
         relabel(&mut labels, &kept, &data);
         // (Selection compares energies, so it waits for labels that expansion has optimised.)
-        if let (Some(wanted), true) = (p.motions, round > 0) {
-            // K given: the motion whose pixels the others take over most cheaply goes, until K
+        if round > 0 {
+            // Greedy model selection. Without K, a motion must save, against its pixels going
+            // each to its best other motion, more than h in all and more than `motion_gain` per
+            // pixel of its own; of those that do not, the one saving least is dropped, and
+            // again. With K given, the one saving least is dropped whatever it saves, until K
             // are left.
-            while fs.len() > wanted.max(1) {
-                let e = potts.energy(&data, &labels);
-                let weakest = (0..fs.len()).map(|j| (j, removal_cost(&potts, &data, &labels, e, &inside, j).0)).min_by(|a, b| a.1.total_cmp(&b.1));
-                let Some((drop, _)) = weakest else { break };
-                drop_motion(&mut fs, &mut data, &mut labels, drop);
-            }
-        }
-        if p.motions.is_none() && round > 0 {
-            // Greedy model selection: a motion must save, against its pixels going each to its
-            // best other motion, more than h in all and more than `motion_gain` per pixel of
-            // its own; of those that do not, the one saving least is dropped, and again.
-            while fs.len() > 1 {
+            while fs.len() > p.motions.unwrap_or(1).max(1) {
                 let e = potts.energy(&data, &labels);
                 let weakest = (0..fs.len())
                     .filter_map(|j| {
                         let (saving, own) = removal_cost(&potts, &data, &labels, e, &inside, j);
-                        (saving < motion_cost || saving < p.motion_gain * own as f64).then_some((j, saving))
+                        (p.motions.is_some() || saving < motion_cost || saving < p.motion_gain * own as f64).then_some((j, saving))
                     })
                     .min_by(|a, b| a.1.total_cmp(&b.1));
                 let Some((drop, _)) = weakest else { break };
