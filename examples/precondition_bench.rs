@@ -17,6 +17,12 @@ fn median(t: Vec<f64>) -> f64 {
 }
 
 fn main() {
+    // On a rayon worker, as `refine` runs: from the main thread every parallel loop would be
+    // injected into the pool with a futex round trip, and the red-black sweeps time those.
+    rayon::scope(|_| bench());
+}
+
+fn bench() {
     let (w, h) = (584, 388);
     let mut rng = data_synth::rng::Rng::new(1);
     let img = |rng: &mut data_synth::rng::Rng| Plane::from_vec(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect());
@@ -34,7 +40,9 @@ fn main() {
         f();
         t.elapsed().as_secs_f64()
     };
-    let t_apply = median((0..15).map(|_| time(&mut || p.apply(&mut v))).collect());
+    // Each application from the same v: applied again and again, v would drift into
+    // denormals or overflow and time those instead.
+    let t_apply = median((0..15).map(|_| { v.copy_from_slice(&flow.data); time(&mut || p.apply(&mut v)) }).collect());
     let reps = std::env::var("REPS").ok().and_then(|r| r.parse().ok()).unwrap_or(15);
     let t_energy = median((0..reps).map(|_| time(&mut || { energy.eval(&level, &flow, &mut grad); })).collect());
     println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);

@@ -70,11 +70,20 @@ struct Colour {
     inv: [Vec<f32>; 3],
     /// Edge weights to the left, right, upper and lower neighbours, h × half.
     edges: [Vec<f32>; 4],
-    /// The solution's u and v planes, with a ring of zeros around them: (h + 2) rows of
-    /// `half + 2` entries, entry k of row y at (y + 1)(half + 2) + k + 1.
-    z: [Vec<f32>; 2],
     /// The right-hand side's u and v planes, gathered once per application, h × half.
     r: [Vec<f32>; 2],
+}
+
+/// A band of rows that one task takes through every half-sweep (see [`RedBlack::apply`]).
+struct Band {
+    /// The rows whose result this band delivers.
+    rows: std::ops::Range<usize>,
+    /// The first row it solves (the first sweep's, `rows.start` less the halo, clipped at 0).
+    lo: usize,
+    /// The solution's planes for rows lo − 1 ..= hi, z[colour][channel]: (hi − lo + 2) rows of
+    /// `half + 2` entries with a ring of zeros, entry k of image row y at
+    /// (y − lo + 1)(half + 2) + k + 1.
+    z: [[Vec<f32>; 2]; 2],
 }
 
 /// The red-black Gauss–Seidel preconditioner; buffers are allocated once per level: 44 bytes a
@@ -85,10 +94,21 @@ pub struct RedBlack {
     half: usize,
     iterations: usize,
     colours: [Colour; 2],
+    bands: Vec<Band>,
 }
+
+/// Rows of halo a band needs per half-sweep is one, so 2k + 1 half-sweeps want bands well
+/// taller than that: below this many times the sweep count, a level is one band (the
+/// redundant halo work would outweigh a second worker).
+const MIN_BAND_SWEEPS: usize = 2;
 
 impl RedBlack {
     fn new(c: &Curvature, iterations: usize) -> Self {
+        Self::with_bands(c, iterations, rayon::current_num_threads())
+    }
+
+    /// As [`RedBlack::new`], in at most `bands` bands (the result is the same for any count).
+    fn with_bands(c: &Curvature, iterations: usize, bands: usize) -> Self {
         let (w, h) = (c.width, c.height);
         let n = w * h;
         let (half, s) = (w.div_ceil(2), w + 2);
@@ -115,7 +135,6 @@ impl RedBlack {
             cc.inv = [plane(), plane(), plane()];
             cc.edges = [plane(), plane(), plane(), plane()];
             cc.r = [plane(), plane()];
-            cc.z = [vec![0.0; (h + 2) * (half + 2)], vec![0.0; (h + 2) * (half + 2)]];
             let [i0, i1, i2] = &mut cc.inv;
             let [el, er, eu, ed] = &mut cc.edges;
             let rows = i0.par_chunks_mut(half).zip(i1.par_chunks_mut(half)).zip(i2.par_chunks_mut(half)).zip(el.par_chunks_mut(half).zip(er.par_chunks_mut(half)).zip(eu.par_chunks_mut(half).zip(ed.par_chunks_mut(half))));
@@ -136,19 +155,37 @@ impl RedBlack {
                 }
             });
         }
-        RedBlack { width: w, height: h, half, iterations, colours }
+        let sweeps = 2 * iterations + 1;
+        let count = bands.clamp(1, (h / (MIN_BAND_SWEEPS * sweeps)).max(1));
+        let bands = (0..count)
+            .map(|i| {
+                let rows = i * h / count..(i + 1) * h / count;
+                let (lo, hi) = (rows.start.saturating_sub(sweeps - 1), (rows.end + sweeps - 1).min(h));
+                let plane = || vec![0.0f32; (hi - lo + 2) * (half + 2)];
+                Band { rows, lo, z: [[plane(), plane()], [plane(), plane()]] }
+            })
+            .collect();
+        RedBlack { width: w, height: h, half, iterations, colours, bands }
     }
 
-    /// v ← H₀ v.
+    /// v ← H₀ v: z = 0, then R, (B, R) × iterations, each half-sweep solving every pixel of one
+    /// colour given the other: z_i = B_i⁻¹ (r_i + Σ_j w_ij z_j), B_i the 2×2 block plus Σ_j w_ij
+    /// on its diagonal.
+    ///
+    /// Done as a wavefront, cache-blocked in time: half-sweep s of row y reads only the other
+    /// colour's rows y − 1 ..= y + 1 as half-sweep s − 1 left them, so step t solves row t − s of
+    /// every half-sweep s in increasing s, and the rows in flight (one per half-sweep, 33 at
+    /// 16 iterations) stay in the core's cache, where sweeping the whole level 33 times streamed
+    /// it from memory each time. Each band of rows is one task, with a private copy of z that
+    /// reaches one row further out per earlier half-sweep (the halo), so bands need nothing from
+    /// each other: every value is computed from the same inputs in the same order as by whole
+    /// sweeps, and the result is the same bit for bit whatever the bands.
     fn apply(&mut self, v: &mut [f32]) {
-        let (w, half) = (self.width, self.half);
-        let n = w * self.height;
+        let (w, h, half) = (self.width, self.height, self.half);
+        let n = w * h;
         let (vu, vv) = v.split_at_mut(n);
-        // z = 0, and each colour's right-hand side gathered from v.
+        // Each colour's right-hand side gathered from v.
         for (col, cc) in self.colours.iter_mut().enumerate() {
-            for z in cc.z.iter_mut() {
-                z.par_iter_mut().with_min_len(8192).for_each(|z| *z = 0.0);
-            }
             let [r0, r1] = &mut cc.r;
             r0.par_chunks_mut(half).zip(r1.par_chunks_mut(half)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (r0, r1))| {
                 let x0 = (col + y) & 1;
@@ -157,58 +194,84 @@ impl RedBlack {
                 }
             });
         }
-        // R, (B, R) × iterations.
-        self.half_sweep(0);
-        for _ in 0..self.iterations {
-            self.half_sweep(1);
-            self.half_sweep(0);
+        // Each band writes its own rows of v.
+        let mut outputs = Vec::with_capacity(self.bands.len());
+        let (mut ru, mut rv) = (vu, vv);
+        for band in &self.bands {
+            let len = band.rows.len() * w;
+            let (bu, rest_u) = std::mem::take(&mut ru).split_at_mut(len);
+            let (bv, rest_v) = std::mem::take(&mut rv).split_at_mut(len);
+            (ru, rv) = (rest_u, rest_v);
+            outputs.push((bu, bv));
         }
-        // Scatter z back.
-        let colours = &self.colours;
-        vu.par_chunks_mut(w).zip(vv.par_chunks_mut(w)).enumerate().with_min_len(rows_per_task(w)).for_each(|(y, (ru, rv))| {
+        let (colours, sweeps) = (&self.colours, 2 * self.iterations + 1);
+        self.bands.par_iter_mut().zip(outputs).for_each(|(band, (ou, ov))| band.solve(colours, (w, h, half), sweeps, ou, ov));
+    }
+}
+
+impl Band {
+    /// All `sweeps` half-sweeps over this band and its halo, then z scattered into the band's
+    /// rows of v (`ou`, `ov`).
+    fn solve(&mut self, colours: &[Colour; 2], (w, h, half): (usize, usize, usize), sweeps: usize, ou: &mut [f32], ov: &mut [f32]) {
+        for p in self.z.iter_mut().flatten() {
+            p.fill(0.0);
+        }
+        let (a, b, lo) = (self.rows.start, self.rows.end, self.lo);
+        // Half-sweep s is needed on rows reaching (sweeps − 1 − s) beyond the band: the last
+        // (red) on the band itself, each earlier one a row further, for the next to read.
+        let reach = |s: usize| (a.saturating_sub(sweeps - 1 - s).max(lo), (b + sweeps - 1 - s).min(h));
+        let last = reach(0).1 + sweeps - 1;
+        for t in lo..last {
+            for s in 0..sweeps.min(t + 1) {
+                let y = t - s;
+                let (from, to) = reach(s);
+                if y < from {
+                    break; // y falls and `from` rises with s
+                }
+                if y < to {
+                    self.sweep_row(&colours[s & 1], s & 1, y, w, half);
+                }
+            }
+        }
+        let sz = half + 2;
+        for (y, (ru, rv)) in (a..b).zip(ou.chunks_mut(w).zip(ov.chunks_mut(w))) {
             for x in 0..w {
-                let at = (y + 1) * (half + 2) + x / 2 + 1;
-                let z = &colours[(x + y) & 1].z;
+                let at = (y - lo + 1) * sz + x / 2 + 1;
+                let z = &self.z[(x + y) & 1];
                 (ru[x], rv[x]) = (z[0][at], z[1][at]);
             }
-        });
+        }
     }
 
-    /// Solves every pixel of colour `col` given the other colour:
-    /// z_i = B_i⁻¹ (r_i + Σ_j w_ij z_j), B_i the 2×2 block plus Σ_j w_ij on its diagonal.
+    /// Row y of a half-sweep of colour `col` (`me`), given the other colour's z.
     /// z has a zero guard ring and the edges of missing neighbours are zero, so the loop has no
     /// boundary branches: a missing neighbour reads a guard zero through a zero edge weight.
-    fn half_sweep(&mut self, col: usize) {
-        let (w, h, half) = (self.width, self.height, self.half);
-        let sz = half + 2;
-        let (first, second) = self.colours.split_at_mut(1);
-        let (me, other) = if col == 0 { (&mut first[0], &second[0]) } else { (&mut second[0], &first[0]) };
-        let [zu, zv] = &mut me.z;
-        let (ou, ov) = (&other.z[0], &other.z[1]);
-        let (inv, edges, r) = (&me.inv, &me.edges, &me.r);
-        zu[sz..(h + 1) * sz].par_chunks_mut(sz).zip(zv[sz..(h + 1) * sz].par_chunks_mut(sz)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (zu, zv))| {
-            let x0 = (col + y) & 1;
-            let count = (w - x0).div_ceil(2);
-            let base = y * half;
-            fn part(p: &[f32], from: usize, len: usize) -> &[f32] {
-                &p[from..from + len]
-            }
-            let own = |p| part(p, base, count);
-            let (m0, m1, m2) = (own(&inv[0]), own(&inv[1]), own(&inv[2]));
-            let (el, er, eu, ed) = (own(&edges[0]), own(&edges[1]), own(&edges[2]), own(&edges[3]));
-            let (r0, r1) = (own(&r[0]), own(&r[1]));
-            // Pixel k of this row is x = x0 + 2k; its left and right neighbours are the other
-            // colour's padded entries x0 + k and x0 + k + 1 of the same row, the upper and
-            // lower ones entry k + 1 of the rows above and below.
-            let row = |p| (part(p, (y + 1) * sz + x0, count + 1), part(p, y * sz + 1, count), part(p, (y + 2) * sz + 1, count));
-            let ((lru, upu, dnu), (lrv, upv, dnv)) = (row(ou), row(ov));
-            let (zu, zv) = (&mut zu[1..1 + count], &mut zv[1..1 + count]);
-            for k in 0..count {
-                let bu = r0[k] + el[k] * lru[k] + er[k] * lru[k + 1] + eu[k] * upu[k] + ed[k] * dnu[k];
-                let bv = r1[k] + el[k] * lrv[k] + er[k] * lrv[k + 1] + eu[k] * upv[k] + ed[k] * dnv[k];
-                (zu[k], zv[k]) = (m0[k] * bu + m1[k] * bv, m1[k] * bu + m2[k] * bv);
-            }
-        });
+    fn sweep_row(&mut self, me: &Colour, col: usize, y: usize, w: usize, half: usize) {
+        let (sz, yb) = (half + 2, y - self.lo + 1);
+        let (first, second) = self.z.split_at_mut(1);
+        let ([zu, zv], [ou, ov]) = if col == 0 { (&mut first[0], &second[0]) } else { (&mut second[0], &first[0]) };
+        let x0 = (col + y) & 1;
+        let count = (w - x0).div_ceil(2);
+        let base = y * half;
+        fn part(p: &[f32], from: usize, len: usize) -> &[f32] {
+            &p[from..from + len]
+        }
+        let own = |p| part(p, base, count);
+        let (m0, m1, m2) = (own(&me.inv[0]), own(&me.inv[1]), own(&me.inv[2]));
+        let (el, er, eu, ed) = (own(&me.edges[0]), own(&me.edges[1]), own(&me.edges[2]), own(&me.edges[3]));
+        let (r0, r1) = (own(&me.r[0]), own(&me.r[1]));
+        // Pixel k of this row is x = x0 + 2k; its left and right neighbours are the other
+        // colour's padded entries x0 + k and x0 + k + 1 of the same row, the upper and
+        // lower ones entry k + 1 of the rows above and below.
+        let row = |p| (part(p, yb * sz + x0, count + 1), part(p, (yb - 1) * sz + 1, count), part(p, (yb + 1) * sz + 1, count));
+        let ((lru, upu, dnu), (lrv, upv, dnv)) = (row(ou), row(ov));
+        let at = yb * sz + 1;
+        let (zu, zv) = (&mut zu[at..at + count], &mut zv[at..at + count]);
+        for k in 0..count {
+            let bu = r0[k] + el[k] * lru[k] + er[k] * lru[k + 1] + eu[k] * upu[k] + ed[k] * dnu[k];
+            let bv = r1[k] + el[k] * lrv[k] + er[k] * lrv[k + 1] + eu[k] * upv[k] + ed[k] * dnv[k];
+            (zu[k], zv[k]) = (m0[k] * bu + m1[k] * bv, m1[k] * bu + m2[k] * bv);
+        }
     }
 }
 
@@ -278,6 +341,56 @@ mod tests {
         assert!(residuals.windows(2).all(|p| p[1] < p[0]), "{residuals:?}");
         // Gauss–Seidel converges on an SPD matrix, so many iterations give A⁻¹ itself.
         assert!(residuals[4] < 1e-4, "{residuals:?}");
+    }
+
+    /// The preconditioner by whole half-sweeps over the full grid, one after another, the
+    /// schedule that the banded wavefront must reproduce: the same blocks and edges (taken from
+    /// the colour planes) and each pixel's sum in the same order, neighbours outside the frame
+    /// reading 0.
+    fn whole_sweeps(rb: &RedBlack, v: &[f32]) -> Vec<f32> {
+        let (w, h, half) = (rb.width, rb.height, rb.half);
+        let n = w * h;
+        let mut z = vec![0.0f32; 2 * n];
+        for s in 0..2 * rb.iterations + 1 {
+            let col = s & 1;
+            let me = &rb.colours[col];
+            for y in 0..h {
+                for x in ((col + y) & 1..w).step_by(2) {
+                    let k = y * half + x / 2;
+                    let at = |c: usize, xx: isize, yy: isize| if xx < 0 || yy < 0 || xx >= w as isize || yy >= h as isize { 0.0 } else { z[c * n + yy as usize * w + xx as usize] };
+                    let (xi, yi) = (x as isize, y as isize);
+                    let e = |i: usize| me.edges[i][k];
+                    let b = |c: usize| v[c * n + y * w + x] + e(0) * at(c, xi - 1, yi) + e(1) * at(c, xi + 1, yi) + e(2) * at(c, xi, yi - 1) + e(3) * at(c, xi, yi + 1);
+                    let (bu, bv) = (b(0), b(1));
+                    let m = |i: usize| me.inv[i][k];
+                    (z[y * w + x], z[n + y * w + x]) = (m(0) * bu + m(1) * bv, m(1) * bu + m(2) * bv);
+                }
+            }
+        }
+        z
+    }
+
+    #[test]
+    fn banded_wavefront_is_whole_sweeps_bit_for_bit() {
+        // Odd width (rows of unequal colour counts), tall enough for five bands at 3 iterations.
+        let (w, h) = (13, 75);
+        let c = random_model(w, h, 11);
+        let v = random_field(2 * w * h, 4);
+        for iterations in [1, 3] {
+            for bands in 1..=5 {
+                let mut rb = RedBlack::with_bands(&c, iterations, bands);
+                let expected = whole_sweeps(&rb, &v);
+                let mut got = v.clone();
+                rb.apply(&mut got);
+                let same = got.iter().zip(&expected).all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "{iterations} iterations in {} bands differ from whole sweeps", rb.bands.len());
+                // Applied twice, stale z from the first application must not leak into the second.
+                let mut again = v.clone();
+                rb.apply(&mut again);
+                assert!(again.iter().zip(&got).all(|(a, b)| a.to_bits() == b.to_bits()), "a second application differs");
+            }
+            assert_eq!(RedBlack::with_bands(&c, iterations, 5).bands.len(), 5.min(h / (MIN_BAND_SWEEPS * (2 * iterations + 1))));
+        }
     }
 
     #[test]
