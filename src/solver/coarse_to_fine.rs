@@ -375,9 +375,10 @@ fn solve_direction(from: &Frame, to: &Frame, flow: Flow, other: &Flow, cfg: &Ref
 enum Backward {
     /// Solve it.
     Solve,
-    /// Leave it unsolved; it is carried up to the next level (and filtered like the forward flow).
+    /// Leave it unsolved; it is carried up to the next level as it is.
     Carry,
-    /// Leave it unsolved and skip its guided median: nothing uses it after this level.
+    /// Leave it unsolved and skip its guided median: nothing uses it after this level but
+    /// the reported mask.
     Drop,
     /// The finest level, when the caller wants the backward flow: solve it after the forward
     /// flow's filtering, so that the forward flow is the one `Drop` gives, bit for bit (asking
@@ -415,12 +416,25 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
             lr.solves.push(rep);
         }
         let tm = Instant::now();
+        // The backward flow is filtered where it was solved: one carried up is left as the level
+        // that solved it filtered it (filtering it again on every carrying level cost a quarter
+        // of the filters' time, Grove2 0.253 → 0.195 s, for Middlebury 0.2482 → 0.2481). One
+        // dropped still gets its 3×3 pass: the finest level's masks (the reported one, the
+        // re-match's judge) are taken against it.
+        let carried = last && backward == Backward::Carry;
         // The two directions' filters are independent (the masks are taken between the 3×3 and
         // the guided pass): side by side, since parts of the guided filter run on one thread.
-        rayon::join(|| median_filter(&mut fwd, cfg.median_radius), || median_filter(&mut bwd, cfg.median_radius));
+        rayon::join(
+            || median_filter(&mut fwd, cfg.median_radius),
+            || {
+                if !carried {
+                    median_filter(&mut bwd, cfg.median_radius)
+                }
+            },
+        );
         if guided {
             let vf = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
-            let vb = (!(last && backward == Backward::Drop)).then(|| visibility(&bwd, &fwd, cfg.occlusion, 1.0));
+            let vb = (!(carried || last && backward == Backward::Drop)).then(|| visibility(&bwd, &fwd, cfg.occlusion, 1.0));
             rayon::join(
                 || guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median),
                 || {
