@@ -8,7 +8,9 @@
 //!   stream: 20 % faster at the same Middlebury EPE, 0.317 against 0.315).
 //!   Pixels are coloured like a chequerboard; a pixel's neighbours all have the other colour, so
 //!   each half-sweep solves every pixel of one colour exactly (its 2×2 block, u and v coupled)
-//!   given the other colour, in parallel. The sequence R, B, R, …, R is a palindrome, which
+//!   given the other colour. The half-sweeps run as a wavefront over bands of rows, cache-blocked
+//!   in time (see [`RedBlack::apply`]), with the result of whole sweeps bit for bit. The
+//!   sequence R, B, R, …, R is a palindrome, which
 //!   makes the operator symmetric, and it is positive definite because Gauss–Seidel converges
 //!   on a symmetric positive definite A — so it is a valid H₀ for L-BFGS (Nocedal & Wright
 //!   §7.2), and a far better one where the smoothness couples the unknowns.
@@ -78,11 +80,13 @@ struct Colour {
 struct Band {
     /// The rows whose result this band delivers.
     rows: std::ops::Range<usize>,
-    /// The first row it solves (the first sweep's, `rows.start` less the halo, clipped at 0).
+    /// The first row it solves: the first half-sweep's, `rows.start` less the halo (one row per
+    /// later half-sweep), clipped at 0. The last, hi − 1, is `rows.end − 1` plus the halo,
+    /// clipped at the frame.
     lo: usize,
     /// The solution's planes for rows lo − 1 ..= hi, z[colour][channel]: (hi − lo + 2) rows of
-    /// `half + 2` entries with a ring of zeros, entry k of image row y at
-    /// (y − lo + 1)(half + 2) + k + 1.
+    /// `half + 2` entries, the first and last rows and the first and last entries of each a
+    /// ring of zeros; entry k of image row y at (y − lo + 1)(half + 2) + k + 1.
     z: [[Vec<f32>; 2]; 2],
 }
 
@@ -97,9 +101,10 @@ pub struct RedBlack {
     bands: Vec<Band>,
 }
 
-/// Rows of halo a band needs per half-sweep is one, so 2k + 1 half-sweeps want bands well
-/// taller than that: below this many times the sweep count, a level is one band (the
-/// redundant halo work would outweigh a second worker).
+/// A band recomputes up to 2k rows of its neighbours' (the halo, one row per half-sweep after the
+/// first, k iterations), so a band shorter than this many times the 2k + 1 half-sweeps is not
+/// split off: a level too short for two such bands is one band, where the redundant rows would
+/// cost more than a second worker saves.
 const MIN_BAND_SWEEPS: usize = 2;
 
 impl RedBlack {
