@@ -173,6 +173,33 @@ fn backward_solves_are_made_only_where_needed() {
     assert!(every.report.levels[..last].iter().all(|l| l.solves.len() == 2));
 }
 
+/// `skip_below_finest`: the level just below the finest is passed through unsolved, the one
+/// below it is solved with `penultimate_iterations` forward and `iterations` backward; with 0
+/// every level is solved.
+#[test]
+fn the_level_below_the_finest_is_passed_through() {
+    let tex = texture(5);
+    let f1 = render(&tex, 96, 72, |x, y| (x, y));
+    let f2 = render(&tex, 96, 72, |x, y| if x < 50.0 { (x - 4.0, y + 1.0) } else { (x + 4.0, y) });
+    // No cost tolerance and no re-match: every solve runs its whole budget, and only this
+    // descent is reported.
+    let cfg = RefineConfig { tol_cost: 0.0, rematch: false, ..Default::default() };
+    let levels = |r: &epiflow::solver::Refined| r.report.levels.iter().map(|l| l.level).collect::<Vec<_>>();
+    let skipped = refine(&f1, &f2, &cfg, None).unwrap();
+    let all = refine(&f1, &f2, &RefineConfig { skip_below_finest: 0, ..cfg.clone() }, None).unwrap();
+    let (ls, la) = (levels(&skipped), levels(&all));
+    println!("levels solved: {ls:?} with the skip, {la:?} without");
+    assert_eq!(la.last(), Some(&0));
+    assert!(la.windows(2).all(|p| p[0] == p[1] + 1), "without the skip every level is solved: {la:?}");
+    assert_eq!(ls, la.iter().copied().filter(|&l| l != 1).collect::<Vec<_>>());
+    let penultimate = &skipped.report.levels[skipped.report.levels.len() - 2];
+    assert_eq!(penultimate.level, 2);
+    let its: Vec<(&str, u64)> = penultimate.solves.iter().map(|s| (s.direction, s.iterations)).collect();
+    println!("level 2: {its:?}");
+    assert_eq!(its, [("forward", cfg.penultimate_iterations), ("backward", cfg.iterations)]);
+    assert!(!bit_identical(&skipped.forward.data, &all.forward.data));
+}
+
 /// The guided median acts only from its minimum scale on: above full resolution it never acts,
 /// and the flow is bit-identical to the solve without it; on every level it changes the flow.
 #[test]

@@ -148,6 +148,12 @@ pub struct SolverArgs {
     /// L-BFGS iterations per stage at the finest level.
     #[arg(long)]
     pub finest_iterations: Option<u64>,
+    /// Levels just below the finest left unsolved, so that the last pyramid step is longer (0 or more).
+    #[arg(long)]
+    pub skip_below_finest: Option<usize>,
+    /// Forward iterations of the level before the finest solved one.
+    #[arg(long)]
+    pub penultimate_iterations: Option<u64>,
     /// Stop this many levels above full resolution and upsample (faster, coarser).
     #[arg(long)]
     pub skip_finest: Option<usize>,
@@ -276,6 +282,8 @@ impl SolverArgs {
         set!(c.stages, self.stages);
         set!(c.iterations, self.iterations);
         set!(c.finest_iterations, self.finest_iterations);
+        set!(c.skip_below_finest, self.skip_below_finest);
+        set!(c.penultimate_iterations, self.penultimate_iterations);
         set!(c.skip_finest, self.skip_finest);
         set!(c.median_radius, self.median);
         set!(c.guided_median.radius, self.guided_median);

@@ -184,7 +184,19 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
             bwd = bwd.resized(w, h);
         }
         let scale = w as f32 / first.width as f32;
-        let iterations = if l == finest { cfg.finest_iterations } else { cfg.iterations };
+        // The levels just below the finest are passed through unsolved (`skip_below_finest`),
+        // as long as a coarser level was solved before them.
+        if l > finest && l <= finest + cfg.skip_below_finest && l + 1 < count {
+            continue;
+        }
+        let penultimate = l == finest + cfg.skip_below_finest + 1;
+        let iterations = if l == finest {
+            (cfg.finest_iterations, cfg.finest_iterations)
+        } else if penultimate {
+            (cfg.penultimate_iterations, cfg.iterations)
+        } else {
+            (cfg.iterations, cfg.iterations)
+        };
         // The frames (with their derivatives) of this level, shared by both paths and the
         // comparison between them. A level is moved out of its pyramid once no restart can come
         // back to it (only an undecided `auto` test restarts), which saves a copy of both frames
@@ -388,7 +400,8 @@ enum Backward {
 
 /// The warping stages of one level (the masks are recomputed between stages).
 #[allow(clippy::too_many_arguments)]
-fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, iterations: u64, scale: f32, index: usize, backward: Backward) -> Result<LevelResult> {
+/// `iterations`: (forward, backward) L-BFGS iterations per stage.
+fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, (iterations, backward_iterations): (u64, u64), scale: f32, index: usize, backward: Backward) -> Result<LevelResult> {
     let t0 = Instant::now();
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
     let guided = cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale;
@@ -405,7 +418,7 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
             // cores only 1.0–1.5× busy (RubberWhale, one thread against two).
             let (f, b) = rayon::join(
                 || solve_direction(f1, f2, fwd.clone(), &bwd, cfg, iterations, scale, stage, false),
-                || solve_direction(f2, f1, bwd.clone(), &fwd, cfg, iterations, scale, stage, true),
+                || solve_direction(f2, f1, bwd.clone(), &fwd, cfg, backward_iterations, scale, stage, true),
             );
             let ((f, rf), (b, rb)) = (f?, b?);
             (fwd, bwd) = (f, b);
@@ -447,7 +460,7 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         lr.median_seconds += tm.elapsed().as_secs_f64();
         if let Some(carried) = output {
             let rep;
-            (bwd, rep) = solve_direction(f2, f1, carried, &fwd, cfg, iterations, scale, stage, true)?;
+            (bwd, rep) = solve_direction(f2, f1, carried, &fwd, cfg, backward_iterations, scale, stage, true)?;
             lr.solves.push(rep);
             let tm = Instant::now();
             median_filter(&mut bwd, cfg.median_radius);

@@ -47,6 +47,19 @@ pub struct RefineConfig {
     pub iterations: u64,
     /// Iterations at the finest solved level (it dominates the cost).
     pub finest_iterations: u64,
+    /// Levels just below the finest solved one that are left unsolved (the flow passes through
+    /// their grid to the finest), so that the pyramid's last step is this many steps longer:
+    /// with 1, 0.72 at the scale factor 0.85. The level below them is solved longer instead
+    /// (`penultimate_iterations`). Session 18, against 0: Middlebury 0.2481 → 0.2470, KITTI 2012
+    /// 0.4679 → 0.4622, the stereo pair 1.754 → 1.750, held-out data_synth 1.907 → 1.908,
+    /// Chairs 2.518 → 2.530, Sintel clean 3.712 → 3.828 and final 10.476 → 12.442 (market_5
+    /// flips with nearly any change), 3.54× → 3.30× DeepFlow's time on Middlebury.
+    #[serde(default = "one")]
+    pub skip_below_finest: usize,
+    /// Forward iterations of the level that precedes the finest solved one (its backward solve
+    /// keeps `iterations`: it only feeds the occlusion masks).
+    #[serde(default = "twenty")]
+    pub penultimate_iterations: u64,
     /// L-BFGS memory.
     pub memory: usize,
     /// Relative cost decrease below which a stage stops.
@@ -132,6 +145,14 @@ fn two() -> usize {
     2
 }
 
+fn one() -> usize {
+    1
+}
+
+fn twenty() -> u64 {
+    20
+}
+
 fn yes() -> bool {
     true
 }
@@ -149,6 +170,8 @@ impl Default for RefineConfig {
             linearize_min_scale: 0.3,
             iterations: 10,
             finest_iterations: 6,
+            skip_below_finest: one(),
+            penultimate_iterations: twenty(),
             memory: 5,
             tol_cost: 1e-6,
             occlusion: OcclusionCheck::Absolute { tau: 3.0 },
