@@ -185,7 +185,8 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         }
         let scale = w as f32 / first.width as f32;
         // The levels just below the finest are passed through unsolved (`skip_below_finest`),
-        // as long as a coarser level was solved before them.
+        // as long as a coarser level was solved before them: the flows have been resized to
+        // their grid above, and the next level resizes them on from it.
         if l > finest && l <= finest + cfg.skip_below_finest && l + 1 < count {
             continue;
         }
@@ -398,9 +399,9 @@ enum Backward {
     Output,
 }
 
-/// The warping stages of one level (the masks are recomputed between stages).
+/// The warping stages of one level (the masks are recomputed between stages); `iterations` are
+/// the (forward, backward) L-BFGS iterations per stage.
 #[allow(clippy::too_many_arguments)]
-/// `iterations`: (forward, backward) L-BFGS iterations per stage.
 fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, (iterations, backward_iterations): (u64, u64), scale: f32, index: usize, backward: Backward) -> Result<LevelResult> {
     let t0 = Instant::now();
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
@@ -434,20 +435,20 @@ fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &Re
         // of the filters' time, Grove2 0.253 → 0.195 s, for Middlebury 0.2482 → 0.2481). One
         // dropped still gets its 3×3 pass: the finest level's masks (the reported one, the
         // re-match's judge) are taken against it.
-        let carried = last && backward == Backward::Carry;
+        let backward_carried = last && backward == Backward::Carry;
         // The two directions' filters are independent (the masks are taken between the 3×3 and
         // the guided pass): side by side, since parts of the guided filter run on one thread.
         rayon::join(
             || median_filter(&mut fwd, cfg.median_radius),
             || {
-                if !carried {
+                if !backward_carried {
                     median_filter(&mut bwd, cfg.median_radius)
                 }
             },
         );
         if guided {
             let vf = visibility(&fwd, &bwd, cfg.occlusion, 1.0);
-            let vb = (!(carried || last && backward == Backward::Drop)).then(|| visibility(&bwd, &fwd, cfg.occlusion, 1.0));
+            let vb = (!(backward_carried || (last && backward == Backward::Drop))).then(|| visibility(&bwd, &fwd, cfg.occlusion, 1.0));
             rayon::join(
                 || guided_median_filter(&mut fwd, &f1.image, &vf, &cfg.guided_median),
                 || {

@@ -224,7 +224,7 @@ impl Band {
         let (a, b, lo) = (self.rows.start, self.rows.end, self.lo);
         // Half-sweep s is needed on rows reaching (sweeps − 1 − s) beyond the band: the last
         // (red) on the band itself, each earlier one a row further, for the next to read.
-        let reach = |s: usize| (a.saturating_sub(sweeps - 1 - s).max(lo), (b + sweeps - 1 - s).min(h));
+        let reach = |s: usize| (a.saturating_sub(sweeps - 1 - s), (b + sweeps - 1 - s).min(h));
         let last = reach(0).1 + sweeps - 1;
         for t in lo..last {
             for s in 0..sweeps.min(t + 1) {
