@@ -31,25 +31,38 @@ enum Command {
     Adapt(cli::adapt::AdaptArgs),
 }
 
-/// glibc raises its mmap threshold each time a large block is freed (up to 32 MB); buffers of
-/// that size then come from the heap, which is not given back to the system. After the
-/// network's inference that left about 135 MB (32 bytes a pixel at 4 Mpx) of dead heap under
-/// the solver's peak. A fixed 1 MB threshold keeps every field-sized buffer in a mapping of its
-/// own, returned when freed: peak memory at 4 Mpx 1179 → 1044 MB, no measurable time cost.
+/// glibc's tuning for the solver's allocation pattern: every level allocates its fields afresh,
+/// and each freed buffer's pages, handed back to the system, are faulted in again (zeroed) by the
+/// next level's. Set first thing in main, before any thread exists:
+/// - a fixed 1 MB mmap threshold (glibc raises it each time a large block is freed, up to
+///   32 MB): every field-sized buffer lives in a mapping of its own, returned when freed. With the
+///   raised threshold the network's inference left about 135 MB (32 bytes a pixel at 4 Mpx) of
+///   dead heap under the solver's peak: peak memory at 4 Mpx 1179 → 1044 MB, no measurable time
+///   cost;
+/// - 64 MB of top pad: the heap (the buffers under 1 MB: the coarse levels' fields, the
+///   row-sized scratch) keeps that much free memory at its top instead of trimming it back at
+///   each free. Urban2 took 124 k page faults, 0.25–0.34 s of system time in a 1.7 s run;
+/// - one arena: rayon's workers share the main heap, so that memory freed by one is reused by
+///   the other. With the top pad on two arenas, each kept its own: 592×444 peak 76 → 102 MB.
+///
+/// Measured by GLIBC_TUNABLES on the same settings, median of 3 runs each: data_synth 592×444
+/// 1.26 → 1.13 s (system time 0.22 → 0.07 s, peak 76 → 76 MB); Urban2 1.70 → 1.52 s.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
-fn fix_mmap_threshold() {
+fn tune_allocator() {
     // SAFETY: mallopt only changes allocator tuning; called first thing in main, before
     // any thread exists.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+        libc::mallopt(libc::M_TOP_PAD, 64 << 20);
+        libc::mallopt(libc::M_ARENA_MAX, 1);
     }
 }
 
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
-fn fix_mmap_threshold() {}
+fn tune_allocator() {}
 
 fn main() {
-    fix_mmap_threshold();
+    tune_allocator();
     let cli = Cli::parse();
     // Every command runs on a rayon worker, so that its many small parallel loops (the
     // network's layers as much as the solver's sweeps) start without a futex round trip from
