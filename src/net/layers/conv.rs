@@ -79,11 +79,15 @@ impl Conv {
         let (k, s, pad) = (self.k, self.stride, (self.k / 2) as isize);
         let xs = data(x);
         let band = rows.len() * wo;
-        cols.clear();
+        // Every entry is written below (the zeros of the padding included), so a reused buffer
+        // is only resized, not cleared first.
         cols.resize(c * k * k * band, 0.0);
         cols.par_chunks_mut(band).enumerate().for_each(|(row, out)| {
             let (ch, ky, kx) = (row / (k * k), (row / k) % k, row % k);
             let plane = &xs[ch * h * w..(ch + 1) * h * w];
+            // The outputs whose tap ix = s·ox + kx − pad lies inside the row: ox ∈ [lo, hi).
+            let lo = ((pad - kx as isize).max(0) as usize).div_ceil(s).min(wo);
+            let hi = ((w as isize + pad - kx as isize).max(0) as usize).div_ceil(s).clamp(lo, wo);
             for (j, oy) in rows.clone().enumerate() {
                 let iy = (oy * s + ky) as isize - pad;
                 let dst = &mut out[j * wo..(j + 1) * wo];
@@ -92,9 +96,18 @@ impl Conv {
                     continue;
                 }
                 let src = &plane[iy as usize * w..(iy as usize + 1) * w];
-                for (ox, d) in dst.iter_mut().enumerate() {
-                    let ix = (ox * s + kx) as isize - pad;
-                    *d = if ix >= 0 && ix < w as isize { src[ix as usize] } else { 0.0 };
+                dst[..lo].fill(0.0);
+                dst[hi..].fill(0.0);
+                let first = (lo * s + kx) as isize - pad;
+                if hi == lo {
+                    continue;
+                }
+                if s == 1 {
+                    dst[lo..hi].copy_from_slice(&src[first as usize..first as usize + (hi - lo)]);
+                } else {
+                    for (d, &v) in dst[lo..hi].iter_mut().zip(src[first as usize..].iter().step_by(s)) {
+                        *d = v;
+                    }
                 }
             }
         });
@@ -192,27 +205,32 @@ mod tests {
     #[test]
     fn matches_a_direct_convolution() {
         let mut rng = Rng::new(1);
-        for stride in [1, 2] {
-            let conv = Conv::new(3, 4, 3, stride, 0);
+        // Sides down to 1, so that a tap row can be all padding, and kernels of 1, 3 and 5.
+        for (stride, k, (h, w)) in [(1, 3, (7, 6)), (2, 3, (7, 6)), (1, 3, (1, 1)), (2, 3, (2, 5)), (2, 5, (5, 1)), (1, 5, (3, 8)), (2, 1, (4, 7))] {
+            let conv = Conv::new(3, 4, k, stride, 0);
             let params: Vec<f32> = (0..conv.len()).map(|_| rng.uniform_in(-1.0, 1.0) as f32).collect();
-            let x = random_tensor(&mut rng, (3, 7, 6));
+            let x = random_tensor(&mut rng, (3, h, w));
             let y = conv.forward(&params, &x, &mut ConvCache::default());
-            assert_eq!(y.dim(), (4, conv.out_side(7), conv.out_side(6)));
+            assert_eq!(y.dim(), (4, conv.out_side(h), conv.out_side(w)));
+            // Inference builds the same patches a band of rows at a time, into a reused buffer.
+            let mut scratch = vec![f32::NAN; 3];
+            assert_eq!(conv.infer(&params, &x, &mut scratch), y, "stride {stride}, k {k}, {h}x{w}");
+            let pad = (k / 2) as isize;
             for o in 0..4 {
                 for py in 0..y.dim().1 {
                     for px in 0..y.dim().2 {
                         let mut s = params[conv.biases()][o] as f64;
                         for c in 0..3 {
-                            for ky in 0..3 {
-                                for kx in 0..3 {
-                                    let (iy, ix) = ((py * stride + ky) as isize - 1, (px * stride + kx) as isize - 1);
-                                    if iy >= 0 && ix >= 0 && iy < 7 && ix < 6 {
-                                        s += params[((o * 3 + c) * 3 + ky) * 3 + kx] as f64 * x[[c, iy as usize, ix as usize]] as f64;
+                            for ky in 0..k {
+                                for kx in 0..k {
+                                    let (iy, ix) = ((py * stride + ky) as isize - pad, (px * stride + kx) as isize - pad);
+                                    if iy >= 0 && ix >= 0 && iy < h as isize && ix < w as isize {
+                                        s += params[((o * 3 + c) * k + ky) * k + kx] as f64 * x[[c, iy as usize, ix as usize]] as f64;
                                     }
                                 }
                             }
                         }
-                        assert!((y[[o, py, px]] as f64 - s).abs() < 1e-5, "stride {stride}");
+                        assert!((y[[o, py, px]] as f64 - s).abs() < 1e-5, "stride {stride}, k {k}, {h}x{w}");
                     }
                 }
             }
