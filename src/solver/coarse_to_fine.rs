@@ -230,10 +230,20 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
             (false, _) => Backward::Carry,
         };
         let lr;
-        (fwd, bwd, lr) = solve_level(&frames, fwd, bwd, cfg, iterations, scale, l, backward)?;
-        if let Some((zf, zb)) = alt.take() {
-            let (zf, zb) = if (zf.width, zf.height) != (w, h) { (zf.resized(w, h), zb.resized(w, h)) } else { (zf, zb) };
-            let other = solve_level(&frames, zf, zb, cfg, iterations, scale, l, backward)?;
+        let solve = |f, b| solve_level(&frames, f, b, cfg, iterations, scale, l, backward);
+        let other;
+        ((fwd, bwd, lr), other) = match alt.take() {
+            // The two paths are independent until they are compared: side by side, since their
+            // levels are small enough to keep one core each busy (the coarsest run their loops
+            // as one task).
+            Some((zf, zb)) => {
+                let (zf, zb) = if (zf.width, zf.height) != (w, h) { (zf.resized(w, h), zb.resized(w, h)) } else { (zf, zb) };
+                let (a, b) = rayon::join(|| solve(fwd, bwd), || solve(zf, zb));
+                (a?, Some(b?))
+            }
+            None => (solve(fwd, bwd)?, None),
+        };
+        if let Some(other) = other {
             if scale < cfg.init_fallback_scale && l > finest {
                 alt = Some((other.0, other.1));
             } else {
