@@ -183,15 +183,17 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
     }).collect();
     let (du, dv) = flow.data.split_at_mut(n);
     du.par_chunks_mut(w).zip(dv.par_chunks_mut(w)).enumerate().for_each_init(
-        || (Vec::with_capacity(side * side), Vec::with_capacity(side * side)),
+        || (vec![0u64; side * side], vec![0u64; side * side]),
         |(bu, bv): &mut (Vec<u64>, Vec<u64>), (y, (ru, rv))| {
             for x in 0..w {
                 let i = y * w + x;
                 if near[i] == 0.0 {
                     continue;
                 }
-                bu.clear();
-                bv.clear();
+                // Each sample is written at `count`, which moves on only when the weight counts:
+                // branch-free compaction, since whether a neighbour is negligible depends on the
+                // image (about every other one near an edge) and a branch there mispredicts.
+                let mut count = 0;
                 let g0 = guide.data[i];
                 for dy in (-r..=r).step_by(p.stride) {
                     let yy = y as isize + dy;
@@ -207,15 +209,13 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
                         let d = ((guide.data[j] - g0).abs() * BINS as f32).min(BINS as f32) as usize;
                         let o = if visible[j] > 0.0 { 1.0 } else { 0.01 };
                         let wt = spatial[((dy + r) as usize) * side + (dx + r) as usize] * range[d] * o;
-                        if wt < NEGLIGIBLE {
-                            continue;
-                        }
-                        bu.push(pack(su[j], wt));
-                        bv.push(pack(sv[j], wt));
+                        bu[count] = pack(su[j], wt);
+                        bv[count] = pack(sv[j], wt);
+                        count += (wt >= NEGLIGIBLE) as usize;
                     }
                 }
-                ru[x] = weighted_median(bu);
-                rv[x] = weighted_median(bv);
+                ru[x] = weighted_median(&mut bu[..count]);
+                rv[x] = weighted_median(&mut bv[..count]);
             }
         },
     );
