@@ -6,7 +6,7 @@ use common::{bit_identical, render, texture};
 use epiflow::energy::{Energy, Frame, Level};
 use epiflow::flow::Flow;
 use epiflow::plane::Plane;
-use epiflow::solver::{refine, Optimizer, RefineConfig};
+use epiflow::solver::{refine, refine_owned, Optimizer, RefineConfig};
 use epiflow::warp;
 
 #[test]
@@ -348,4 +348,7 @@ fn thread_count_does_not_change_the_flow() {
         assert!(bit_identical(&init1.data, &init.data), "the network's flow differs with {threads} threads");
         assert!(bit_identical(&flow1.data, &flow.data), "the refined flow differs with {threads} threads");
     }
+    // Handing the start over (the CLI's way, which frees it early) solves the same.
+    let owned = refine_owned(&f1, &f2, &RefineConfig::default(), Some(init1)).unwrap();
+    assert!(bit_identical(&flow1.data, &owned.forward.data), "refine_owned differs from refine");
 }

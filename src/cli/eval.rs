@@ -183,7 +183,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             (true, Some(f)) => (f, None, None),
             (true, None) => (epiflow::flow::Flow::zeros(l.first.width, l.first.height), None, None),
             (false, s) => {
-                let r = solver::refine(&l.first, &l.second, &cfg, s.as_ref())?;
+                let r = solver::refine_owned(&l.first, &l.second, &cfg, s)?;
                 (r.forward, Some(r.backward), r.report.rematch)
             }
         };

@@ -35,7 +35,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     cfg.backward = a.backward.is_some() || a.occ.is_some();
     let (first, second) = a.io.load()?;
     let (init, init_seconds) = a.init.resolve()?.flow(&first, &second)?;
-    let mut r = solver::refine(&first, &second, &cfg, init.as_ref())?;
+    let mut r = solver::refine_owned(&first, &second, &cfg, init)?;
     r.report.seconds += init_seconds;
     a.io.write(&r.forward)?;
     if let Some(p) = &a.backward {

@@ -94,7 +94,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         }
         None => {
             let init = a.init.resolve()?.flow(&first, &second)?.0;
-            let r = solver::refine(&first, &second, &cfg, init.as_ref())?;
+            let r = solver::refine_owned(&first, &second, &cfg, init)?;
             (r.forward, r.visible)
         }
     };

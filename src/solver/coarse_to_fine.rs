@@ -72,6 +72,17 @@ pub fn check_inputs(first: &Plane, second: &Plane, init: Option<&Flow>) -> Resul
 
 /// Computes forward (and backward) flow between `first` and `second` (luma in [0, 1]).
 pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
+    on_worker(first, second, cfg, init.map(Cow::Borrowed))
+}
+
+/// As [`refine`], with the initial flow handed over: the solve drops it once it is resized to
+/// the coarsest level, where a borrowed one stays alive through the finer levels, where the
+/// memory peaks (a full-size flow is 8 bytes a pixel).
+pub fn refine_owned(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Flow>) -> Result<Refined> {
+    on_worker(first, second, cfg, init.map(Cow::Owned))
+}
+
+fn on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
     // Run on a rayon worker: a parallel loop started from any other thread is injected into the
     // pool and the caller sleeps until it ends, a futex round trip per loop, and the solver
     // starts thousands of small loops (every sweep of every iteration of the coarse levels).
@@ -81,8 +92,8 @@ pub fn refine(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&F
     refine_on_worker(first, second, cfg, init)
 }
 
-fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<&Flow>) -> Result<Refined> {
-    let solved = descend(first, second, cfg, init.map(Cow::Borrowed))?;
+fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
+    let solved = descend(first, second, cfg, init)?;
     if !cfg.rematch {
         return Ok(solved);
     }
@@ -154,7 +165,12 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         count = count.min(cfg.init_levels);
     }
     let (mut p1, mut p2) = (Pyramid::build(first, count, cfg.scale_factor), Pyramid::build(second, count, cfg.scale_factor));
-    let (cw, ch) = (p1.levels[count - 1].width, p1.levels[count - 1].height);
+    // The levels' sizes, kept apart from the planes: a skipped level's planes are dropped.
+    let sizes: Vec<(usize, usize)> = p1.levels.iter().map(|p| (p.width, p.height)).collect();
+    // Level 0 is the caller's frames: the pyramid's copies are dropped here and taken again at the
+    // finest level, so that they are not held through the coarser ones (592×444: 2.1 MB).
+    (p1.levels[0], p2.levels[0]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
+    let (cw, ch) = sizes[count - 1];
     let init = init.map(|f| f.resized(cw, ch));
     // The flows that enter the coarsest level: the initial flow's (−init backward), or zero.
     // With an initial flow, a second path from zero runs beside it up to the first level of at
@@ -178,7 +194,7 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     let mut l = count;
     while l > finest {
         l -= 1;
-        let (w, h) = (p1.levels[l].width, p1.levels[l].height);
+        let (w, h) = sizes[l];
         if (fwd.width, fwd.height) != (w, h) {
             fwd = fwd.resized(w, h);
             bwd = bwd.resized(w, h);
@@ -188,6 +204,9 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         // as long as a coarser level was solved before them: the flows have been resized to
         // their grid above, and the next level resizes them on from it.
         if l > finest && l <= finest + cfg.skip_below_finest && l + 1 < count {
+            // Never read again, not even after a restart, which skips it too: dropped, since it
+            // would otherwise be held through the finer levels (592×444: 1.5 MB of 78).
+            (p1.levels[l], p2.levels[l]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
             continue;
         }
         let penultimate = l == finest + cfg.skip_below_finest + 1;
@@ -200,11 +219,15 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         };
         // The frames (with their derivatives) of this level, shared by both paths and the
         // comparison between them. A level is moved out of its pyramid once no restart can come
-        // back to it (only an undecided `auto` test restarts), which saves a copy of both frames
-        // at the finest level, where the memory peaks.
+        // back to it (only an undecided `auto` test restarts), which saves a copy of both frames;
+        // the finest level's are copied from the caller's (the pyramid dropped its own).
         let restartable = cfg.energy.epipolar.mode == EpipolarMode::Auto && report.rectified.is_none();
-        let level_of = |p: &mut Pyramid| if restartable { p.levels[l].clone() } else { std::mem::replace(&mut p.levels[l], Plane::zeros(0, 0)) };
-        let frames = (Frame::new(level_of(&mut p1)), Frame::new(level_of(&mut p2)));
+        let level_of = |p: &mut Pyramid, base: &Plane| match l {
+            0 => base.clone(),
+            _ if restartable => p.levels[l].clone(),
+            _ => std::mem::replace(&mut p.levels[l], Plane::zeros(0, 0)),
+        };
+        let frames = (Frame::new(level_of(&mut p1, first)), Frame::new(level_of(&mut p2, second)));
         let undecided = report.rectified.is_none();
         let level_cfg = epipolar_for_level(cfg, &mut report, &frames.0, &fwd, &bwd, scale);
         if undecided && report.rectified == Some(true) && l + 1 < count {

@@ -12,6 +12,6 @@ pub mod report;
 pub mod state;
 pub mod vecops;
 
-pub use coarse_to_fine::{check_inputs, refine, Refined};
+pub use coarse_to_fine::{check_inputs, refine, refine_owned, Refined};
 pub use config::{Optimizer, RefineConfig};
 pub use report::{LevelReport, RematchReport, Report, SolveReport};

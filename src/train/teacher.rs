@@ -23,7 +23,7 @@ use crate::eval::datasets::{is_image, natural_key};
 use crate::flow::Flow;
 use crate::io;
 use crate::plane::{box_sum, Plane};
-use crate::solver::{refine, RefineConfig};
+use crate::solver::{refine_owned, RefineConfig};
 use crate::warp::Warped;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -133,7 +133,7 @@ pub fn label(pair: &PairPaths, cfg: &RefineConfig, init: Initialiser, out: &Path
     let mut cfg = cfg.clone();
     cfg.backward = true;
     let start = init(&first, &second)?;
-    let r = refine(&first, &second, &cfg, start.as_ref())?;
+    let r = refine_owned(&first, &second, &cfg, start)?;
     let conf = confidence(&first, &second, &r.forward, &r.backward);
     let occ: Vec<f32> = visibility(&r.forward, &r.backward, OcclusionCheck::PAPER, 1.0).iter().map(|v| 1.0 - v).collect();
     let dir = out.join(&pair.dir);
