@@ -98,23 +98,37 @@ fn search(first: &Plane, second: &Plane, init: &Flow) -> Flow {
         .collect();
     for forward in [true, false] {
         let d: isize = if forward { 1 } else { -1 };
-        for step in 0..rows * cols {
-            let k = if forward { step } else { rows * cols - 1 - step };
-            let (r, c) = ((k / cols) as isize, (k % cols) as isize);
-            // The neighbours this sweep has visited: before in the row, and in the row before.
-            let neighbours = [(r, c - d), (r - d, c)].map(|(r, c)| (r >= 0 && r < rows as isize && c >= 0 && c < cols as isize).then(|| grid[r as usize * cols + c as usize].flow));
-            let cell = &mut grid[k];
-            let mut best = (cell.flow, cell.template.cost(second, cell.flow.0, cell.flow.1));
-            for f in neighbours.into_iter().flatten() {
-                let cost = cell.template.cost(second, f.0, f.1);
-                if cost < best.1 {
-                    best = (f, cost);
-                }
+        // Cell (r, c) reads only the two neighbours this sweep has visited, (r, c − d) and
+        // (r − d, c), both on the anti-diagonal r + c − d. So the cells of one anti-diagonal
+        // are independent and run in parallel, in the sweep's order of diagonals: each cell sees
+        // the inputs a raster sweep would give it, and the result is the raster sweep's, bit for
+        // bit, without the one core that sweep kept busy.
+        let diagonals = rows + cols - 1;
+        for step in 0..diagonals {
+            let t = if forward { step } else { diagonals - 1 - step };
+            let cells: Vec<usize> = (t.saturating_sub(cols - 1)..=t.min(rows - 1)).map(|r| r * cols + (t - r)).collect();
+            let flows: Vec<(f32, f32)> = cells
+                .par_iter()
+                .map(|&k| {
+                    let (r, c) = ((k / cols) as isize, (k % cols) as isize);
+                    let neighbours = [(r, c - d), (r - d, c)].map(|(r, c)| (r >= 0 && r < rows as isize && c >= 0 && c < cols as isize).then(|| grid[r as usize * cols + c as usize].flow));
+                    let cell = &grid[k];
+                    let mut best = (cell.flow, cell.template.cost(second, cell.flow.0, cell.flow.1));
+                    for f in neighbours.into_iter().flatten() {
+                        let cost = cell.template.cost(second, f.0, f.1);
+                        if cost < best.1 {
+                            best = (f, cost);
+                        }
+                    }
+                    let start = best.0;
+                    let end = cell.template.descend(second, start, ITERATIONS);
+                    let moved = ((end.0 - start.0).powi(2) + (end.1 - start.1).powi(2)).sqrt();
+                    if moved <= PATCH as f32 { end } else { start }
+                })
+                .collect();
+            for (&k, f) in cells.iter().zip(flows) {
+                grid[k].flow = f;
             }
-            let start = best.0;
-            let end = cell.template.descend(second, start, ITERATIONS);
-            let moved = ((end.0 - start.0).powi(2) + (end.1 - start.1).powi(2)).sqrt();
-            cell.flow = if moved <= PATCH as f32 { end } else { start };
         }
     }
     densify(first, second, &grid, &xs, &ys)
