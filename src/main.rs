@@ -46,7 +46,10 @@ enum Command {
 ///   the other. With the top pad on two arenas, each kept its own: 592×444 peak 76 → 102 MB.
 ///
 /// Measured by GLIBC_TUNABLES on the same settings, median of 3 runs each: data_synth 592×444
-/// 1.26 → 1.13 s (system time 0.22 → 0.07 s, peak 76 → 76 MB); Urban2 1.70 → 1.52 s.
+/// 1.26 → 1.13 s (system time 0.22 → 0.07 s, peak 76 → 76 MB); Urban2 1.70 → 1.52 s. In the
+/// binary, interleaved with the one before, median of 4–6 runs: RubberWhale 1.070 → 1.020 s,
+/// Grove3 1.825 → 1.665 s; Urban2's page faults 124 k → 20.7 k. A program that calls
+/// `solver::refine` as a library gets none of this unless its own main sets the same.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn tune_allocator() {
     // SAFETY: mallopt only changes allocator tuning; called first thing in main, before
