@@ -47,7 +47,7 @@ pub fn rematch(first: &Plane, second: &Plane, flow: &Flow) -> Flow {
     if first.width.min(first.height) < MIN_SIDE {
         return flow.clone();
     }
-    let (p1, p2) = (Pyramid::build(first, 2, 0.5), Pyramid::build(second, 2, 0.5));
+    let (p1, p2) = rayon::join(|| Pyramid::build(first, 2, 0.5), || Pyramid::build(second, 2, 0.5));
     let (a, b) = (&p1.levels[1], &p2.levels[1]);
     let start = flow.resized(a.width, a.height);
     search(a, b, &start).resized(first.width, first.height)

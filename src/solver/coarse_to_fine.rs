@@ -164,7 +164,9 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     if init.is_some() && cfg.init_levels > 0 {
         count = count.min(cfg.init_levels);
     }
-    let (mut p1, mut p2) = (Pyramid::build(first, count, cfg.scale_factor), Pyramid::build(second, count, cfg.scale_factor));
+    // Side by side: a pyramid is a chain of levels, each made from the one before, and its
+    // coarse levels are too small to keep two cores busy.
+    let (mut p1, mut p2) = rayon::join(|| Pyramid::build(first, count, cfg.scale_factor), || Pyramid::build(second, count, cfg.scale_factor));
     // The levels' sizes, kept apart from the planes: a skipped level's planes are dropped.
     let sizes: Vec<(usize, usize)> = p1.levels.iter().map(|p| (p.width, p.height)).collect();
     // Level 0 is the caller's frames: the pyramid's copies are dropped here and taken again at the
