@@ -40,7 +40,26 @@ pub fn encode(model: &Model, extra: &[(&str, &[f32])]) -> Result<Vec<u8>> {
     let mut meta = model.info.clone();
     meta.insert("config".into(), serde_json::to_string(&model.net.cfg).map_err(|e| Error::Invalid(e.to_string()))?);
     meta.insert("format".into(), "epiflow-pwc".into());
-    safetensors::serialize(views, Some(meta)).map_err(bad)
+    canonical(safetensors::serialize(views, Some(meta)).map_err(bad)?)
+}
+
+/// The same file with its JSON header's keys in sorted order. safetensors takes the metadata as a
+/// HashMap, whose order changes from run to run, so the same weights and provenance were written
+/// as different bytes. serde_json's map is ordered, so parsing and writing the header sorts it;
+/// the tensors' offsets are relative to the data, which is kept as it is. The header is padded
+/// with spaces to a multiple of 8 bytes, as safetensors pads it.
+fn canonical(file: Vec<u8>) -> Result<Vec<u8>> {
+    let bad = |e: String| Error::Invalid(format!("cannot encode the model: {e}"));
+    let n = file.get(..8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize).ok_or_else(|| bad("no header".into()))?;
+    let (header, data) = file[8..].split_at_checked(n).ok_or_else(|| bad("short header".into()))?;
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| bad(e.to_string()))?;
+    let mut sorted = serde_json::to_vec(&value).map_err(|e| bad(e.to_string()))?;
+    sorted.resize(sorted.len().next_multiple_of(8), b' ');
+    let mut out = Vec::with_capacity(8 + sorted.len() + data.len());
+    out.extend_from_slice(&(sorted.len() as u64).to_le_bytes());
+    out.extend_from_slice(&sorted);
+    out.extend_from_slice(data);
+    Ok(out)
 }
 
 /// Writes `model` to `path` (temporary file + rename).
@@ -116,5 +135,25 @@ mod tests {
         assert!(decode(b"not a model", &[]).is_err());
         let bytes = (model.net.len * 4) as f64 / 1e6;
         assert!(bytes < 5.0, "weights are {bytes} MB");
+    }
+
+    /// The same weights and provenance give the same bytes, whatever order the provenance map
+    /// iterates in (each map below hashes with its own random keys).
+    #[test]
+    fn the_same_model_encodes_to_the_same_bytes() {
+        let net = Pwc::new(PwcConfig::default()).unwrap();
+        let params = net.init(7);
+        let encode_once = || {
+            let info: HashMap<String, String> = (0..12).map(|k| (format!("key{k}"), format!("value {k}"))).collect();
+            encode(&Model { net: net.clone(), params: params.clone(), info }, &[("adam.m", &[0.5f32, 1.0])]).unwrap()
+        };
+        let first = encode_once();
+        for _ in 0..20 {
+            assert!(encode_once() == first, "two encodings of one model differ");
+        }
+        let (back, _) = decode(&first, &[]).unwrap();
+        assert_eq!(back.info.len(), 12);
+        assert_eq!(back.info.get("key3").map(String::as_str), Some("value 3"));
+        assert_eq!(u64::from_le_bytes(first[..8].try_into().unwrap()) % 8, 0, "header padded to 8 bytes");
     }
 }
