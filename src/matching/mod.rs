@@ -19,7 +19,7 @@ pub mod patch;
 
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::pyramid::{gradients, Pyramid};
+use crate::pyramid::{downsample, gradients};
 use crate::warp;
 use patch::{Template, PATCH};
 use rayon::prelude::*;
@@ -47,10 +47,9 @@ pub fn rematch(first: &Plane, second: &Plane, flow: &Flow) -> Flow {
     if first.width.min(first.height) < MIN_SIDE {
         return flow.clone();
     }
-    let (p1, p2) = rayon::join(|| Pyramid::build(first, 2, 0.5), || Pyramid::build(second, 2, 0.5));
-    let (a, b) = (&p1.levels[1], &p2.levels[1]);
+    let (a, b) = rayon::join(|| downsample(first, 0.5), || downsample(second, 0.5));
     let start = flow.resized(a.width, a.height);
-    search(a, b, &start).resized(first.width, first.height)
+    search(&a, &b, &start).resized(first.width, first.height)
 }
 
 /// Fraction of the pixels whose flow differs between `a` and `b` (of one size) by more than
@@ -106,11 +105,14 @@ fn search(first: &Plane, second: &Plane, init: &Flow) -> Flow {
         let diagonals = rows + cols - 1;
         for step in 0..diagonals {
             let t = if forward { step } else { diagonals - 1 - step };
-            let cells: Vec<usize> = (t.saturating_sub(cols - 1)..=t.min(rows - 1)).map(|r| r * cols + (t - r)).collect();
-            let flows: Vec<(f32, f32)> = cells
-                .par_iter()
-                .map(|&k| {
-                    let (r, c) = ((k / cols) as isize, (k % cols) as isize);
+            // The grid rows that diagonal t crosses; row r's cell there is r·cols + t − r.
+            let on = t.saturating_sub(cols - 1)..=t.min(rows - 1);
+            let flows: Vec<(f32, f32)> = on
+                .clone()
+                .into_par_iter()
+                .map(|r| {
+                    let k = r * cols + t - r;
+                    let (r, c) = (r as isize, (t - r) as isize);
                     let neighbours = [(r, c - d), (r - d, c)].map(|(r, c)| (r >= 0 && r < rows as isize && c >= 0 && c < cols as isize).then(|| grid[r as usize * cols + c as usize].flow));
                     let cell = &grid[k];
                     let mut best = (cell.flow, cell.template.cost(second, cell.flow.0, cell.flow.1));
@@ -126,8 +128,8 @@ fn search(first: &Plane, second: &Plane, init: &Flow) -> Flow {
                     if moved <= PATCH as f32 { end } else { start }
                 })
                 .collect();
-            for (&k, f) in cells.iter().zip(flows) {
-                grid[k].flow = f;
+            for (r, f) in on.zip(flows) {
+                grid[r * cols + t - r].flow = f;
             }
         }
     }

@@ -98,14 +98,15 @@ impl Conv {
                 let src = &plane[iy as usize * w..(iy as usize + 1) * w];
                 dst[..lo].fill(0.0);
                 dst[hi..].fill(0.0);
-                let first = (lo * s + kx) as isize - pad;
                 if hi == lo {
                     continue;
                 }
+                // Output lo's tap, inside the row by the choice of lo (s·lo + kx ≥ pad).
+                let taps = &src[lo * s + kx - pad as usize..];
                 if s == 1 {
-                    dst[lo..hi].copy_from_slice(&src[first as usize..first as usize + (hi - lo)]);
+                    dst[lo..hi].copy_from_slice(&taps[..hi - lo]);
                 } else {
-                    for (d, &v) in dst[lo..hi].iter_mut().zip(src[first as usize..].iter().step_by(s)) {
+                    for (d, &v) in dst[lo..hi].iter_mut().zip(taps.iter().step_by(s)) {
                         *d = v;
                     }
                 }
