@@ -2,7 +2,9 @@
 //! on scenes with 2 and 3 motions): data_synth scenes at 256×192 (the test's settings, seeds 61
 //! and 62), refined from zero and from the built-in network, then segmented as `epiflow segment`
 //! does, with the number of motions from the eigengap and given; the exact flow is segmented too,
-//! which separates what the flow's errors cost from what the method cannot do. `cargo run
+//! which separates what the flow's errors cost from what the method cannot do. Every visible
+//! pixel is scored (the labels cover the frame). `SEG_DUMP=DIR` writes labels, truth, first frame
+//! and flow error side by side per scene; `ONLY=SEED_INDEX` runs one scene. `cargo run
 //! --release --example segment_bench` (`SEEDS=71,72` for other scenes; `SEG_CACHE=DIR` keeps the
 //! refined flows there and reuses them, so that only the segmentation is rerun).
 
@@ -23,6 +25,7 @@ fn main() {
     assert_eq!(seeds.len(), 2, "SEEDS=a,b");
     let mut tally = [0usize; 2];
     let mut mean = [0.0f64; 2];
+    let mut scenes = 0usize;
     let mut seconds: Vec<f64> = Vec::new();
     for (objects, seed) in [(1usize, seeds[0]), (2, seeds[1])] {
         let mut sc = data_synth::Config::default();
@@ -31,6 +34,10 @@ fn main() {
         sc.scene.objects = (objects, objects);
         sc.scene.depth = (6.0, 9.0);
         for index in 0..4 {
+            // ONLY=SEED_INDEX runs that one scene.
+            if std::env::var("ONLY").is_ok_and(|o| o != format!("{seed}_{index}")) {
+                continue;
+            }
             let s = data_synth::generate(&sc, seed, index);
             let (a, b) = (Plane::from_vec(w, h, s.frame1.clone()), Plane::from_vec(w, h, s.frame2.clone()));
             let mask: Vec<bool> = s.occluded.iter().map(|&o| !o).collect();
@@ -49,21 +56,29 @@ fn main() {
                 let seg = segment(&forward, &visible, &a, &params()).expect("segment");
                 seconds.push(clock.elapsed().as_secs_f64());
                 let agree = agreement(&seg.labels, &s.labels, &mask);
+                // Where the flow is within 1 px of the truth: the share of the visible pixels,
+                // and the agreement there (what the method loses where the flow is good).
+                let good: Vec<bool> = (0..w * h).map(|i| mask[i] && ((forward.u()[i] - gt.u()[i]).powi(2) + (forward.v()[i] - gt.v()[i]).powi(2)) < 1.0).collect();
+                let good_share = good.iter().filter(|&&g| g).count() as f64 / mask.iter().filter(|&&m| m).count() as f64;
                 if let Ok(dir) = std::env::var("SEG_DUMP") {
-                    // Labels, truth and first frame side by side, for looking at failures.
-                    let mut img = image::GrayImage::new(3 * w as u32, h as u32);
+                    // Labels, truth, first frame and the flow's error (black 0, white ≥ 5 px)
+                    // side by side, for looking at failures.
+                    let mut img = image::GrayImage::new(4 * w as u32, h as u32);
                     for i in 0..w * h {
                         let (x, y) = ((i % w) as u32, (i / w) as u32);
                         img.put_pixel(x, y, image::Luma([seg.labels[i].saturating_mul(80)]));
                         img.put_pixel(x + w as u32, y, image::Luma([s.labels[i].saturating_mul(80)]));
                         img.put_pixel(x + 2 * w as u32, y, image::Luma([(s.frame1[i] * 255.0) as u8]));
+                        let err = ((forward.u()[i] - gt.u()[i]).powi(2) + (forward.v()[i] - gt.v()[i]).powi(2)).sqrt();
+                        img.put_pixel(x + 3 * w as u32, y, image::Luma([(err * 51.0).min(255.0) as u8]));
                     }
                     img.save(format!("{dir}/{seed}_{index}_{name}.png")).expect("dump");
                 }
                 let epe = forward.data[..w * h].iter().zip(&forward.data[w * h..]).enumerate().map(|(i, (u, v))| (((u - gt.u()[i]) as f64).powi(2) + ((v - gt.v()[i]) as f64).powi(2)).sqrt()).sum::<f64>() / (w * h) as f64;
-                line += &format!("  {name}: EPE {epe:.3}, {} motions found, agreement {agree:.3}", seg.fundamentals.len());
+                line += &format!("  {name}: EPE {epe:.3}, {} motions found, agreement {agree:.3} [flow within 1 px on {good_share:.3}, agreement there {:.3}]", seg.fundamentals.len(), agreement(&seg.labels, &s.labels, &good));
                 tally[(name == "net") as usize] += (agree >= 0.9) as usize;
-                mean[(name == "net") as usize] += agree / 8.0;
+                mean[(name == "net") as usize] += agree;
+                scenes += (name == "net") as usize;
                 // The same flow with the number of motions given (`--motions K`).
                 let known = SegmentParams { motions: Some(objects + 1), ..params() };
                 let seg = segment(&forward, &visible, &a, &known).expect("segment");
@@ -72,7 +87,7 @@ fn main() {
             println!("{line}");
         }
     }
-    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of 8, from the network {} of 8; mean agreement {:.3} and {:.3}; segmentation median {:.2} s", tally[0], tally[1], mean[0], mean[1], epiflow::eval::metrics::median(&seconds).unwrap_or(f64::NAN));
+    println!("scenes with agreement ≥ 0.9 (number of motions from the data): from zero {} of {scenes}, from the network {} of {scenes}; mean agreement {:.3} and {:.3}; segmentation median {:.2} s", tally[0], tally[1], mean[0] / scenes.max(1) as f64, mean[1] / scenes.max(1) as f64, epiflow::eval::metrics::median(&seconds).unwrap_or(f64::NAN));
 }
 
 /// The refined forward flow and visibility of a scene, from zero or from the network; with

@@ -32,10 +32,12 @@ fn exact_flow_of_multi_motion_scenes_is_segmented() {
 
 /// `--motions K`: given the number of motions, the labels agree as well as when it is found, on
 /// scenes where clustering straight into K clusters mixed the motions (seeds 61 and 92, before
-/// the proposals were made as many as without K: 0.662 and 0.577).
+/// the proposals were made as many as without K: 0.662 and 0.577), and on one where a static box
+/// before a planar wall kept a proposal of its own until merges were tried (seed 62 scene 0:
+/// 0.757 without them).
 #[test]
 fn exact_flow_with_the_number_of_motions_given_is_segmented() {
-    for (objects, seed, index) in [(1usize, 61u64, 1u64), (1, 92, 3), (2, 52, 0), (2, 52, 1)] {
+    for (objects, seed, index) in [(1usize, 61u64, 1u64), (1, 92, 3), (2, 52, 0), (2, 52, 1), (2, 62, 0)] {
         let mut cfg = data_synth::Config::default();
         cfg.scene.width = 256;
         cfg.scene.height = 192;

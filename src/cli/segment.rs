@@ -1,5 +1,5 @@
 //! `epiflow segment --pair a.png b.png`: rigid-motion segmentation by epipolar subspaces
-//! (paper Fig. 2): a label PNG (0 = largest motion, 255 = occluded), an overlay, and each
+//! (paper Fig. 2): a label PNG (0 = largest motion, every pixel labelled), an overlay, and each
 //! motion's fundamental matrix as JSON.
 
 use super::init_args::InitArgs;
@@ -27,7 +27,8 @@ pub struct SegmentArgs {
     /// every pixel whose flow stays in the frame is segmented).
     #[arg(long, requires = "flow")]
     pub flow_backward: Option<PathBuf>,
-    /// Label image (PNG, one gray level per motion id; 255 = occluded).
+    /// Label image (PNG, gray level = motion id, 0 the largest; occluded pixels take their
+    /// neighbours' motion).
     #[arg(short, long, default_value = "labels.png")]
     pub out: PathBuf,
     /// Colour overlay of the labels on the first frame.
@@ -107,7 +108,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         let mut img = RgbImage::new(w, h);
         for (i, px) in img.pixels_mut().enumerate() {
             let g = first.data[i].clamp(0.0, 1.0) * 255.0;
-            let c = if s.labels[i] == 255 { [0, 0, 0] } else { COLOURS[s.labels[i] as usize % COLOURS.len()] };
+            let c = COLOURS[s.labels[i] as usize % COLOURS.len()];
             *px = image::Rgb(std::array::from_fn(|k| (0.5 * g + 0.5 * c[k] as f32) as u8));
         }
         io::image::write_png(p, &DynamicImage::ImageRgb8(img))?;

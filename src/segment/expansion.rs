@@ -43,7 +43,12 @@ impl Potts {
     /// E(l) for data costs `data[l][p]`.
     pub fn energy(&self, data: &[Vec<f64>], labels: &[u8]) -> f64 {
         let unary: f64 = labels.iter().enumerate().map(|(p, &l)| data[l as usize][p]).sum();
-        unary + self.pairs().filter(|&(p, q, _)| labels[p] != labels[q]).map(|(_, _, c)| c).sum::<f64>()
+        unary + self.boundary(labels)
+    }
+
+    /// Σ_{p~q} w_pq [l_p ≠ l_q]: the price of the labelling's boundaries.
+    pub fn boundary(&self, labels: &[u8]) -> f64 {
+        self.pairs().filter(|&(p, q, _)| labels[p] != labels[q]).map(|(_, _, c)| c).sum::<f64>()
     }
 
     /// α-expansion from `labels` (each < data.len()) until a sweep over all labels lowers the

@@ -13,9 +13,12 @@
 //!    `E(l, F) = Σ_p min(d_S(p; F_{l_p}), cap) + Σ_{p~q} w_pq [l_p ≠ l_q] + h·#motions`,
 //!    d_S the Sampson distance, w_pq the contrast-sensitive Potts weight of `expansion` (a label
 //!    boundary is cheap on an image edge, dear in a flat region), h a cost per motion. The
-//!    rounds alternate α-expansion on l, a refit of each F from its pixels, and (without a
-//!    given number of motions) the greedy removal of any motion whose pixels the others take
-//!    over for less than h.
+//!    rounds alternate α-expansion on l, a refit of each F from its pixels, and the greedy
+//!    removal of any motion whose pixels the others take over for less than h (with the number
+//!    of motions K given: the cheapest removal or merge of two motions under one refitted F,
+//!    until K are left).
+//! 5. Every pixel is labelled: where the flow is occluded or leaves the frame its data cost is
+//!    0, so the boundary price gives it its neighbours' motion.
 //!
 //! Why not label each pixel by its smallest residual (sessions 4–11): in the flat interior of a
 //! surface the estimated flow is interpolated, not measured, so its residuals there say little,
@@ -77,7 +80,8 @@ impl Default for SegmentParams {
 /// The segmentation.
 #[derive(Clone, Debug)]
 pub struct Segmentation {
-    /// Motion label per pixel (0 = the largest motion); 255 where no label applies (occluded).
+    /// Motion label of every pixel (0 = the largest motion). Where the flow is occluded or
+    /// leaves the frame, the label is the boundary price's choice: its neighbours' motion.
     pub labels: Vec<u8>,
     /// One F per motion (level-0 pixel coordinates, unit norm).
     pub fundamentals: Vec<Matrix3<f64>>,
@@ -132,21 +136,18 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     // D_p(l) = min(d_S, cap) where the pixel is usable, 0 (no opinion) where it is not.
     // (Weighting it by the texture confidence |∇I|²/(|∇I|² + g₀²), as the F fit does: 4 and 4
     // of 8 scenes of seeds 61/62 against 4 and 5 without.)
-    let data_of = |fs: &[Matrix3<f64>]| -> Vec<Vec<f64>> {
-        fs.par_iter()
-            .map(|f| {
-                (0..n_pix)
-                    .map(|i| {
-                        if !inside[i] {
-                            return 0.0;
-                        }
-                        let (x, y) = ((i % w) as f64, (i / w) as f64);
-                        residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs().min(p.cap_px)
-                    })
-                    .collect()
+    let cost_of = |f: &Matrix3<f64>| -> Vec<f64> {
+        (0..n_pix)
+            .map(|i| {
+                if !inside[i] {
+                    return 0.0;
+                }
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs().min(p.cap_px)
             })
             .collect()
     };
+    let data_of = |fs: &[Matrix3<f64>]| -> Vec<Vec<f64>> { fs.par_iter().map(cost_of).collect() };
     let potts = Potts::contrast(image, p.boundary);
     let motion_cost = p.motion_cost * candidates.len() as f64;
     let mut graph = Graph::default();
@@ -183,23 +184,39 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
             // Greedy model selection. Without K, a motion must save, against its pixels going
             // each to its best other motion, more than h in all and more than `motion_gain` per
             // pixel of its own; of those that do not, the one saving least is dropped, and
-            // again. With K given, the one saving least is dropped whatever it saves, until K
-            // are left.
+            // again. With K given, the cheapest step is taken whatever it costs, until K are
+            // left, and a step may also merge two motions into one F refitted to both.
             while fs.len() > p.motions.unwrap_or(1).max(1) {
                 let e = potts.energy(&data, &labels);
-                let weakest = (0..fs.len())
-                    .filter_map(|j| {
-                        let (saving, own) = removal_cost(&potts, &data, &labels, e, &inside, j);
-                        (p.motions.is_some() || saving < motion_cost || saving < p.motion_gain * own as f64).then_some((j, saving))
-                    })
-                    .min_by(|a, b| a.1.total_cmp(&b.1));
-                let Some((drop, _)) = weakest else { break };
-                drop_motion(&mut fs, &mut data, &mut labels, drop);
+                let drops = (0..fs.len()).filter_map(|j| {
+                    let (saving, own) = removal_cost(&potts, &data, &labels, e, &inside, j);
+                    (p.motions.is_some() || saving < motion_cost || saving < p.motion_gain * own as f64).then_some((Move::Drop(j), saving))
+                });
+                // Why merges: the parts of one rigid motion can hold two proposals that neither
+                // F explains across (a planar wall admits a family of F, and the one fitted to
+                // it may miss a static box's parallax in front of it), so dropping either costs
+                // much and the K-th motion kept was a spurious one (exact flow, seed 62 scene 0:
+                // 0.757 → 1.000). Without K they are not tried: an F refitted to the union
+                // also explains a small moving object within a few tenths of a pixel: on 32 scenes
+                // of seeds 61–92, merges below 0.05–0.35 px per pixel of the smaller motion took
+                // the exact flow's worst scene 0.832 → 0.568–0.777, and the scenes at ≥ 90 %
+                // from zero 22 → 16–20 of 32, from the network 23 → 14–24.
+                let merges: Vec<(Move, f64)> = if p.motions.is_some() { merge_moves(&potts, flow, &inside, &data, &labels, e, &cost_of) } else { Vec::new() };
+                match drops.chain(merges).min_by(|a, b| a.1.total_cmp(&b.1)) {
+                    None => break,
+                    Some((Move::Drop(j), _)) => drop_motion(&mut fs, &mut data, &mut labels, j),
+                    Some((Move::Merge(a, b, f, merged), _)) => {
+                        // a takes the merged model and b's pixels; b goes.
+                        fs[a] = f;
+                        data[a] = merged;
+                        labels.iter_mut().filter(|l| **l == b as u8).for_each(|l| *l = a as u8);
+                        drop_motion(&mut fs, &mut data, &mut labels, b);
+                    }
+                }
             }
         }
     }
     potts.expand(&data, &mut labels, 4, &mut graph);
-    labels.iter_mut().zip(&inside).filter(|(_, &v)| !v).for_each(|(l, _)| *l = 255);
     // Order motions by size (0 = largest) and relabel.
     let mut counts = vec![0usize; fs.len()];
     labels.iter().filter(|&&l| (l as usize) < fs.len()).for_each(|&l| counts[l as usize] += 1);
@@ -210,6 +227,35 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     labels.iter_mut().filter(|l| (**l as usize) < fs.len()).for_each(|l| *l = rank[*l as usize]);
     let fundamentals = order.iter().map(|&j| fs[j]).collect();
     Ok(Segmentation { labels, fundamentals, samples: picks.into_iter().zip(clusters).collect(), spectrum })
+}
+
+/// A step of the model selection: drop motion j, or fit one F to motions a and b (b goes).
+enum Move {
+    Drop(usize),
+    Merge(usize, usize, Matrix3<f64>, Vec<f64>),
+}
+
+/// Every merge of two motions a < b into one F fitted to both's usable pixels, with what it
+/// raises the energy by (from `energy`, that of `labels`).
+fn merge_moves(potts: &Potts, flow: &Flow, inside: &[bool], data: &[Vec<f64>], labels: &[u8], energy: f64, cost_of: &(dyn Fn(&Matrix3<f64>) -> Vec<f64> + Sync)) -> Vec<(Move, f64)> {
+    let k = data.len();
+    let pairs: Vec<(usize, usize)> = (0..k).flat_map(|a| (a + 1..k).map(move |b| (a, b))).collect();
+    pairs
+        .par_iter()
+        .filter_map(|&(a, b)| {
+            let f = fit_subset(flow, (0..labels.len()).filter(|&i| inside[i] && (labels[i] == a as u8 || labels[i] == b as u8)))?;
+            let merged = cost_of(&f);
+            let increase = merged_energy(potts, data, labels, &merged, a, b) - energy;
+            Some((Move::Merge(a, b, f, merged), increase))
+        })
+        .collect()
+}
+
+/// The energy of `labels` with motions a and b made one, of data costs `merged`.
+fn merged_energy(potts: &Potts, data: &[Vec<f64>], labels: &[u8], merged: &[f64], a: usize, b: usize) -> f64 {
+    let l: Vec<u8> = labels.iter().map(|&x| if x == b as u8 { a as u8 } else { x }).collect();
+    let unary: f64 = l.iter().enumerate().map(|(p, &x)| if x == a as u8 { merged[p] } else { data[x as usize][p] }).sum();
+    unary + potts.boundary(&l)
 }
 
 /// Removes motion `drop`; its pixels go to their nearest remaining motion.
