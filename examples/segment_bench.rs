@@ -126,6 +126,7 @@ fn params() -> SegmentParams {
             "lambda" => p.lambda = v,
             "refinements" => p.refinements = v as usize,
             "max_motions" => p.max_motions = v as usize,
+            "max_pixels" => p.max_pixels = v as usize,
             _ => panic!("SEG_PARAMS: unknown setting {k}"),
         }
     }

@@ -5,27 +5,43 @@
 use epiflow::flow::Flow;
 use epiflow::segment::{agreement, segment, SegmentParams};
 
+/// A data_synth scene at w×h with `objects` moving objects (depth 6–9), its exact flow, the
+/// visibility as weights and as a mask, the first frame, and how many motions are visible
+/// (the background counts; an object must cover 0.5 % of the frame).
+struct Case {
+    scene: data_synth::Sample,
+    flow: Flow,
+    visible: Vec<f32>,
+    mask: Vec<bool>,
+    image: epiflow::plane::Plane,
+    present: usize,
+}
+
+fn case(objects: usize, seed: u64, index: u64, w: usize, h: usize) -> Case {
+    let mut cfg = data_synth::Config::default();
+    cfg.scene.width = w;
+    cfg.scene.height = h;
+    cfg.scene.objects = (objects, objects);
+    cfg.scene.depth = (6.0, 9.0);
+    let scene = data_synth::generate(&cfg, seed, index);
+    let flow = Flow::from_vec(w, h, scene.forward.clone());
+    let visible = scene.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
+    let mask = scene.occluded.iter().map(|&o| !o).collect();
+    let image = epiflow::plane::Plane::from_vec(w, h, scene.frame1.clone());
+    let present = scene.meta.objects.iter().filter(|o| o.coverage > 0.005).count();
+    Case { scene, flow, visible, mask, image, present }
+}
+
 #[test]
 fn exact_flow_of_multi_motion_scenes_is_segmented() {
     for (objects, seed) in [(1usize, 51u64), (2, 52)] {
-        let mut cfg = data_synth::Config::default();
-        cfg.scene.width = 256;
-        cfg.scene.height = 192;
-        cfg.scene.objects = (objects, objects);
-        cfg.scene.depth = (6.0, 9.0);
         for index in 0..3 {
-            let s = data_synth::generate(&cfg, seed, index);
-            let flow = Flow::from_vec(256, 192, s.forward.clone());
-            let visible: Vec<f32> = s.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
-            let image = epiflow::plane::Plane::from_vec(256, 192, s.frame1.clone());
-            let seg = segment(&flow, &visible, &image, &SegmentParams::default()).unwrap();
-            let mask: Vec<bool> = s.occluded.iter().map(|&o| !o).collect();
-            let a = agreement(&seg.labels, &s.labels, &mask);
-            // Motions that cover a visible share of the frame.
-            let present = s.meta.objects.iter().filter(|o| o.coverage > 0.005).count();
-            println!("{} motions ({present} visible): found {}, agreement {a:.3}", objects + 1, seg.fundamentals.len());
+            let c = case(objects, seed, index, 256, 192);
+            let seg = segment(&c.flow, &c.visible, &c.image, &SegmentParams::default()).unwrap();
+            let a = agreement(&seg.labels, &c.scene.labels, &c.mask);
+            println!("{} motions ({} visible): found {}, agreement {a:.3}", objects + 1, c.present, seg.fundamentals.len());
             assert!(a >= 0.9, "agreement {a}");
-            assert_eq!(seg.fundamentals.len(), present);
+            assert_eq!(seg.fundamentals.len(), c.present);
         }
     }
 }
@@ -38,22 +54,12 @@ fn exact_flow_of_multi_motion_scenes_is_segmented() {
 #[test]
 fn exact_flow_with_the_number_of_motions_given_is_segmented() {
     for (objects, seed, index) in [(1usize, 61u64, 1u64), (1, 92, 3), (2, 52, 0), (2, 52, 1), (2, 62, 0)] {
-        let mut cfg = data_synth::Config::default();
-        cfg.scene.width = 256;
-        cfg.scene.height = 192;
-        cfg.scene.objects = (objects, objects);
-        cfg.scene.depth = (6.0, 9.0);
-        let s = data_synth::generate(&cfg, seed, index);
-        let flow = Flow::from_vec(256, 192, s.forward.clone());
-        let visible: Vec<f32> = s.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
-        let image = epiflow::plane::Plane::from_vec(256, 192, s.frame1.clone());
-        let present = s.meta.objects.iter().filter(|o| o.coverage > 0.005).count();
-        let known = SegmentParams { motions: Some(present), ..Default::default() };
-        let seg = segment(&flow, &visible, &image, &known).unwrap();
-        let mask: Vec<bool> = s.occluded.iter().map(|&o| !o).collect();
-        let a = agreement(&seg.labels, &s.labels, &mask);
-        println!("seed {seed} scene {index}: {present} motions given, agreement {a:.3}");
-        assert_eq!(seg.fundamentals.len(), present);
+        let c = case(objects, seed, index, 256, 192);
+        let known = SegmentParams { motions: Some(c.present), ..Default::default() };
+        let seg = segment(&c.flow, &c.visible, &c.image, &known).unwrap();
+        let a = agreement(&seg.labels, &c.scene.labels, &c.mask);
+        println!("seed {seed} scene {index}: {} motions given, agreement {a:.3}", c.present);
+        assert_eq!(seg.fundamentals.len(), c.present);
         assert!(a >= 0.9, "seed {seed} scene {index}: agreement {a}");
     }
 }
@@ -63,4 +69,33 @@ fn too_few_pixels_is_an_error_not_a_panic() {
     let flow = Flow::zeros(8, 8);
     let r = segment(&flow, &[0.0; 64], &epiflow::plane::Plane::zeros(8, 8), &SegmentParams::default());
     assert!(r.unwrap_err().to_string().contains("too few"));
+}
+
+/// A frame above `max_pixels` is segmented on a grid (here 512×384 on every second pixel) and
+/// labelled at full resolution: the same agreement and number of motions as at 256×192.
+#[test]
+fn large_frames_are_segmented_on_a_grid_and_labelled_in_full() {
+    for (objects, seed, index) in [(1usize, 51u64, 0u64), (2, 52, 1)] {
+        let c = case(objects, seed, index, 512, 384);
+        let p = SegmentParams::default();
+        assert_eq!(epiflow::segment::grid::stride(512 * 384, p.max_pixels), 2);
+        let seg = segment(&c.flow, &c.visible, &c.image, &p).unwrap();
+        assert_eq!(seg.labels.len(), 512 * 384);
+        let a = agreement(&seg.labels, &c.scene.labels, &c.mask);
+        println!("seed {seed} scene {index} at 512×384: found {} of {}, agreement {a:.3}", seg.fundamentals.len(), c.present);
+        assert_eq!(seg.fundamentals.len(), c.present);
+        assert!(a >= 0.9, "seed {seed} scene {index}: agreement {a}");
+        // Each motion's F is in full-resolution pixels: its own pixels' median residual is small.
+        for (j, f) in seg.fundamentals.iter().enumerate() {
+            let mut r: Vec<f64> = (0..512 * 384)
+                .filter(|&i| c.mask[i] && seg.labels[i] == j as u8)
+                .map(|i| {
+                    let (x, y) = ((i % 512) as f64, (i / 512) as f64);
+                    epiflow::energy::epipolar::sampson::residual(f, x, y, x + c.flow.u()[i] as f64, y + c.flow.v()[i] as f64).0.abs()
+                })
+                .collect();
+            r.sort_by(f64::total_cmp);
+            assert!(r[r.len() / 2] < 0.1, "motion {j}: median residual {} px", r[r.len() / 2]);
+        }
+    }
 }

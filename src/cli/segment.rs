@@ -54,6 +54,11 @@ pub struct SegmentArgs {
     /// image edge makes it cheaper.
     #[arg(long, default_value_t = SegmentParams::default().boundary)]
     pub boundary: f64,
+    /// Largest frame (pixels) whose motions are searched at full resolution; a larger one
+    /// searches them on a grid of every s-th pixel (at most this many nodes), then labels
+    /// every pixel.
+    #[arg(long, default_value_t = SegmentParams::default().max_pixels)]
+    pub max_pixels: usize,
     #[command(flatten)]
     pub init: InitArgs,
     #[command(flatten)]
@@ -70,6 +75,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     anyhow::ensure!(a.lambda.is_finite() && a.lambda > 0.0, "--lambda must be positive");
     anyhow::ensure!(a.motion_cost.is_finite() && a.motion_cost >= 0.0, "--motion-cost must be finite and ≥ 0");
     anyhow::ensure!(a.boundary.is_finite() && a.boundary >= 0.0, "--boundary must be finite and ≥ 0");
+    anyhow::ensure!(a.max_pixels >= 1024, "--max-pixels must be at least 1024");
     let mut cfg = a.solver.config()?;
     cfg.backward = true; // the forward-backward check decides which pixels to segment
     if a.solver.epipolar.is_none() {
@@ -99,7 +105,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
             (r.forward, r.visible)
         }
     };
-    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, ..Default::default() };
+    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, max_pixels: a.max_pixels, ..Default::default() };
     let s = segment(&forward, &visible, &first, &params)?;
     let (w, h) = (first.width as u32, first.height as u32);
     let gray = GrayImage::from_raw(w, h, s.labels.clone()).context("label image size")?;

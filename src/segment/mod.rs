@@ -27,6 +27,7 @@
 //! decide both in one energy.
 
 pub mod expansion;
+pub mod grid;
 pub mod maxflow;
 pub mod spectral;
 
@@ -43,6 +44,11 @@ use maxflow::Graph;
 use nalgebra::{DMatrix, Matrix3};
 use rayon::prelude::*;
 pub use spectral::{eigengap, self_expression};
+
+/// α-expansion sweeps of each full-resolution labelling after a grid: the grid's labels are
+/// already a near-minimum, and 1 sweep labels as 4 do (32 scenes on a grid of stride 2: mean
+/// agreement equal to 0.001) in half the time (Sintel market_5, 1024×436: 2.3 s against 4.5 s).
+const FULL_SWEEPS: usize = 1;
 
 /// Settings of the segmentation.
 #[derive(Clone, Debug)]
@@ -67,13 +73,16 @@ pub struct SegmentParams {
     /// data_synth (seeds 51/52, 61/62), true motions save 0.8 (a slow 3 % object, exact flow)
     /// to 5 px (the cap) and the spurious ones that fit an estimated flow's errors 0.05–0.55.
     pub motion_gain: f64,
+    /// Largest frame (pixels) segmented as it is; a larger one finds its motions on a grid of
+    /// every s-th pixel with at most this many nodes (`grid`), then labels every pixel.
+    pub max_pixels: usize,
     /// Smallest motion kept, as a fraction of the labelled pixels.
     pub min_fraction: f64,
 }
 
 impl Default for SegmentParams {
     fn default() -> Self {
-        SegmentParams { samples: 800, lambda: 10.0, motions: None, max_motions: 5, refinements: 5, cap_px: 5.0, boundary: 1.0, motion_cost: 0.02, motion_gain: 0.7, min_fraction: 0.005 }
+        SegmentParams { samples: 800, lambda: 10.0, motions: None, max_motions: 5, refinements: 5, cap_px: 5.0, boundary: 1.0, motion_cost: 0.02, motion_gain: 0.7, max_pixels: 100_000, min_fraction: 0.005 }
     }
 }
 
@@ -95,12 +104,59 @@ pub struct Segmentation {
 /// labelled, `image` (the first frame, the flow's size) places the boundaries.
 pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -> Result<Segmentation> {
     let (w, hgt) = (flow.width, flow.height);
-    let n_pix = flow.pixels();
-    if image.width != w || image.height != hgt || visible.len() != n_pix {
+    if image.width != w || image.height != hgt || visible.len() != flow.pixels() {
         return Err(Error::Invalid(format!("segment: flow {w}×{hgt}, image {}×{}, mask of {} pixels", image.width, image.height, visible.len())));
     }
-    // Usable: visible, and carried inside the frame (the correspondences' own weights).
-    let inside: Vec<bool> = Correspondences::new(flow, visible).w.iter().map(|&x| x > 0.0).collect();
+    let stride = grid::stride(flow.pixels(), p.max_pixels);
+    if stride == 1 {
+        return fit_and_label(flow, visible, image, p);
+    }
+    // A large frame: the motions are found on a grid of every stride-th pixel (each graph cut
+    // there costs stride² less; KITTI 2012, 1241×376: 5.4 s of cuts), then labelled at full
+    // resolution from the grid's labels, with one refit of each F to its full-resolution pixels.
+    let g = grid::Grid::new(flow, visible, image, stride);
+    let coarse = fit_and_label(&g.flow, &g.visible, &g.image, &g.params(p))?;
+    let mut fs: Vec<Matrix3<f64>> = coarse.fundamentals.iter().map(|f| g.to_full(f)).collect();
+    let mut labels = g.upsample(&coarse.labels);
+    let inside = usable(flow, visible);
+    let potts = Potts::contrast(image, p.boundary);
+    let mut graph = Graph::default();
+    let data_of = |fs: &[Matrix3<f64>]| -> Vec<Vec<f64>> { fs.par_iter().map(|f| data_cost(flow, &inside, f, p.cap_px)).collect() };
+    let mut data = data_of(&fs);
+    potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
+    fs = (0..fs.len()).into_par_iter().map(|j| fit_subset(flow, (0..flow.pixels()).filter(|&i| inside[i] && labels[i] == j as u8)).unwrap_or(fs[j])).collect();
+    data = data_of(&fs);
+    potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
+    let samples = coarse.samples.iter().map(|&(i, c)| (g.full_index(i), c)).collect();
+    Ok(ordered(labels, &fs, samples, coarse.spectrum))
+}
+
+/// Usable pixels: visible, and carried inside the frame (the correspondences' own weights).
+fn usable(flow: &Flow, visible: &[f32]) -> Vec<bool> {
+    Correspondences::new(flow, visible).w.iter().map(|&x| x > 0.0).collect()
+}
+
+/// D_p = min(d_S(p; F), cap) where the pixel is usable, 0 (no opinion) where it is not.
+/// (Weighting it by the texture confidence |∇I|²/(|∇I|² + g₀²), as the F fit does: 4 and 4 of 8
+/// scenes of seeds 61/62 against 4 and 5 without.)
+fn data_cost(flow: &Flow, inside: &[bool], f: &Matrix3<f64>, cap: f64) -> Vec<f64> {
+    let w = flow.width;
+    (0..flow.pixels())
+        .map(|i| {
+            if !inside[i] {
+                return 0.0;
+            }
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs().min(cap)
+        })
+        .collect()
+}
+
+/// The segmentation of one grid: proposals, then the energy's rounds.
+fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -> Result<Segmentation> {
+    let w = flow.width;
+    let n_pix = flow.pixels();
+    let inside = usable(flow, visible);
     let candidates: Vec<usize> = (0..n_pix).filter(|&i| inside[i]).collect();
     if candidates.len() < 16 {
         return Err(Error::Invalid(format!("only {} usable pixels: too few to segment", candidates.len())));
@@ -133,20 +189,7 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     if fs.is_empty() {
         return Err(Error::Invalid("no cluster had enough points to fit a fundamental matrix".into()));
     }
-    // D_p(l) = min(d_S, cap) where the pixel is usable, 0 (no opinion) where it is not.
-    // (Weighting it by the texture confidence |∇I|²/(|∇I|² + g₀²), as the F fit does: 4 and 4
-    // of 8 scenes of seeds 61/62 against 4 and 5 without.)
-    let cost_of = |f: &Matrix3<f64>| -> Vec<f64> {
-        (0..n_pix)
-            .map(|i| {
-                if !inside[i] {
-                    return 0.0;
-                }
-                let (x, y) = ((i % w) as f64, (i / w) as f64);
-                residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs().min(p.cap_px)
-            })
-            .collect()
-    };
+    let cost_of = |f: &Matrix3<f64>| data_cost(flow, &inside, f, p.cap_px);
     let data_of = |fs: &[Matrix3<f64>]| -> Vec<Vec<f64>> { fs.par_iter().map(cost_of).collect() };
     let potts = Potts::contrast(image, p.boundary);
     let motion_cost = p.motion_cost * candidates.len() as f64;
@@ -217,7 +260,11 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
         }
     }
     potts.expand(&data, &mut labels, 4, &mut graph);
-    // Order motions by size (0 = largest) and relabel.
+    Ok(ordered(labels, &fs, picks.into_iter().zip(clusters).collect(), spectrum))
+}
+
+/// The segmentation with its motions ordered by size (0 = the largest) and relabelled.
+fn ordered(mut labels: Vec<u8>, fs: &[Matrix3<f64>], samples: Vec<(usize, usize)>, spectrum: Vec<f64>) -> Segmentation {
     let mut counts = vec![0usize; fs.len()];
     labels.iter().filter(|&&l| (l as usize) < fs.len()).for_each(|&l| counts[l as usize] += 1);
     let mut order: Vec<usize> = (0..fs.len()).collect();
@@ -226,7 +273,7 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     order.iter().enumerate().for_each(|(r, &j)| rank[j] = r as u8);
     labels.iter_mut().filter(|l| (**l as usize) < fs.len()).for_each(|l| *l = rank[*l as usize]);
     let fundamentals = order.iter().map(|&j| fs[j]).collect();
-    Ok(Segmentation { labels, fundamentals, samples: picks.into_iter().zip(clusters).collect(), spectrum })
+    Segmentation { labels, fundamentals, samples, spectrum }
 }
 
 /// A step of the model selection: drop motion j, or fit one F to motions a and b (b goes).
