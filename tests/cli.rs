@@ -152,6 +152,7 @@ fn segment_writes_labels_overlay_and_fundamentals() {
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--motions".as_ref(), "0".as_ref()], "--motions");
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--motion-cost=-1".as_ref()], "--motion-cost");
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--boundary".as_ref(), "nan".as_ref()], "--boundary");
+    fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--max-pixels".as_ref(), "10".as_ref()], "--max-pixels");
     // --flow is segmented as it is: the scene's exact flow and backward flow give every motion.
     let labels2 = d.join("labels2.png");
     let out = bin()
