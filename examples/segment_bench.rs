@@ -4,7 +4,8 @@
 //! does, with the number of motions from the eigengap and given; the exact flow is segmented too,
 //! which separates what the flow's errors cost from what the method cannot do. Every visible
 //! pixel is scored (the labels cover the frame). `SEG_DUMP=DIR` writes labels, truth, first frame
-//! and flow error side by side per scene; `ONLY=SEED_INDEX` runs one scene. `cargo run
+//! and flow error side by side per scene; `ONLY=SEED_INDEX` runs one scene; `SEG_SUBSPACE=W` refines with the union-of-subspaces term
+//! at weight W (use its own `SEG_CACHE`). `cargo run
 //! --release --example segment_bench` (`SEEDS=71,72` for other scenes; `SEG_CACHE=DIR` keeps the
 //! refined flows there and reuses them, so that only the segmentation is rerun).
 
@@ -19,6 +20,11 @@ fn main() {
     // As `epiflow segment` does: no epipolar term (it looks for several motions).
     let mut cfg = RefineConfig { backward: true, ..Default::default() };
     cfg.energy.epipolar = epiflow::energy::epipolar::EpipolarParams::default();
+    // SEG_SUBSPACE=WEIGHT refines with the union-of-subspaces term instead (for a comparison).
+    if let Ok(w) = std::env::var("SEG_SUBSPACE") {
+        cfg.energy.epipolar.mode = epiflow::energy::epipolar::EpipolarMode::Subspace;
+        cfg.energy.epipolar.weight = w.parse().expect("SEG_SUBSPACE=weight");
+    }
     let (w, h) = (256, 192);
     // SEEDS=a,b: the seeds of the 2- and 3-motion scenes (default 61,62).
     let seeds: Vec<u64> = std::env::var("SEEDS").unwrap_or_else(|_| "61,62".into()).split(',').map(|x| x.trim().parse().expect("SEEDS=a,b")).collect();
