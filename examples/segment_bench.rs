@@ -3,11 +3,17 @@
 //! and 62), refined from zero and from the built-in network, then segmented as `epiflow segment`
 //! does, with the number of motions from the eigengap and given; the exact flow is segmented too,
 //! which separates what the flow's errors cost from what the method cannot do. Every visible
-//! pixel is scored (the labels cover the frame). `SEG_DUMP=DIR` writes labels, truth, first frame
-//! and flow error side by side per scene; `ONLY=SEED_INDEX` runs one scene; `SEG_SUBSPACE=W` refines with the union-of-subspaces term
-//! at weight W (use its own `SEG_CACHE`). `cargo run
-//! --release --example segment_bench` (`SEEDS=71,72` for other scenes; `SEG_CACHE=DIR` keeps the
-//! refined flows there and reuses them, so that only the segmentation is rerun).
+//! pixel is scored (the labels cover the frame).
+//!
+//! `cargo run --release --example segment_bench`, with
+//! - `SEEDS=71,72` for other scenes;
+//! - `SEG_CACHE=DIR` to keep the refined flows there and reuse them, so that only the
+//!   segmentation is rerun;
+//! - `SEG_DUMP=DIR` to write labels, truth, first frame and flow error side by side per scene;
+//! - `ONLY=SEED_INDEX` to run one scene;
+//! - `SEG_SUBSPACE=W` to refine with the union-of-subspaces term at weight W (with a cache of
+//!   its own);
+//! - `SEG_PARAMS=name=value,...` to override the segmentation's settings.
 
 use epiflow::flow::Flow;
 use epiflow::net::default_model::default_model;
