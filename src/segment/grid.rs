@@ -24,6 +24,11 @@ pub fn stride(pixels: usize, max_pixels: usize) -> usize {
     s
 }
 
+/// The full-resolution index of node gi of a grid gw nodes wide, stride s, over a frame w wide.
+fn full_index(gi: usize, gw: usize, s: usize, w: usize) -> usize {
+    (gi / gw) * s * w + (gi % gw) * s
+}
+
 /// The grid of a frame.
 pub struct Grid {
     pub stride: usize,
@@ -41,7 +46,7 @@ impl Grid {
     pub fn new(flow: &Flow, visible: &[f32], image: &Plane, stride: usize) -> Grid {
         let (w, h, s) = (flow.width, flow.height, stride);
         let (gw, gh) = (w.div_ceil(s), h.div_ceil(s));
-        let at = |gi: usize| (gi / gw) * s * w + (gi % gw) * s;
+        let at = |gi: usize| full_index(gi, gw, s, w);
         let inv = 1.0 / s as f32;
         let mut data = vec![0.0f32; 2 * gw * gh];
         for gi in 0..gw * gh {
@@ -75,8 +80,7 @@ impl Grid {
 
     /// The full-resolution index of grid node `gi`.
     pub fn full_index(&self, gi: usize) -> usize {
-        let gw = self.flow.width;
-        (gi / gw) * self.stride * self.width + (gi % gw) * self.stride
+        full_index(gi, self.flow.width, self.stride, self.width)
     }
 
     /// Grid labels at full resolution: each pixel takes its nearest node's.

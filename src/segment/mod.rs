@@ -121,11 +121,10 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     let inside = usable(flow, visible);
     let potts = Potts::contrast(image, p.boundary);
     let mut graph = Graph::default();
-    let data_of = |fs: &[Matrix3<f64>]| -> Vec<Vec<f64>> { fs.par_iter().map(|f| data_cost(flow, &inside, f, p.cap_px)).collect() };
-    let mut data = data_of(&fs);
+    let mut data = data_costs(flow, &inside, &fs, p.cap_px);
     potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
     fs = (0..fs.len()).into_par_iter().map(|j| fit_subset(flow, (0..flow.pixels()).filter(|&i| inside[i] && labels[i] == j as u8)).unwrap_or(fs[j])).collect();
-    data = data_of(&fs);
+    data = data_costs(flow, &inside, &fs, p.cap_px);
     potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
     let samples = coarse.samples.iter().map(|&(i, c)| (g.full_index(i), c)).collect();
     Ok(ordered(labels, &fs, samples, coarse.spectrum))
@@ -150,6 +149,11 @@ fn data_cost(flow: &Flow, inside: &[bool], f: &Matrix3<f64>, cap: f64) -> Vec<f6
             residual(f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs().min(cap)
         })
         .collect()
+}
+
+/// [`data_cost`] of each model.
+fn data_costs(flow: &Flow, inside: &[bool], fs: &[Matrix3<f64>], cap: f64) -> Vec<Vec<f64>> {
+    fs.par_iter().map(|f| data_cost(flow, inside, f, cap)).collect()
 }
 
 /// The segmentation of one grid: proposals, then the energy's rounds.
@@ -189,12 +193,10 @@ fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams)
     if fs.is_empty() {
         return Err(Error::Invalid("no cluster had enough points to fit a fundamental matrix".into()));
     }
-    let cost_of = |f: &Matrix3<f64>| data_cost(flow, &inside, f, p.cap_px);
-    let data_of = |fs: &[Matrix3<f64>]| -> Vec<Vec<f64>> { fs.par_iter().map(cost_of).collect() };
     let potts = Potts::contrast(image, p.boundary);
     let motion_cost = p.motion_cost * candidates.len() as f64;
     let mut graph = Graph::default();
-    let mut data = data_of(&fs);
+    let mut data = data_costs(flow, &inside, &fs, p.cap_px);
     let mut labels: Vec<u8> = (0..n_pix).map(|i| nearest(&data, i, usize::MAX)).collect();
     for round in 0..=p.refinements {
         // The first refit takes each pixel's nearest proposal without the boundary price: a
@@ -220,7 +222,7 @@ fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams)
             return Err(Error::Invalid("segmentation lost every motion model".into()));
         }
         fs = kept.iter().map(|&j| refit[j].expect("kept")).collect();
-        data = data_of(&fs);
+        data = data_costs(flow, &inside, &fs, p.cap_px);
         relabel(&mut labels, &kept, &data);
         // (Selection compares energies, so it waits for labels that expansion has optimised.)
         if round > 0 {
@@ -244,7 +246,7 @@ fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams)
                 // of seeds 61–92, merges below 0.05–0.35 px per pixel of the smaller motion took
                 // the exact flow's worst scene 0.832 → 0.568–0.777, and the scenes at ≥ 90 %
                 // from zero 22 → 16–20 of 32, from the network 23 → 14–24.
-                let merges: Vec<(Move, f64)> = if p.motions.is_some() { merge_moves(&potts, flow, &inside, &data, &labels, e, &cost_of) } else { Vec::new() };
+                let merges: Vec<(Move, f64)> = if p.motions.is_some() { merge_moves(&potts, flow, &inside, &data, &labels, e, p.cap_px) } else { Vec::new() };
                 match drops.chain(merges).min_by(|a, b| a.1.total_cmp(&b.1)) {
                     None => break,
                     Some((Move::Drop(j), _)) => drop_motion(&mut fs, &mut data, &mut labels, j),
@@ -284,14 +286,14 @@ enum Move {
 
 /// Every merge of two motions a < b into one F fitted to both's usable pixels, with what it
 /// raises the energy by (from `energy`, that of `labels`).
-fn merge_moves(potts: &Potts, flow: &Flow, inside: &[bool], data: &[Vec<f64>], labels: &[u8], energy: f64, cost_of: &(dyn Fn(&Matrix3<f64>) -> Vec<f64> + Sync)) -> Vec<(Move, f64)> {
+fn merge_moves(potts: &Potts, flow: &Flow, inside: &[bool], data: &[Vec<f64>], labels: &[u8], energy: f64, cap: f64) -> Vec<(Move, f64)> {
     let k = data.len();
     let pairs: Vec<(usize, usize)> = (0..k).flat_map(|a| (a + 1..k).map(move |b| (a, b))).collect();
     pairs
         .par_iter()
         .filter_map(|&(a, b)| {
             let f = fit_subset(flow, (0..labels.len()).filter(|&i| inside[i] && (labels[i] == a as u8 || labels[i] == b as u8)))?;
-            let merged = cost_of(&f);
+            let merged = data_cost(flow, inside, &f, cap);
             let increase = merged_energy(potts, data, labels, &merged, a, b) - energy;
             Some((Move::Merge(a, b, f, merged), increase))
         })
