@@ -139,6 +139,7 @@ fn params() -> SegmentParams {
             "refinements" => p.refinements = v as usize,
             "max_motions" => p.max_motions = v as usize,
             "max_pixels" => p.max_pixels = v as usize,
+            "interior_px" => p.interior_px = v,
             _ => panic!("SEG_PARAMS: unknown setting {k}"),
         }
     }

@@ -99,3 +99,41 @@ fn large_frames_are_segmented_on_a_grid_and_labelled_in_full() {
         }
     }
 }
+
+/// `c`'s exact flow with a halo, as the smoothness of a refined flow leaves one: a background
+/// pixel at L∞ distance d ≤ `band` from a moving object's pixel takes the blend
+/// (1 − t)·v_background + t·v_object, t = 1 − d/(band + 1), with the nearest such pixel's flow
+/// (first in raster order of the ring): a flow of neither motion.
+fn with_halo(c: &Case, band: usize) -> Flow {
+    let (w, h) = (c.flow.width, c.flow.height);
+    let labels = &c.scene.labels;
+    let moving = |j: usize| labels[j] != 0 && labels[j] != 255;
+    let mut out = c.flow.clone();
+    for i in (0..w * h).filter(|&i| labels[i] == 0) {
+        let (x, y) = ((i % w) as i64, (i / w) as i64);
+        let nearest = (1..=band as i64).find_map(|d| {
+            let ring = (-d..=d).flat_map(move |dy| (-d..=d).map(move |dx| (dx, dy))).filter(|&(dx, dy)| dx.abs().max(dy.abs()) == d);
+            ring.map(|(dx, dy)| (x + dx, y + dy)).filter(|&(xx, yy)| xx >= 0 && yy >= 0 && xx < w as i64 && yy < h as i64).map(|(xx, yy)| (yy * w as i64 + xx) as usize).find(|&j| moving(j)).map(|j| (d, j))
+        });
+        if let Some((d, j)) = nearest {
+            let t = 1.0 - d as f32 / (band + 1) as f32;
+            out.data[i] += t * (c.flow.u()[j] - c.flow.u()[i]);
+            out.data[w * h + i] += t * (c.flow.v()[j] - c.flow.v()[i]);
+        }
+    }
+    out
+}
+
+/// The F's are refitted to the motions' interiors: with a 12 px halo blended around the moving
+/// object, the labels still agree on ≥ 90 % and both motions are found (seed 61 scene 1:
+/// 0.946; refitted to every labelled pixel, `interior_px` 0, 0.667).
+#[test]
+fn a_halo_along_the_motion_boundary_does_not_pull_the_fits_off() {
+    let c = case(1, 61, 1, 256, 192);
+    let f = with_halo(&c, 12);
+    let seg = segment(&f, &c.visible, &c.image, &SegmentParams::default()).unwrap();
+    let a = agreement(&seg.labels, &c.scene.labels, &c.mask);
+    println!("halo of 12 px: found {} of {}, agreement {a:.3}", seg.fundamentals.len(), c.present);
+    assert_eq!(seg.fundamentals.len(), c.present);
+    assert!(a >= 0.9, "agreement {a}");
+}

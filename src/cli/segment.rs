@@ -59,6 +59,10 @@ pub struct SegmentArgs {
     /// every pixel.
     #[arg(long, default_value_t = SegmentParams::default().max_pixels)]
     pub max_pixels: usize,
+    /// Each motion's F is refitted to its pixels at least this far (px) from another motion's,
+    /// away from the flow's halos along the boundaries (0: to all of its pixels).
+    #[arg(long, default_value_t = SegmentParams::default().interior_px)]
+    pub interior_px: f64,
     #[command(flatten)]
     pub init: InitArgs,
     #[command(flatten)]
@@ -76,6 +80,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     anyhow::ensure!(a.motion_cost.is_finite() && a.motion_cost >= 0.0, "--motion-cost must be finite and ≥ 0");
     anyhow::ensure!(a.boundary.is_finite() && a.boundary >= 0.0, "--boundary must be finite and ≥ 0");
     anyhow::ensure!(a.max_pixels >= 1024, "--max-pixels must be at least 1024");
+    anyhow::ensure!(a.interior_px.is_finite() && a.interior_px >= 0.0, "--interior-px must be finite and ≥ 0");
     let mut cfg = a.solver.config()?;
     cfg.backward = true; // the forward-backward check decides which pixels to segment
     if a.solver.epipolar.is_none() {
@@ -105,7 +110,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
             (r.forward, r.visible)
         }
     };
-    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, max_pixels: a.max_pixels, ..Default::default() };
+    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, max_pixels: a.max_pixels, interior_px: a.interior_px, ..Default::default() };
     let s = segment(&forward, &visible, &first, &params)?;
     let (w, h) = (first.width as u32, first.height as u32);
     let gray = GrayImage::from_raw(w, h, s.labels.clone()).context("label image size")?;

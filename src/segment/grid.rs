@@ -67,7 +67,7 @@ impl Grid {
     /// The settings that give the grid's energy the full frame's balance (see the module).
     pub fn params(&self, p: &SegmentParams) -> SegmentParams {
         let s = self.stride as f64;
-        SegmentParams { cap_px: p.cap_px / s, motion_gain: p.motion_gain / s, motion_cost: p.motion_cost / s, boundary: p.boundary / (s * s), ..p.clone() }
+        SegmentParams { cap_px: p.cap_px / s, motion_gain: p.motion_gain / s, motion_cost: p.motion_cost / s, boundary: p.boundary / (s * s), interior_px: p.interior_px / s, ..p.clone() }
     }
 
     /// A grid F at full resolution, F = S⁻¹ F_g S⁻¹, rescaled to unit norm.

@@ -28,6 +28,7 @@
 
 pub mod expansion;
 pub mod grid;
+pub mod interior;
 pub mod maxflow;
 pub mod spectral;
 
@@ -78,11 +79,16 @@ pub struct SegmentParams {
     pub max_pixels: usize,
     /// Smallest motion kept, as a fraction of the labelled pixels.
     pub min_fraction: f64,
+    /// Each motion's F is refitted to its pixels at least this far (px, L1) from another
+    /// motion's (`interior`): the flow's halos along motion boundaries would pull it off.
+    /// 32 scenes, scenes ≥ 90 % from zero / the network by margin: 0 (all pixels) 18 / 22,
+    /// 4 px 20 / 23, 8 px 23 / 24, 12 px 21 / 23, 16 px 21 / 24.
+    pub interior_px: f64,
 }
 
 impl Default for SegmentParams {
     fn default() -> Self {
-        SegmentParams { samples: 800, lambda: 10.0, motions: None, max_motions: 5, refinements: 5, cap_px: 5.0, boundary: 1.0, motion_cost: 0.02, motion_gain: 0.7, max_pixels: 100_000, min_fraction: 0.005 }
+        SegmentParams { samples: 800, lambda: 10.0, motions: None, max_motions: 5, refinements: 5, cap_px: 5.0, boundary: 1.0, motion_cost: 0.02, motion_gain: 0.7, max_pixels: 100_000, min_fraction: 0.005, interior_px: 8.0 }
     }
 }
 
@@ -123,7 +129,8 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     let mut graph = Graph::default();
     let mut data = data_costs(flow, &inside, &fs, p.cap_px);
     potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
-    fs = (0..fs.len()).into_par_iter().map(|j| fit_subset(flow, (0..flow.pixels()).filter(|&i| inside[i] && labels[i] == j as u8)).unwrap_or(fs[j])).collect();
+    let keep = interior::interior(&labels, w, hgt, p.interior_px);
+    fs = (0..fs.len()).into_par_iter().map(|j| fit_motion(flow, &inside, &labels, j as u8, &keep).unwrap_or(fs[j])).collect();
     data = data_costs(flow, &inside, &fs, p.cap_px);
     potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
     let samples = coarse.samples.iter().map(|&(i, c)| (g.full_index(i), c)).collect();
@@ -206,15 +213,18 @@ fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams)
         if round > 0 {
             potts.expand(&data, &mut labels, 4, &mut graph);
         }
-        // Refit each F from its usable pixels; a model too small to fit or to keep is dropped.
+        // Refit each F from its usable pixels (after the first expansion, from their interior);
+        // a model too small to fit or to keep is dropped. Round 0's labels are each pixel's
+        // nearest proposal, speckled, so they have no interior to speak of.
         let total = labels.iter().zip(&inside).filter(|(_, &v)| v).count();
+        let keep = if round > 0 { interior::interior(&labels, w, flow.height, p.interior_px) } else { vec![true; n_pix] };
         let refit: Vec<Option<Matrix3<f64>>> = (0..fs.len())
             .map(|j| {
-                let own: Vec<usize> = (0..n_pix).filter(|&i| inside[i] && labels[i] == j as u8).collect();
-                if (own.len() as f64) < p.min_fraction * total as f64 {
+                let own = (0..n_pix).filter(|&i| inside[i] && labels[i] == j as u8).count();
+                if (own as f64) < p.min_fraction * total as f64 {
                     return None;
                 }
-                fit_subset(flow, own.into_iter())
+                fit_motion(flow, &inside, &labels, j as u8, &keep)
             })
             .collect();
         let kept: Vec<usize> = (0..fs.len()).filter(|&j| refit[j].is_some()).collect();
@@ -340,6 +350,19 @@ fn relabel(labels: &mut [u8], kept: &[usize], data: &[Vec<f64>]) {
     for (i, l) in labels.iter_mut().enumerate() {
         *l = if map[*l as usize] == u8::MAX { nearest(data, i, usize::MAX) } else { map[*l as usize] };
     }
+}
+
+/// F of motion j, fitted to its usable pixels that `keep` marks (the interior), or to all of them
+/// when fewer than a third of them (or 64) are marked: a slim or small region has little
+/// interior, and a fit to a few pixels is worse than one that includes the boundary's.
+fn fit_motion(flow: &Flow, inside: &[bool], labels: &[u8], j: u8, keep: &[bool]) -> Option<Matrix3<f64>> {
+    let own = |i: &usize| inside[*i] && labels[*i] == j;
+    let all = (0..labels.len()).filter(own).count();
+    let kept = (0..labels.len()).filter(|i| own(i) && keep[*i]).count();
+    if kept >= 64 && 3 * kept >= all {
+        return fit_subset(flow, (0..labels.len()).filter(|i| own(i) && keep[*i]));
+    }
+    fit_subset(flow, (0..labels.len()).filter(own))
 }
 
 /// Robust F from the pixels `idx` of `flow` (None with fewer than 8).
