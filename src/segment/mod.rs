@@ -256,7 +256,7 @@ fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams)
                 // of seeds 61–92, merges below 0.05–0.35 px per pixel of the smaller motion took
                 // the exact flow's worst scene 0.832 → 0.568–0.777, and the scenes at ≥ 90 %
                 // from zero 22 → 16–20 of 32, from the network 23 → 14–24.
-                let merges: Vec<(Move, f64)> = if p.motions.is_some() { merge_moves(&potts, flow, &inside, &data, &labels, e, p.cap_px) } else { Vec::new() };
+                let merges: Vec<(Move, f64)> = if p.motions.is_some() { merge_moves(&potts, flow, &inside, &data, &labels, e, p.cap_px, p.interior_px) } else { Vec::new() };
                 match drops.chain(merges).min_by(|a, b| a.1.total_cmp(&b.1)) {
                     None => break,
                     Some((Move::Drop(j), _)) => drop_motion(&mut fs, &mut data, &mut labels, j),
@@ -296,13 +296,15 @@ enum Move {
 
 /// Every merge of two motions a < b into one F fitted to both's usable pixels, with what it
 /// raises the energy by (from `energy`, that of `labels`).
-fn merge_moves(potts: &Potts, flow: &Flow, inside: &[bool], data: &[Vec<f64>], labels: &[u8], energy: f64, cap: f64) -> Vec<(Move, f64)> {
+fn merge_moves(potts: &Potts, flow: &Flow, inside: &[bool], data: &[Vec<f64>], labels: &[u8], energy: f64, cap: f64, margin: f64) -> Vec<(Move, f64)> {
     let k = data.len();
     let pairs: Vec<(usize, usize)> = (0..k).flat_map(|a| (a + 1..k).map(move |b| (a, b))).collect();
     pairs
         .par_iter()
         .filter_map(|&(a, b)| {
-            let f = fit_subset(flow, (0..labels.len()).filter(|&i| inside[i] && (labels[i] == a as u8 || labels[i] == b as u8)))?;
+            let union: Vec<u8> = labels.iter().map(|&x| if x == b as u8 { a as u8 } else { x }).collect();
+            let keep = interior::interior(&union, flow.width, flow.height, margin);
+            let f = fit_motion(flow, inside, &union, a as u8, &keep)?;
             let merged = data_cost(flow, inside, &f, cap);
             let increase = merged_energy(potts, data, labels, &merged, a, b) - energy;
             Some((Move::Merge(a, b, f, merged), increase))
