@@ -13,7 +13,8 @@
 //!    `E(l, F) = Σ_p min(d_S(p; F_{l_p}), cap) + Σ_{p~q} w_pq [l_p ≠ l_q] + h·#motions`,
 //!    d_S the Sampson distance, w_pq the contrast-sensitive Potts weight of `expansion` (a label
 //!    boundary is cheap on an image edge, dear in a flat region), h a cost per motion. The
-//!    rounds alternate α-expansion on l, a refit of each F from its pixels, and the greedy
+//!    rounds alternate α-expansion on l, a refit of each F from its pixels (those of its
+//!    interior, `interior`: the flow's errors gather along motion boundaries), and the greedy
 //!    removal of any motion whose pixels the others take over for less than h (with the number
 //!    of motions K given: the cheapest removal or merge of two motions under one refitted F,
 //!    until K are left).
