@@ -140,6 +140,7 @@ fn params() -> SegmentParams {
             "max_motions" => p.max_motions = v as usize,
             "max_pixels" => p.max_pixels = v as usize,
             "interior_px" => p.interior_px = v,
+            "samples" => p.samples = v as usize,
             _ => panic!("SEG_PARAMS: unknown setting {k}"),
         }
     }
