@@ -131,7 +131,7 @@ pub fn segment(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams) -
     let mut data = data_costs(flow, &inside, &fs, p.cap_px);
     potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
     let keep = interior::interior(&labels, w, hgt, p.interior_px);
-    fs = (0..fs.len()).into_par_iter().map(|j| fit_motion(flow, &inside, &labels, j as u8, &keep).unwrap_or(fs[j])).collect();
+    fs = (0..fs.len()).into_par_iter().map(|j| fit_motion(flow, &inside, &labels, j as u8, Some(&keep)).unwrap_or(fs[j])).collect();
     data = data_costs(flow, &inside, &fs, p.cap_px);
     potts.expand(&data, &mut labels, FULL_SWEEPS, &mut graph);
     let samples = coarse.samples.iter().map(|&(i, c)| (g.full_index(i), c)).collect();
@@ -217,15 +217,16 @@ fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams)
         // Refit each F from its usable pixels (after the first expansion, from their interior);
         // a model too small to fit or to keep is dropped. Round 0's labels are each pixel's
         // nearest proposal, speckled, so they have no interior to speak of.
-        let total = labels.iter().zip(&inside).filter(|(_, &v)| v).count();
-        let keep = if round > 0 { interior::interior(&labels, w, flow.height, p.interior_px) } else { vec![true; n_pix] };
+        let mut own = vec![0usize; fs.len()];
+        labels.iter().zip(&inside).filter(|(_, &v)| v).for_each(|(&l, _)| own[l as usize] += 1);
+        let total: usize = own.iter().sum();
+        let keep = (round > 0).then(|| interior::interior(&labels, w, flow.height, p.interior_px));
         let refit: Vec<Option<Matrix3<f64>>> = (0..fs.len())
             .map(|j| {
-                let own = (0..n_pix).filter(|&i| inside[i] && labels[i] == j as u8).count();
-                if (own as f64) < p.min_fraction * total as f64 {
+                if (own[j] as f64) < p.min_fraction * total as f64 {
                     return None;
                 }
-                fit_motion(flow, &inside, &labels, j as u8, &keep)
+                fit_motion(flow, &inside, &labels, j as u8, keep.as_deref())
             })
             .collect();
         let kept: Vec<usize> = (0..fs.len()).filter(|&j| refit[j].is_some()).collect();
@@ -305,7 +306,7 @@ fn merge_moves(potts: &Potts, flow: &Flow, inside: &[bool], data: &[Vec<f64>], l
         .filter_map(|&(a, b)| {
             let union: Vec<u8> = labels.iter().map(|&x| if x == b as u8 { a as u8 } else { x }).collect();
             let keep = interior::interior(&union, flow.width, flow.height, margin);
-            let f = fit_motion(flow, inside, &union, a as u8, &keep)?;
+            let f = fit_motion(flow, inside, &union, a as u8, Some(&keep))?;
             let merged = data_cost(flow, inside, &f, cap);
             let increase = merged_energy(potts, data, labels, &merged, a, b) - energy;
             Some((Move::Merge(a, b, f, merged), increase))
@@ -356,16 +357,17 @@ fn relabel(labels: &mut [u8], kept: &[usize], data: &[Vec<f64>]) {
 }
 
 /// F of motion j, fitted to its usable pixels that `keep` marks (the interior), or to all of them
-/// when fewer than a third of them (or 64) are marked: a slim or small region has little
-/// interior, and a fit to a few pixels is worse than one that includes the boundary's.
-fn fit_motion(flow: &Flow, inside: &[bool], labels: &[u8], j: u8, keep: &[bool]) -> Option<Matrix3<f64>> {
-    let own = |i: &usize| inside[*i] && labels[*i] == j;
-    let all = (0..labels.len()).filter(own).count();
-    let kept = (0..labels.len()).filter(|i| own(i) && keep[*i]).count();
-    if kept >= 64 && 3 * kept >= all {
-        return fit_subset(flow, (0..labels.len()).filter(|i| own(i) && keep[*i]));
+/// without `keep` or when fewer than a third of them (or 64) are marked: a slim or small region
+/// has little interior, and a fit to a few pixels is worse than one that includes the boundary's.
+fn fit_motion(flow: &Flow, inside: &[bool], labels: &[u8], j: u8, keep: Option<&[bool]>) -> Option<Matrix3<f64>> {
+    let own: Vec<usize> = (0..labels.len()).filter(|&i| inside[i] && labels[i] == j).collect();
+    if let Some(keep) = keep {
+        let inner: Vec<usize> = own.iter().copied().filter(|&i| keep[i]).collect();
+        if inner.len() >= 64 && 3 * inner.len() >= own.len() {
+            return fit_subset(flow, inner.into_iter());
+        }
     }
-    fit_subset(flow, (0..labels.len()).filter(own))
+    fit_subset(flow, own.into_iter())
 }
 
 /// Robust F from the pixels `idx` of `flow` (None with fewer than 8).
