@@ -121,6 +121,35 @@ fn eval_scores_a_synth_folder() {
 }
 
 #[test]
+fn eval_starts_from_other_flows_or_the_ground_truth() {
+    let scratch = Scratch::new("cli-eval-init");
+    let d = scratch.join("initcase");
+    std::fs::create_dir_all(d.join("empty")).unwrap();
+    let out = bin().args(["synth", "--out"]).arg(d.join("syn")).args(["--count", "2", "--width", "96", "--height", "72", "--seed", "12"]).output().unwrap();
+    assert!(out.status.success());
+    let eval = |extra: &[&std::ffi::OsStr], json: &str| -> Vec<serde_json::Value> {
+        let out = bin().args(["eval", "--data"]).arg(d.join("syn")).arg("--json").arg(d.join(json)).args(extra).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join(json)).unwrap()).unwrap();
+        doc["pairs"].as_array().unwrap().clone()
+    };
+    let o = |s: &str| std::ffi::OsString::from(s);
+    // One run's outputs, read back as the next run's starts, score exactly as they did.
+    let first = eval(&[&o("--init"), &o("zero"), &o("--out-dir"), d.join("out").as_os_str()], "a.json");
+    let again = eval(&[&o("--init-dir"), d.join("out").as_os_str(), &o("--no-refine")], "b.json");
+    for (a, b) in first.iter().zip(&again) {
+        assert_eq!(a["all"]["epe"].as_f64().unwrap(), b["init"]["epe"].as_f64().unwrap());
+    }
+    // The ground truth as the start is the truth.
+    for p in eval(&[&o("--init"), &o("gt"), &o("--no-refine")], "c.json") {
+        assert_eq!(p["init"]["epe"].as_f64().unwrap(), 0.0);
+    }
+    let empty = d.join("empty");
+    fails_with(&[&o("eval"), &o("--data"), d.join("syn").as_os_str(), &o("--init-dir"), empty.as_os_str()], "reading its start");
+    fails_with(&[&o("eval"), &o("--data"), d.join("syn").as_os_str(), &o("--init-dir"), empty.as_os_str(), &o("--init"), &o("zero")], "drop --init zero");
+}
+
+#[test]
 fn segment_writes_labels_overlay_and_fundamentals() {
     let scratch = Scratch::new("cli-segment");
     let d = scratch.join("segcase");

@@ -4,7 +4,7 @@
 
 use super::init_args::{Init, InitArgs};
 use super::solver_args::SolverArgs;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use epiflow::eval::datasets::{self, Pair};
 use epiflow::eval::metrics::{median, score, sparsification, Scores, Sparsification};
@@ -38,6 +38,12 @@ pub struct EvalArgs {
     pub list: bool,
     #[command(flatten)]
     pub init: InitArgs,
+    /// Start each pair from `DIR/<stem>.flo` (for example another method's flows, as
+    /// `peers.py --save-flo` writes them): the solver as a refiner of other flows. `--init gt`
+    /// instead starts each pair from its own ground truth (invalid pixels from zero), which
+    /// bounds what any initialiser can give this energy.
+    #[arg(long, conflicts_with = "adapt_steps")]
+    pub init_dir: Option<PathBuf>,
     /// Score the initial flow itself (the network alone with --init net), without the solver.
     #[arg(long)]
     pub no_refine: bool,
@@ -125,6 +131,20 @@ fn auto_calib(p: &Pair) -> Result<String> {
     bail!("{}: --calib auto knows no calibration for this pair", p.id)
 }
 
+/// `--init gt`: the pair's ground truth, zero where it is not known (KITTI's sparse pixels).
+fn ground_truth_start(l: &datasets::Loaded) -> epiflow::flow::Flow {
+    let mut f = l.gt.clone();
+    let n = l.valid.len();
+    let (u, v) = f.data.split_at_mut(n);
+    for ((u, v), &ok) in u.iter_mut().zip(v.iter_mut()).zip(&l.valid) {
+        if !ok || !(u.is_finite() && v.is_finite()) {
+            *u = 0.0;
+            *v = 0.0;
+        }
+    }
+    f
+}
+
 /// The configuration for one pair (differs from the shared one only with `--calib auto`).
 fn pair_config(a: &EvalArgs, p: &Pair) -> Result<epiflow::solver::RefineConfig> {
     if a.solver.calib.as_deref() == Some("auto") {
@@ -158,7 +178,15 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if let Some(d) = &a.out_dir {
         std::fs::create_dir_all(d)?;
     }
-    let init = a.init.resolve()?;
+    // Per-pair starts (`--init-dir`, `--init gt`) are read in the loop; the others once.
+    let per_pair = a.init_dir.is_some() || a.init.init == "gt";
+    if a.init_dir.is_some() && a.init.init != "net" {
+        bail!("--init-dir gives each pair's start; drop --init {}", a.init.init);
+    }
+    if per_pair && a.adapt_steps > 0 {
+        bail!("--adapt-steps adapts the network; it does not apply to --init gt");
+    }
+    let init = if per_pair { Init::Zero } else { a.init.resolve()? };
     let bar = ProgressBar::new(pairs.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed} < {eta}]").expect("template"));
     let mut rows = Vec::new();
@@ -175,7 +203,14 @@ pub fn run(a: &EvalArgs) -> Result<()> {
                 let (adapted, _) = adapt(m, &l.first, &l.second, &ac)?;
                 Init::Net(Box::new(adapted)).flow(&l.first, &l.second)?.0
             }
-            _ => init.flow(&l.first, &l.second)?.0,
+            _ if a.init.init == "gt" => Some(ground_truth_start(&l)),
+            _ => match &a.init_dir {
+                Some(d) => {
+                    let f = d.join(format!("{}.flo", p.stem()));
+                    Some(flo::read(&f).with_context(|| format!("{}: reading its start {}", p.id, f.display()))?)
+                }
+                None => init.flow(&l.first, &l.second)?.0,
+            },
         };
         let init_seconds = t.elapsed().as_secs_f64();
         let init_scores = start.as_ref().and_then(|f| score(f, &l.gt, &l.valid, l.noc.as_deref()).0);
@@ -261,7 +296,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         atomic::write_bytes(&d.join("times.json"), serde_json::to_string_pretty(&times)?.as_bytes())?;
     }
     if let Some(j) = &a.json {
-        let doc = serde_json::json!({"config": cfg, "init": a.init.init, "no_refine": a.no_refine, "confidence": a.confidence, "adapt_steps": a.adapt_steps, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
+        let doc = serde_json::json!({"config": cfg, "init": a.init.init, "init_dir": a.init_dir, "no_refine": a.no_refine, "confidence": a.confidence, "adapt_steps": a.adapt_steps, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
         atomic::write_bytes(j, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     Ok(())
