@@ -13,7 +13,8 @@
 //! - `ONLY=SEED_INDEX` to run one scene;
 //! - `SEG_SUBSPACE=W` to refine with the union-of-subspaces term at weight W (with a cache of
 //!   its own);
-//! - `SEG_PARAMS=name=value,...` to override the segmentation's settings.
+//! - `SEG_PARAMS=name=value,...` to override the segmentation's settings;
+//! - `SEG_RESTARTS=N` to segment N times from different samples and keep the medoid run.
 
 use epiflow::flow::Flow;
 use epiflow::net::default_model::default_model;
@@ -65,7 +66,7 @@ fn main() {
             for name in ["zero", "net"] {
                 let (forward, visible) = refined(&a, &b, &cfg, name, &model, &format!("{seed}_{index}_{name}"));
                 let clock = std::time::Instant::now();
-                let seg = segment(&forward, &visible, &a, &params()).expect("segment");
+                let seg = restarts(&forward, &visible, &a, &s.labels, &mask, &mut line);
                 seconds.push(clock.elapsed().as_secs_f64());
                 let agree = agreement(&seg.labels, &s.labels, &mask);
                 // Where the flow is within 1 px of the truth: the share of the visible pixels,
@@ -123,6 +124,24 @@ fn refined(a: &Plane, b: &Plane, cfg: &RefineConfig, init: &str, model: &epiflow
     (r.forward, r.visible)
 }
 
+/// `SEG_RESTARTS=N` (N > 1): N segmentations from different samples, and the one that agrees
+/// most with the others (the medoid by pairwise agreement) is chosen; the line also gets the
+/// first run's and the best run's agreement with the truth. Otherwise the one segmentation.
+fn restarts(flow: &Flow, visible: &[f32], a: &Plane, truth: &[u8], mask: &[bool], line: &mut String) -> epiflow::segment::Segmentation {
+    let n: u64 = std::env::var("SEG_RESTARTS").ok().map(|v| v.parse().expect("SEG_RESTARTS=N")).unwrap_or(1);
+    let base = params();
+    if n <= 1 {
+        return segment(flow, visible, a, &base).expect("segment");
+    }
+    let runs: Vec<_> = (0..n).map(|r| segment(flow, visible, a, &SegmentParams { sample_seed: base.sample_seed + r, ..base.clone() }).expect("segment")).collect();
+    let seen: Vec<bool> = visible.iter().map(|&v| v > 0.0).collect();
+    let score = |r: usize| (0..runs.len()).filter(|&q| q != r).map(|q| agreement(&runs[r].labels, &runs[q].labels, &seen)).sum::<f64>();
+    let medoid = (0..runs.len()).max_by(|&x, &y| score(x).total_cmp(&score(y)).then(y.cmp(&x))).unwrap();
+    let truth_agree: Vec<f64> = runs.iter().map(|r| agreement(&r.labels, truth, mask)).collect();
+    *line += &format!(" [runs {:?}, medoid {medoid}]", truth_agree.iter().map(|x| (x * 1000.0).round() / 1000.0).collect::<Vec<_>>());
+    runs.into_iter().nth(medoid).unwrap()
+}
+
 /// The segmentation's settings: the defaults, or as overridden by `SEG_PARAMS`, e.g.
 /// `SEG_PARAMS=motion_cost=0.1,boundary=2,cap_px=3` (for sweeps over the settings).
 fn params() -> SegmentParams {
@@ -141,6 +160,7 @@ fn params() -> SegmentParams {
             "max_pixels" => p.max_pixels = v as usize,
             "interior_px" => p.interior_px = v,
             "samples" => p.samples = v as usize,
+            "sample_seed" => p.sample_seed = v as u64,
             _ => panic!("SEG_PARAMS: unknown setting {k}"),
         }
     }

@@ -85,11 +85,13 @@ pub struct SegmentParams {
     /// 32 scenes, scenes ≥ 90 % from zero / the network by margin: 0 (all pixels) 18 / 22,
     /// 4 px 20 / 23, 8 px 23 / 24, 12 px 21 / 23, 16 px 21 / 24.
     pub interior_px: f64,
+    /// Seed of the point sampling and the k-means++ seeding (the same seed gives the same labels).
+    pub sample_seed: u64,
 }
 
 impl Default for SegmentParams {
     fn default() -> Self {
-        SegmentParams { samples: 800, lambda: 10.0, motions: None, max_motions: 5, refinements: 5, cap_px: 5.0, boundary: 1.0, motion_cost: 0.02, motion_gain: 0.7, max_pixels: 100_000, min_fraction: 0.005, interior_px: 8.0 }
+        SegmentParams { samples: 800, lambda: 10.0, motions: None, max_motions: 5, refinements: 5, cap_px: 5.0, boundary: 1.0, motion_cost: 0.02, motion_gain: 0.7, max_pixels: 100_000, min_fraction: 0.005, interior_px: 8.0, sample_seed: 0x5e6 }
     }
 }
 
@@ -174,7 +176,7 @@ fn fit_and_label(flow: &Flow, visible: &[f32], image: &Plane, p: &SegmentParams)
         return Err(Error::Invalid(format!("only {} usable pixels: too few to segment", candidates.len())));
     }
     // Stratified sampling: one random pixel per stretch of the candidates, in order.
-    let mut rng = Rng::new(0x5e6);
+    let mut rng = Rng::new(p.sample_seed);
     let n = p.samples.clamp(16, candidates.len());
     let step = (candidates.len() as f64 / n as f64).max(1.0);
     let picks: Vec<usize> = (0..n).map(|k| candidates[((k as f64 + rng.uniform()) * step).min((candidates.len() - 1) as f64) as usize]).collect();
