@@ -144,6 +144,12 @@ fn eval_starts_from_other_flows_or_the_ground_truth() {
     for p in eval(&[&o("--init"), &o("gt"), &o("--no-refine")], "c.json") {
         assert_eq!(p["init"]["epe"].as_f64().unwrap(), 0.0);
     }
+    // A start of another size is refused, not scored.
+    let out = bin().args(["synth", "--out"]).arg(d.join("small")).args(["--count", "1", "--width", "64", "--height", "48", "--seed", "3"]).output().unwrap();
+    assert!(out.status.success());
+    std::fs::create_dir_all(d.join("wrong")).unwrap();
+    std::fs::copy(d.join("small/000000/flow.flo"), d.join("wrong/000000.flo")).unwrap();
+    fails_with(&[&o("eval"), &o("--data"), d.join("syn").as_os_str(), &o("--init-dir"), d.join("wrong").as_os_str(), &o("--no-refine")], "the start is 64x48, the frames are 96x72");
     let empty = d.join("empty");
     fails_with(&[&o("eval"), &o("--data"), d.join("syn").as_os_str(), &o("--init-dir"), empty.as_os_str()], "reading its start");
     fails_with(&[&o("eval"), &o("--data"), d.join("syn").as_os_str(), &o("--init-dir"), empty.as_os_str(), &o("--init"), &o("zero")], "drop --init zero");

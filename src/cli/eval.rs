@@ -186,6 +186,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if per_pair && a.adapt_steps > 0 {
         bail!("--adapt-steps adapts the network; it does not apply to --init gt");
     }
+    if let Some(d) = a.init_dir.as_ref().filter(|d| !d.is_dir()) {
+        bail!("--init-dir {}: not a folder", d.display());
+    }
     let init = if per_pair { Init::Zero } else { a.init.resolve()? };
     let bar = ProgressBar::new(pairs.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed} < {eta}]").expect("template"));
@@ -213,12 +216,15 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             },
         };
         let init_seconds = t.elapsed().as_secs_f64();
+        if let Some(f) = start.as_ref().filter(|f| (f.width, f.height) != (l.first.width, l.first.height)) {
+            bail!("{}: the start is {}x{}, the frames are {}x{}", p.id, f.width, f.height, l.first.width, l.first.height);
+        }
         let init_scores = start.as_ref().and_then(|f| score(f, &l.gt, &l.valid, l.noc.as_deref()).0);
         let (flow, backward, rematch) = match (a.no_refine, start) {
             (true, Some(f)) => (f, None, None),
             (true, None) => (epiflow::flow::Flow::zeros(l.first.width, l.first.height), None, None),
             (false, s) => {
-                let r = solver::refine_owned(&l.first, &l.second, &cfg, s)?;
+                let r = solver::refine_owned(&l.first, &l.second, &cfg, s).with_context(|| p.id.clone())?;
                 (r.forward, Some(r.backward), r.report.rematch)
             }
         };

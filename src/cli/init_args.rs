@@ -37,6 +37,7 @@ impl InitArgs {
         match self.init.as_str() {
             "zero" => Ok(Init::Zero),
             "net" => Ok(Init::Net(Box::new(self.model()?))),
+            "gt" => anyhow::bail!("--init gt starts each pair from its ground truth, which only `eval` has"),
             path => Ok(Init::File(io::read_flow(std::path::Path::new(path)).with_context(|| format!("reading --init {path}"))?.0)),
         }
     }
