@@ -135,8 +135,9 @@ fn restarts(flow: &Flow, visible: &[f32], a: &Plane, truth: &[u8], mask: &[bool]
     }
     let runs: Vec<_> = (0..n).map(|r| segment(flow, visible, a, &SegmentParams { sample_seed: base.sample_seed + r, ..base.clone() }).expect("segment")).collect();
     let seen: Vec<bool> = visible.iter().map(|&v| v > 0.0).collect();
-    let score = |r: usize| (0..runs.len()).filter(|&q| q != r).map(|q| agreement(&runs[r].labels, &runs[q].labels, &seen)).sum::<f64>();
-    let medoid = (0..runs.len()).max_by(|&x, &y| score(x).total_cmp(&score(y)).then(y.cmp(&x))).unwrap();
+    // Each run's summed agreement with the others, once; the first of equals wins.
+    let score: Vec<f64> = (0..runs.len()).map(|r| (0..runs.len()).filter(|&q| q != r).map(|q| agreement(&runs[r].labels, &runs[q].labels, &seen)).sum()).collect();
+    let medoid = (0..runs.len()).max_by(|&x, &y| score[x].total_cmp(&score[y]).then(y.cmp(&x))).unwrap();
     let truth_agree: Vec<f64> = runs.iter().map(|r| agreement(&r.labels, truth, mask)).collect();
     *line += &format!(" [runs {:?}, medoid {medoid}]", truth_agree.iter().map(|x| (x * 1000.0).round() / 1000.0).collect::<Vec<_>>());
     runs.into_iter().nth(medoid).unwrap()

@@ -131,18 +131,55 @@ fn auto_calib(p: &Pair) -> Result<String> {
     bail!("{}: --calib auto knows no calibration for this pair", p.id)
 }
 
-/// `--init gt`: the pair's ground truth, zero where it is not known (KITTI's sparse pixels).
-fn ground_truth_start(l: &datasets::Loaded) -> epiflow::flow::Flow {
-    let mut f = l.gt.clone();
-    let n = l.valid.len();
-    let (u, v) = f.data.split_at_mut(n);
-    for ((u, v), &ok) in u.iter_mut().zip(v.iter_mut()).zip(&l.valid) {
-        if !ok || !(u.is_finite() && v.is_finite()) {
-            *u = 0.0;
-            *v = 0.0;
+/// Where each pair's starting flow comes from.
+enum Start {
+    /// One initialiser for every pair (`--init net|zero|FILE`), the network adapted to each pair
+    /// first with `--adapt-steps`.
+    Shared(Init),
+    /// `--init gt`: the pair's ground truth.
+    GroundTruth,
+    /// `--init-dir DIR`: `DIR/<stem>.flo`.
+    Dir(PathBuf),
+}
+
+impl Start {
+    fn resolve(a: &EvalArgs) -> Result<Start> {
+        match (&a.init_dir, a.init.init.as_str()) {
+            (Some(_), i) if i != "net" => bail!("--init-dir gives each pair's start; drop --init {i}"),
+            (Some(d), _) if !d.is_dir() => bail!("--init-dir {}: not a folder", d.display()),
+            (Some(d), _) => Ok(Start::Dir(d.clone())),
+            (None, "gt") if a.adapt_steps > 0 => bail!("--adapt-steps adapts the network; it does not apply to --init gt"),
+            (None, "gt") => Ok(Start::GroundTruth),
+            (None, _) => Ok(Start::Shared(a.init.resolve()?)),
         }
     }
-    f
+
+    /// The start of pair `p` (None: from zero).
+    fn flow(&self, a: &EvalArgs, p: &Pair, l: &datasets::Loaded, cfg: &epiflow::solver::RefineConfig) -> Result<Option<epiflow::flow::Flow>> {
+        Ok(match self {
+            Start::Shared(Init::Net(m)) if a.adapt_steps > 0 => {
+                let ac = AdaptConfig { steps: a.adapt_steps, lr: a.adapt_lr, energy: cfg.energy.clone() };
+                let (adapted, _) = adapt(m, &l.first, &l.second, &ac)?;
+                Init::Net(Box::new(adapted)).flow(&l.first, &l.second)?.0
+            }
+            Start::Shared(init) => init.flow(&l.first, &l.second)?.0,
+            Start::GroundTruth => {
+                // Zero where the truth is not known (KITTI's sparse pixels, Middlebury's unknowns).
+                let mut f = l.gt.clone();
+                let (u, v) = f.planes_mut();
+                for ((u, v), &ok) in u.iter_mut().zip(v.iter_mut()).zip(&l.valid) {
+                    if !ok || !(u.is_finite() && v.is_finite()) {
+                        (*u, *v) = (0.0, 0.0);
+                    }
+                }
+                Some(f)
+            }
+            Start::Dir(d) => {
+                let f = d.join(format!("{}.flo", p.stem()));
+                Some(flo::read(&f).with_context(|| format!("{}: reading its start {}", p.id, f.display()))?)
+            }
+        })
+    }
 }
 
 /// The configuration for one pair (differs from the shared one only with `--calib auto`).
@@ -178,18 +215,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if let Some(d) = &a.out_dir {
         std::fs::create_dir_all(d)?;
     }
-    // Per-pair starts (`--init-dir`, `--init gt`) are read in the loop; the others once.
-    let per_pair = a.init_dir.is_some() || a.init.init == "gt";
-    if a.init_dir.is_some() && a.init.init != "net" {
-        bail!("--init-dir gives each pair's start; drop --init {}", a.init.init);
-    }
-    if per_pair && a.adapt_steps > 0 {
-        bail!("--adapt-steps adapts the network; it does not apply to --init gt");
-    }
-    if let Some(d) = a.init_dir.as_ref().filter(|d| !d.is_dir()) {
-        bail!("--init-dir {}: not a folder", d.display());
-    }
-    let init = if per_pair { Init::Zero } else { a.init.resolve()? };
+    let start_from = Start::resolve(a)?;
     let bar = ProgressBar::new(pairs.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed} < {eta}]").expect("template"));
     let mut rows = Vec::new();
@@ -200,21 +226,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let t = Instant::now();
         let mut cfg = pair_config(a, p)?;
         cfg.backward |= a.confidence;
-        let start = match (&init, a.adapt_steps) {
-            (Init::Net(m), k) if k > 0 => {
-                let ac = AdaptConfig { steps: k, lr: a.adapt_lr, energy: cfg.energy.clone() };
-                let (adapted, _) = adapt(m, &l.first, &l.second, &ac)?;
-                Init::Net(Box::new(adapted)).flow(&l.first, &l.second)?.0
-            }
-            _ if a.init.init == "gt" => Some(ground_truth_start(&l)),
-            _ => match &a.init_dir {
-                Some(d) => {
-                    let f = d.join(format!("{}.flo", p.stem()));
-                    Some(flo::read(&f).with_context(|| format!("{}: reading its start {}", p.id, f.display()))?)
-                }
-                None => init.flow(&l.first, &l.second)?.0,
-            },
-        };
+        let start = start_from.flow(a, p, &l, &cfg)?;
         let init_seconds = t.elapsed().as_secs_f64();
         if let Some(f) = start.as_ref().filter(|f| (f.width, f.height) != (l.first.width, l.first.height)) {
             bail!("{}: the start is {}x{}, the frames are {}x{}", p.id, f.width, f.height, l.first.width, l.first.height);
