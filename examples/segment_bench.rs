@@ -14,7 +14,10 @@
 //! - `SEG_SUBSPACE=W` to refine with the union-of-subspaces term at weight W (with a cache of
 //!   its own);
 //! - `SEG_PARAMS=name=value,...` to override the segmentation's settings;
-//! - `SEG_RESTARTS=N` to segment N times from different samples and keep the medoid run.
+//! - `SEG_RESTARTS=N` to segment N times from different samples and keep the medoid run;
+//! - `SEG_JOINT=LEVELS,WEIGHT,CUT` to refine each flow again on its finest LEVELS levels under
+//!   the motions found (mode `motions`, Sampson weight and cut-off) and segment that; with
+//!   `SEG_ORACLE=1` the truth's labels and F's are given to the term instead.
 
 use epiflow::flow::Flow;
 use epiflow::net::default_model::default_model;
@@ -68,6 +71,26 @@ fn main() {
                 let clock = std::time::Instant::now();
                 let seg = restarts(&forward, &visible, &a, &s.labels, &mask, &mut line);
                 seconds.push(clock.elapsed().as_secs_f64());
+                // SEG_JOINT=LEVELS,WEIGHT,CUT: refine again from this flow on the finest LEVELS
+                // levels with each pixel held to its motion's F (mode `motions`), then segment
+                // again; SEG_ORACLE=1 gives that term the truth's labels and F's instead.
+                let (forward, visible, seg) = match std::env::var("SEG_JOINT") {
+                    Ok(spec) => {
+                        let v: Vec<f64> = spec.split(',').map(|x| x.parse().expect("SEG_JOINT=levels,weight,cut")).collect();
+                        let oracle = std::env::var("SEG_ORACLE").is_ok();
+                        let (labels, fs) = if oracle { (s.labels.clone(), s.meta.objects.iter().map(|o| o.f).collect()) } else { (seg.labels.clone(), seg.fundamentals.clone()) };
+                        let m = epiflow::energy::epipolar::motions::Motions::new(w, h, labels, fs).expect("motions");
+                        let mut c = cfg.clone();
+                        c.init_levels = v[0] as usize;
+                        c.init_fallback = false;
+                        c.energy.epipolar = epiflow::energy::epipolar::EpipolarParams { mode: epiflow::energy::epipolar::EpipolarMode::Motions { backward: false }, weight: v[1] as f32, sampson_cut: v[2], motions: Some(std::sync::Arc::new(m)), ..Default::default() };
+                        let r = refine(&a, &b, &c, Some(&forward)).expect("refine");
+                        let seg2 = segment(&r.forward, &r.visible, &a, &params()).expect("segment");
+                        line += &format!(" [before: {:.3}]", agreement(&seg.labels, &s.labels, &mask));
+                        (r.forward, r.visible, seg2)
+                    }
+                    Err(_) => (forward, visible, seg),
+                };
                 let agree = agreement(&seg.labels, &s.labels, &mask);
                 // Where the flow is within 1 px of the truth: the share of the visible pixels,
                 // and the agreement there (what the method loses where the flow is good).

@@ -56,6 +56,19 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     // The re-match runs by default and says what it did.
     assert!(report["report"]["rematch"]["moved"].as_f64().is_some(), "{}", report["report"]);
 
+    // Mode `motions` segments the solved flow and says how many motions it held the flow to;
+    // on a frame without texture there is nothing to segment, and the solve stands.
+    let out = bin().arg("refine").arg("--pair").arg(&a).arg(&b).args(["--epipolar", "motions", "-o"]).arg(d.join("m.flo")).arg("--report").arg(d.join("m.json")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("m.json")).unwrap()).unwrap();
+    assert!(report["report"]["motions"]["motions"].as_u64().unwrap() >= 1, "{}", report["report"]);
+    let flat = d.join("flat.png");
+    image::GrayImage::from_pixel(40, 30, image::Luma([128])).save(&flat).unwrap();
+    let out = bin().arg("refine").arg("--pair").arg(&flat).arg(&flat).args(["--epipolar", "motions", "-o"]).arg(d.join("flat.flo")).arg("--report").arg(d.join("flat.json")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("flat.json")).unwrap()).unwrap();
+    assert!(report["report"]["motions"]["motions"].as_u64().is_some(), "{}", report["report"]);
+
     // Bad inputs.
     let missing = d.join("nope.png");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), missing.as_os_str(), b.as_os_str()], "nope.png");

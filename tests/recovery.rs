@@ -3,7 +3,10 @@
 mod common;
 use common::{epe, render, texture};
 use epiflow::flow::Flow;
+use epiflow::energy::epipolar::motions::Motions;
 use epiflow::energy::epipolar::{EpipolarMode, EpipolarParams};
+use epiflow::energy::EnergyParams;
+use std::sync::Arc;
 use epiflow::solver::{refine, RefineConfig};
 
 /// The default solver, and the same with the data terms linearised at each warp (`--linearize
@@ -105,6 +108,39 @@ fn data_synth_static_scene_is_recovered() {
         assert!(e < 0.5, "EPE {e}");
         assert!(e < plain, "gtF did not help: {e} vs {plain}");
     }
+}
+
+/// Dynamic data_synth scenes (a moving camera and two moving objects): held each to its own
+/// motion's F (mode `motions` given the truth's labels and F's, as a caller with motion masks
+/// and poses would) the flow is closer to the truth than with no epipolar term (over the
+/// scenes: one gains only 0.01 px, which last-bit differences between machines could flip), and
+/// on every scene closer than with the camera's F on every pixel, which drags the objects onto
+/// its lines.
+#[test]
+fn data_synth_dynamic_scene_gains_from_its_motions() {
+    let mut cfg = data_synth::Config::default();
+    cfg.scene.width = 192;
+    cfg.scene.height = 144;
+    cfg.scene.objects = (2, 2);
+    let (mut sum_motions, mut sum_plain) = (0.0, 0.0);
+    for index in 0..3 {
+        let s = data_synth::generate(&cfg, 23, index);
+        let (w, h) = (cfg.scene.width, cfg.scene.height);
+        let none = RefineConfig { energy: EnergyParams { epipolar: EpipolarParams::default(), ..Default::default() }, ..Default::default() };
+        let (plain, _) = synth_epe(&s, w, h, &none);
+        let fs: Vec<_> = s.meta.objects.iter().map(|o| o.f).collect();
+        let motions = Motions::new(w, h, s.labels.clone(), fs).unwrap();
+        let mut given = none.clone();
+        given.energy.epipolar = EpipolarParams { motions: Some(Arc::new(motions)), ..EpipolarParams::motions() };
+        let (e, _) = synth_epe(&s, w, h, &given);
+        let mut camera = none.clone();
+        camera.energy.epipolar = EpipolarParams { mode: EpipolarMode::GtF(s.meta.objects[0].f), weight: 0.1, sampson_cut: 0.25, ..Default::default() };
+        let (c, _) = synth_epe(&s, w, h, &camera);
+        println!("data_synth dynamic scene {index}: EPE-noc {e:.3} px with its motions, {plain:.3} px without a term, {c:.3} px with the camera's F");
+        assert!(e < c, "the motions did no better than the camera's F: {e} vs {c}");
+        (sum_motions, sum_plain) = (sum_motions + e, sum_plain + plain);
+    }
+    assert!(sum_motions < sum_plain, "the motions did not help: mean EPE {} vs {}", sum_motions / 3.0, sum_plain / 3.0);
 }
 
 #[test]

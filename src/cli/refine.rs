@@ -59,8 +59,13 @@ pub fn run(a: &RefineArgs) -> Result<()> {
             if m.taken { "kept" } else { "not kept" }
         ),
     };
+    let motions = match &r.report.motions {
+        None => String::new(),
+        Some(m) if m.motions == 0 => ", no motions to segment (the first solve stands)".into(),
+        Some(m) => format!(", {} motions segmented, the finest levels solved again under them ({:.2} s)", m.motions, m.seconds),
+    };
     eprintln!(
-        "{}x{}: {:.3} s, {} levels{rematch}, wrote {}",
+        "{}x{}: {:.3} s, {} levels{rematch}{motions}, wrote {}",
         first.width,
         first.height,
         r.report.seconds,

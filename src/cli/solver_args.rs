@@ -10,7 +10,7 @@ use epiflow::warp::Kernel;
 /// see the README's benchmark section).
 fn default_epipolar_weight(mode: EpipolarMode) -> f32 {
     match mode {
-        EpipolarMode::F | EpipolarMode::GtF(_) => 0.1,
+        EpipolarMode::F | EpipolarMode::GtF(_) | EpipolarMode::Motions { .. } => 0.1,
         EpipolarMode::Auto => EpipolarParams::auto().weight,
         EpipolarMode::LowRank => 0.001,
         EpipolarMode::Subspace => 0.03,
@@ -44,6 +44,9 @@ pub enum EpipolarArg {
     Lowrank,
     /// Union of subspaces.
     Subspace,
+    /// Segment the solved flow into rigid motions (as `epiflow segment` does), then solve the
+    /// finest levels again with each pixel held to its motion's F.
+    Motions,
 }
 
 /// Interpolation of the second frame in a data term.
@@ -338,6 +341,7 @@ impl SolverArgs {
                 EpipolarArg::F => fixed(EpipolarMode::F),
                 EpipolarArg::Lowrank => fixed(EpipolarMode::LowRank),
                 EpipolarArg::Subspace => fixed(EpipolarMode::Subspace),
+                EpipolarArg::Motions => EpipolarParams::motions(),
                 EpipolarArg::Gtf => {
                     let spec = self.calib.as_deref().ok_or_else(|| anyhow::anyhow!("--epipolar gtf needs --calib"))?;
                     fixed(EpipolarMode::GtF(calib::load(spec)?))

@@ -6,9 +6,12 @@
 use super::config::RefineConfig;
 use super::median::{guided_median_filter, median_filter};
 use super::minimize::minimize;
-use super::report::{LevelReport, RematchReport, Report, SolveReport};
-use crate::matching;
+use super::report::{LevelReport, MotionsReport, RematchReport, Report, SolveReport};
+use crate::energy::epipolar::motions::Motions;
 use crate::energy::epipolar::{calib, rigidity, EpipolarMode, AUTO_RECTIFIED_CUT_PX};
+use crate::matching;
+use crate::segment::{self, SegmentParams};
+use std::sync::Arc;
 use crate::energy::occlusion::{occluded_fraction, visibility, OcclusionCheck};
 use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
@@ -93,6 +96,41 @@ fn on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow
 }
 
 fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
+    let solved = solve_and_rematch(first, second, cfg, init)?;
+    let p = &cfg.energy.epipolar;
+    if !matches!(p.mode, EpipolarMode::Motions { .. }) || p.motions.is_some() || p.weight <= 0.0 {
+        return Ok(solved);
+    }
+    // Mode `motions` without given motions: segment the solved flow into rigid motions, then
+    // solve the finest levels again from it with each pixel held to its motion's F.
+    let t0 = Instant::now();
+    let seg = match segment::segment(&solved.forward, &solved.visible, first, &SegmentParams::default()) {
+        Ok(seg) => seg,
+        // Nothing to segment (too few usable pixels, or no cluster that an F fits): no motions
+        // to hold the flow to, and the report says so with 0 motions.
+        Err(_) => {
+            let mut solved = solved;
+            solved.report.motions = Some(MotionsReport { motions: 0, seconds: t0.elapsed().as_secs_f64() });
+            return Ok(solved);
+        }
+    };
+    let count = seg.fundamentals.len();
+    let motions = Motions::new(first.width, first.height, seg.labels, seg.fundamentals)?;
+    let mut again = cfg.clone();
+    (again.init_levels, again.init_fallback, again.rematch) = (MOTIONS_LEVELS, false, false);
+    again.energy.epipolar.motions = Some(Arc::new(motions));
+    let mut refined = descend(first, second, &again, Some(Cow::Borrowed(&solved.forward)))?;
+    let seconds = t0.elapsed().as_secs_f64();
+    (refined.report.rigid, refined.report.rectified, refined.report.rematch) = (solved.report.rigid, solved.report.rectified, solved.report.rematch.clone());
+    refined.report.motions = Some(MotionsReport { motions: count, seconds });
+    refined.report.seconds = solved.report.seconds + seconds;
+    Ok(refined)
+}
+
+/// Mode `motions` solves this many of the finest levels again under the segmentation's motions.
+pub const MOTIONS_LEVELS: usize = 3;
+
+fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
     let solved = descend(first, second, cfg, init)?;
     if !cfg.rematch {
         return Ok(solved);

@@ -72,6 +72,19 @@ pub struct Report {
     /// those of the kept solve).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rematch: Option<RematchReport>,
+    /// With `--epipolar motions`: the segmentation the finest levels were solved again under
+    /// (the levels above are the second solve's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motions: Option<MotionsReport>,
+}
+
+/// The outcome of mode `motions`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct MotionsReport {
+    /// Rigid motions the segmentation found.
+    pub motions: usize,
+    /// Seconds of the segmentation and the second solve.
+    pub seconds: f64,
 }
 
 /// The outcome of `RefineConfig::rematch`.

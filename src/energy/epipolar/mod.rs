@@ -5,8 +5,8 @@
 //! the non-occlusion and in-frame masks. The normalisation and the weights are fixed when a stage
 //! starts (`restage`), so within a stage each term is a smooth function of the flow and its
 //! gradient is exact:
-//! - [`sampson::Sampson`]: robust Sampson distance to an F refitted from the flow (mode `f`) or
-//!   given (`gtf`), Eq. 2;
+//! - [`sampson::Sampson`]: robust Sampson distance to an F refitted from the flow (mode `f`),
+//!   given (`gtf`), or each pixel's motion's ([`motions`], from a segmentation), Eq. 2;
 //! - [`lowrank`]: nuclear norm of H (Eq. 6), smoothed;
 //! - [`subspace`]: the union-of-subspaces loss (Eq. 10) in closed form over all pixels.
 
@@ -14,6 +14,7 @@ pub mod calib;
 pub mod eight_point;
 pub mod gram;
 pub mod lowrank;
+pub mod motions;
 pub mod normalize;
 pub mod rigidity;
 pub mod sampson;
@@ -22,6 +23,7 @@ pub mod subspace;
 use super::{Level, Term};
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// Which epipolar term.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -41,6 +43,9 @@ pub enum EpipolarMode {
     LowRank,
     /// Union of subspaces.
     Subspace,
+    /// Each pixel's own motion's F, from [`EpipolarParams::motions`] (a segmentation's labels
+    /// and F's); `backward` for the backward flow's term (set by [`EpipolarParams::reversed`]).
+    Motions { backward: bool },
 }
 
 /// Settings of the epipolar term.
@@ -64,11 +69,14 @@ pub struct EpipolarParams {
     /// without the term, 1.28 with F on every level, 0.66 from level 0.3 on with the
     /// texture-weighted fit). A given F (`gtf`) acts everywhere.
     pub min_scale: f64,
+    /// Mode `motions`: the labels and F's (full resolution, frame 1).
+    #[serde(skip)]
+    pub motions: Option<Arc<motions::Motions>>,
 }
 
 impl Default for EpipolarParams {
     fn default() -> Self {
-        EpipolarParams { mode: EpipolarMode::None, weight: 0.0, lambda: 10.0, sampson_eps: 0.5, sampson_cut: 0.0, min_scale: 0.3 }
+        EpipolarParams { mode: EpipolarMode::None, weight: 0.0, lambda: 10.0, sampson_eps: 0.5, sampson_cut: 0.0, min_scale: 0.3, motions: None }
     }
 }
 
@@ -97,11 +105,18 @@ impl EpipolarParams {
         EpipolarParams { mode: EpipolarMode::Auto, weight: 0.1, min_scale: AUTO_MIN_SCALE, sampson_cut: AUTO_SAMPSON_CUT_PX, ..Default::default() }
     }
 
+    /// Mode `motions`: each pixel's motion's F at weight 0.1, with `auto`'s cut-off, from the
+    /// segmentation of the solved flow (the solver finds the motions).
+    pub fn motions() -> Self {
+        EpipolarParams { mode: EpipolarMode::Motions { backward: false }, weight: 0.1, sampson_cut: AUTO_SAMPSON_CUT_PX, ..Default::default() }
+    }
+
     /// The same settings for the backward flow (frame 2 onto frame 1): a given F becomes Fᵀ,
     /// since x₂ᵀFx₁ = 0 is x₁ᵀFᵀx₂ = 0. The fitted and subspace terms fit their own model.
     pub fn reversed(&self) -> Self {
         let mode = match &self.mode {
             EpipolarMode::GtF(f) => EpipolarMode::GtF(f.transpose()),
+            EpipolarMode::Motions { backward } => EpipolarMode::Motions { backward: !backward },
             m => *m,
         };
         EpipolarParams { mode, ..self.clone() }
@@ -113,7 +128,8 @@ pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
     if p.weight <= 0.0 {
         return None;
     }
-    let estimated = !matches!(p.mode, EpipolarMode::GtF(_));
+    // Given models (an F, or the motions) act on every level; estimated ones wait.
+    let estimated = !matches!(p.mode, EpipolarMode::GtF(_) | EpipolarMode::Motions { .. });
     if estimated && level.scale < p.min_scale {
         return None;
     }
@@ -123,6 +139,10 @@ pub fn term(p: &EpipolarParams, level: &Level) -> Option<Box<dyn Term>> {
         EpipolarMode::GtF(f) => Some(Box::new(sampson::Sampson::given(p.weight as f64, p.sampson_eps, calib::to_level(&f, level.scale)).with_cut(p.sampson_cut * level.scale))),
         EpipolarMode::LowRank => Some(Box::new(lowrank::term(p.weight as f64))),
         EpipolarMode::Subspace => Some(Box::new(subspace::term(p.weight as f64, p.lambda))),
+        EpipolarMode::Motions { backward } => {
+            let m = p.motions.clone()?;
+            Some(Box::new(sampson::Sampson::motions(p.weight as f64, p.sampson_eps, m, level.scale, backward).with_cut(p.sampson_cut * level.scale)))
+        }
     }
 }
 

@@ -2,13 +2,17 @@
 //!   rᵢ = x'ᵢᵀFxᵢ / √((Fxᵢ)₁² + (Fxᵢ)₂² + (Fᵀx'ᵢ)₁² + (Fᵀx'ᵢ)₂²)      (pixels, signed),
 //!   E_F = μ/Σw Σᵢ wᵢ ρ(rᵢ),   ρ(r) = √(r² + ε²)  (Charbonnier), or c·ln(1 + ρ/c) with a cut-off c
 //!   ([`Sampson::with_cut`], mode `auto`'s default),
-//! with F either refitted to the flow at every stage (mode `f`, [`super::eight_point`]) or given
-//! (mode `gtf`). The refit weighs each pixel by its texture as well
+//! with F either refitted to the flow at every stage (mode `f`, [`super::eight_point`]), given
+//! (mode `gtf`), or one per motion with each pixel's from its label (mode `motions`,
+//! [`super::motions`]). The refit weighs each pixel by its texture as well
 //! (`Correspondences::with_texture`): in flat regions the flow is the smoothness term's
 //! interpolation, not a measurement. F is in the level's pixel coordinates; x' = x + V(x).
 
 use super::eight_point;
 use super::gram::Correspondences;
+use super::motions::Motions;
+use super::calib;
+use std::sync::Arc;
 use crate::energy::{sum_rows, Frame, Level, Term};
 use crate::flow::Flow;
 use nalgebra::{Matrix3, Vector3};
@@ -73,19 +77,37 @@ pub struct Sampson {
     cut: f64,
     /// Refit F at every stage (mode `f`) or keep the given one.
     refit: bool,
-    f: Option<Matrix3<f64>>,
+    /// The F's in use (level px); none: the term is inactive.
+    fs: Vec<Matrix3<f64>>,
+    /// Mode `motions`: the motions, whether this is the backward flow's term, and the level's
+    /// scale.
+    motions: Option<(Arc<Motions>, bool, f64)>,
+    /// Mode `motions`: the index into `fs` of each level pixel (255: no constraint), set per stage.
+    which: Vec<u8>,
     corr: Option<Correspondences>,
 }
+
+/// No F for this pixel (mode `motions`: a label without a motion).
+const NO_MOTION: u8 = u8::MAX;
 
 impl Sampson {
     /// Mode `f`: F refitted to the flow at every stage.
     pub fn fitted(weight: f64, eps: f64) -> Self {
-        Sampson { weight, eps, cut: 0.0, refit: true, f: None, corr: None }
+        Sampson { weight, eps, cut: 0.0, refit: true, fs: Vec::new(), motions: None, which: Vec::new(), corr: None }
     }
 
     /// Mode `gtf`: a given F (level pixel coordinates).
     pub fn given(weight: f64, eps: f64, f: Matrix3<f64>) -> Self {
-        Sampson { weight, eps, cut: 0.0, refit: false, f: Some(f), corr: None }
+        Sampson { weight, eps, cut: 0.0, refit: false, fs: vec![f], motions: None, which: Vec::new(), corr: None }
+    }
+
+    /// Mode `motions` at a level of `scale`: each pixel held to its own motion's F. The forward
+    /// flow's pixel p takes the label at p; the backward flow's (frame 2 onto frame 1) takes the
+    /// label where its flow lands in frame 1, p + b(p), looked up at every stage, with Fᵀ
+    /// (x₁ᵀFᵀx₂ = 0).
+    pub fn motions(weight: f64, eps: f64, motions: Arc<Motions>, scale: f64, backward: bool) -> Self {
+        let fs = motions.fundamentals.iter().map(|f| calib::to_level(&if backward { f.transpose() } else { *f }, scale)).collect();
+        Sampson { weight, eps, cut: 0.0, refit: false, fs, motions: Some((motions, backward, scale)), which: Vec::new(), corr: None }
     }
 
     /// The same term with the log penalty of cut-off `cut` (level px; 0 keeps the Charbonnier):
@@ -100,9 +122,9 @@ impl Sampson {
         self
     }
 
-    /// The F in use.
+    /// The F in use (the first motion's in mode `motions`).
     pub fn f(&self) -> Option<&Matrix3<f64>> {
-        self.f.as_ref()
+        self.fs.first()
     }
 }
 
@@ -114,16 +136,36 @@ impl Term for Sampson {
     fn restage(&mut self, level: &Level, flow: &Flow) {
         let corr = Correspondences::new(flow, &level.visible);
         if self.refit {
-            self.f = fit_textured(flow, level.first, &corr).map(|(f, _)| f);
+            self.fs = fit_textured(flow, level.first, &corr).map(|(f, _)| f).into_iter().collect();
+        }
+        if let Some((m, backward, s)) = &self.motions {
+            // p_full = (p + ½)/scale − ½ of the pixel (forward) or of where its flow lands in
+            // frame 1 (backward), held for the stage so that the energy stays smooth in the flow.
+            let (w, s) = (flow.width, *s);
+            let k = self.fs.len();
+            self.which = (0..flow.pixels())
+                .map(|i| {
+                    let (mut x, mut y) = ((i % w) as f64, (i / w) as f64);
+                    if *backward {
+                        (x, y) = (x + flow.u()[i] as f64, y + flow.v()[i] as f64);
+                    }
+                    let l = m.label_at((x + 0.5) / s - 0.5, (y + 0.5) / s - 0.5);
+                    if (l as usize) < k { l } else { NO_MOTION }
+                })
+                .collect();
         }
         self.corr = Some(corr);
     }
 
     fn eval(&self, _level: &Level, flow: &Flow, grad: &mut Flow) -> f64 {
-        let (Some(f), Some(corr)) = (&self.f, &self.corr) else {
-            // Not staged yet (or nothing to fit to): the term is inactive.
+        let Some(corr) = &self.corr else {
+            // Not staged yet: the term is inactive.
             return 0.0;
         };
+        if self.fs.is_empty() {
+            // Nothing to fit to.
+            return 0.0;
+        }
         if corr.w_sum <= 0.0 {
             return 0.0;
         }
@@ -145,6 +187,11 @@ impl Term for Sampson {
                 if wi == 0.0 {
                     continue;
                 }
+                let f = match self.which.get(i) {
+                    None => &self.fs[0],
+                    Some(&NO_MOTION) => continue,
+                    Some(&j) => &self.fs[j as usize],
+                };
                 let (xf, yf) = (x as f64, y as f64);
                 let (r, dx, dy) = residual(f, xf, yf, xf + u[i] as f64, yf + v[i] as f64);
                 let s = (r * r + eps2).sqrt();
@@ -178,6 +225,60 @@ mod tests {
             println!("sampson {name}: relative gradient error {err:.2e}");
             assert!(err < 1e-3, "relative error {err}");
         }
+    }
+
+    /// Three motions at a level of half resolution (labels at full resolution, some without a
+    /// motion), forward and backward, Charbonnier and log penalty.
+    #[test]
+    fn motions_gradient_matches_finite_differences() {
+        let mut rng = data_synth::rng::Rng::new(8);
+        let fs: Vec<Matrix3<f64>> = (0..3).map(|_| Matrix3::from_fn(|_, _| rng.uniform_in(-1.0, 1.0)) * 0.1).collect();
+        // The check's level is 14×11: full resolution 28×22 at scale 0.5.
+        let labels: Vec<u8> = (0..28 * 22).map(|_| [0u8, 1, 2, 2, 255][(rng.uniform() * 5.0) as usize % 5]).collect();
+        let m = Arc::new(Motions::new(28, 22, labels, fs).unwrap());
+        for backward in [false, true] {
+            for cut in [0.0, 0.7] {
+                let mm = m.clone();
+                let make = move |_: &Level| Box::new(Sampson::motions(1.0, 0.5, mm.clone(), 0.5, backward).with_cut(cut)) as Box<dyn Term>;
+                let err = check::term_gradient_error(&make, 34);
+                println!("sampson, motions (backward {backward}, cut-off {cut}): relative gradient error {err:.2e}");
+                assert!(err < 1e-3, "relative error {err}");
+            }
+        }
+    }
+
+    /// Each pixel is measured against its own motion's F: a flow that obeys each label's F
+    /// (rectified horizontal lines for motion 0, vertical ones for motion 1) costs only the
+    /// Charbonnier floor ε; the same flow under the swapped labels costs more, and a pixel
+    /// labelled with no motion costs nothing.
+    #[test]
+    fn motions_hold_each_pixel_to_its_own_f() {
+        let (w, h) = (12, 10);
+        let mut rng = data_synth::rng::Rng::new(9);
+        let f1 = check::random_frame(&mut rng, w, h);
+        let f2 = check::random_frame(&mut rng, w, h);
+        let level = Level::new(&f1, &f2);
+        let horizontal = Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0); // y' = y
+        let vertical = Matrix3::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0); // x' = x
+        let labels: Vec<u8> = (0..w * h).map(|i| ((i % w) >= w / 2) as u8).collect();
+        // Motion 0 (left half) moves along x, motion 1 (right half) along y.
+        let mut flow = Flow::zeros(w, h);
+        for i in 0..w * h {
+            if labels[i] == 0 { flow.data[i] = 1.5 } else { flow.data[w * h + i] = -1.25 }
+        }
+        let energy = |labels: Vec<u8>| {
+            let m = Arc::new(Motions::new(w, h, labels, vec![horizontal, vertical]).unwrap());
+            let mut t = Sampson::motions(1.0, 0.5, m, 1.0, false);
+            t.restage(&level, &flow);
+            t.eval(&level, &flow, &mut Flow::zeros(w, h))
+        };
+        let right = energy(labels.clone());
+        assert!((right - 0.5).abs() < 1e-9, "{right}");
+        let swapped = energy(labels.iter().map(|&l| 1 - l).collect());
+        assert!(swapped > right + 0.3, "{swapped} against {right}");
+        // Pixels without a motion drop out (the weights' sum still counts them).
+        let none = energy(vec![255; w * h]);
+        assert_eq!(none, 0.0);
     }
 
     #[test]
