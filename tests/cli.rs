@@ -69,6 +69,14 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("flat.json")).unwrap()).unwrap();
     assert!(report["report"]["motions"]["motions"].as_u64().is_some(), "{}", report["report"]);
 
+    // Settings that cannot mean anything are refused, not ignored: a calibration outside mode
+    // gtf, a weight or λ that is not a finite number.
+    let calib = d.join("calib.json");
+    std::fs::write(&calib, "{\"F\": [[0, 0, 0], [0, 0, -1], [0, 1, 0]]}").unwrap();
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--epipolar".as_ref(), "motions".as_ref(), "--calib".as_ref(), calib.as_os_str()], "--calib is used only with --epipolar gtf");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--epipolar".as_ref(), "f".as_ref(), "--epipolar-weight".as_ref(), "nan".as_ref()], "--epipolar-weight must be");
+    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--epipolar".as_ref(), "subspace".as_ref(), "--subspace-lambda".as_ref(), "inf".as_ref()], "--subspace-lambda must be");
+
     // Bad inputs.
     let missing = d.join("nope.png");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), missing.as_os_str(), b.as_os_str()], "nope.png");

@@ -347,11 +347,17 @@ impl SolverArgs {
                     fixed(EpipolarMode::GtF(calib::load(spec)?))
                 }
             };
-        } else if self.calib.is_some() {
+        }
+        // (Ignored, it would leave the caller believing the calibration was used.)
+        if self.calib.is_some() && self.epipolar != Some(EpipolarArg::Gtf) {
             anyhow::bail!("--calib is used only with --epipolar gtf");
         }
         if let Some(w) = self.epipolar_weight {
+            anyhow::ensure!(w.is_finite() && w >= 0.0, "--epipolar-weight must be a finite number ≥ 0, got {w}");
             ep.weight = w;
+        }
+        if let Some(l) = self.subspace_lambda {
+            anyhow::ensure!(l.is_finite() && l > 0.0, "--subspace-lambda must be a finite number > 0, got {l}");
         }
         if let Some(c) = self.sampson_cut {
             anyhow::ensure!(c.is_finite() && c >= 0.0, "--sampson-cut must be a finite number of pixels ≥ 0, got {c}");
