@@ -236,3 +236,52 @@ fn segment_writes_labels_overlay_and_fundamentals() {
     epiflow::io::flo::write(&nan_path, &nan).unwrap();
     fails_with(&["segment".as_ref(), "--pair".as_ref(), f1.as_os_str(), f2.as_os_str(), "--flow".as_ref(), nan_path.as_os_str()], "non-finite");
 }
+
+/// `segment`'s labels and F's (or a caller's own masks and F's) are the motions `refine
+/// --motion-labels L --motions-json J` holds each pixel to; what does not fit is refused.
+#[test]
+fn refine_takes_given_motions_and_refuses_ones_that_do_not_fit() {
+    let d = Scratch::new("cli-motions");
+    let (a, b) = synth_pair(&d);
+    let (labels, json) = (d.join("labels.png"), d.join("motions.json"));
+    let out = bin().arg("segment").arg("--pair").arg(&a).arg(&b).arg("-o").arg(&labels).arg("--json").arg(&json).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("--motion-labels").arg(&labels).arg("--motions-json").arg(&json).arg("-o").arg(d.join("m.flo")).arg("--report").arg(d.join("m.json")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(epiflow::io::flo::read(&d.join("m.flo")).unwrap().is_finite());
+    // Given motions act from the coarsest level: there is no segmentation of the solver's own.
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("m.json")).unwrap()).unwrap();
+    assert!(report["report"]["motions"].is_null(), "{}", report["report"]);
+
+    let refine = |labels: &Path, json: &Path, extra: &[&str], needle: &str| {
+        let mut args: Vec<&std::ffi::OsStr> = vec!["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--motion-labels".as_ref(), labels.as_os_str(), "--motions-json".as_ref(), json.as_os_str()];
+        args.extend(extra.iter().map(|s| std::ffi::OsStr::new(s)));
+        fails_with(&args, needle);
+    };
+    refine(&labels, &json, &["--epipolar", "f"], "go with --epipolar motions");
+    // Labels of another size than the frames.
+    let small = d.join("small.png");
+    image::GrayImage::new(20, 10).save(&small).unwrap();
+    refine(&small, &json, &[], "the labels are 20x10");
+    // A label that no motion of the JSON has.
+    let (w, h) = image::image_dimensions(&a).unwrap();
+    let stray = d.join("stray.png");
+    image::GrayImage::from_pixel(w, h, image::Luma([7])).save(&stray).unwrap();
+    refine(&stray, &json, &[], "label 7 has no motion");
+    // A colour image is not a label image.
+    let colour = d.join("colour.png");
+    image::RgbImage::new(w, h).save(&colour).unwrap();
+    refine(&colour, &json, &[], "8-bit grayscale");
+    // Motions with a gap, a zero F, or no list at all.
+    let bad = d.join("bad.json");
+    for (text, needle) in [
+        (r#"{"motions": [{"label": 1, "F": [[0,0,0],[0,0,-1],[0,1,0]]}]}"#, "motion 0 is missing"),
+        (r#"{"motions": [{"label": 0, "F": [[0,0,0],[0,0,0],[0,0,0]]}]}"#, "zero or not finite"),
+        (r#"{"F": [[0,0,0],[0,0,-1],[0,1,0]]}"#, "no \"motions\" list"),
+        ("not json", "not valid JSON"),
+    ] {
+        std::fs::write(&bad, text).unwrap();
+        refine(&labels, &bad, &[], needle);
+    }
+    refine(&d.join("missing.png"), &json, &[], "missing.png");
+}

@@ -2,7 +2,10 @@
 
 use super::init_args::InitArgs;
 use super::pair_args::PairArgs;
-use super::solver_args::SolverArgs;
+use super::solver_args::{EpipolarArg, SolverArgs};
+use epiflow::energy::epipolar::motions::Motions;
+use epiflow::energy::epipolar::EpipolarParams;
+use std::sync::Arc;
 use anyhow::Result;
 use clap::Args;
 use epiflow::io::{self, atomic};
@@ -24,6 +27,14 @@ pub struct RefineArgs {
     /// JSON report: per level, energy per term, iterations, evaluations, seconds.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// With --motions-json: the motion of every pixel of the first frame (8-bit grayscale,
+    /// 255 = none), e.g. `epiflow segment`'s labels or a caller's own masks. Mode `motions` then
+    /// holds each pixel to its motion's F on every level, instead of segmenting the flow.
+    #[arg(long, requires = "motions_json")]
+    pub motion_labels: Option<PathBuf>,
+    /// With --motion-labels: each motion's F, as `epiflow segment --json` writes it.
+    #[arg(long, requires = "motion_labels")]
+    pub motions_json: Option<PathBuf>,
     #[command(flatten)]
     pub init: InitArgs,
     #[command(flatten)]
@@ -34,6 +45,15 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     let mut cfg = a.solver.config()?;
     cfg.backward = a.backward.is_some() || a.occ.is_some();
     let (first, second) = a.io.load()?;
+    if let (Some(labels), Some(json)) = (&a.motion_labels, &a.motions_json) {
+        // Given motions mean mode `motions`; any other mode asked for is a contradiction.
+        anyhow::ensure!(matches!(a.solver.epipolar, None | Some(EpipolarArg::Motions)), "--motion-labels and --motions-json go with --epipolar motions");
+        let m = Motions::load(labels, json)?;
+        anyhow::ensure!((m.width, m.height) == (first.width, first.height), "{}: the labels are {}x{}, the frames {}x{}", labels.display(), m.width, m.height, first.width, first.height);
+        let ep = &mut cfg.energy.epipolar;
+        // (`--epipolar-weight` and `--sampson-cut` were applied to the settings already.)
+        *ep = EpipolarParams { weight: ep.weight, sampson_cut: ep.sampson_cut, motions: Some(Arc::new(m)), ..EpipolarParams::motions() };
+    }
     let (init, init_seconds) = a.init.resolve()?.flow(&first, &second)?;
     let mut r = solver::refine_owned(&first, &second, &cfg, init)?;
     r.report.seconds += init_seconds;

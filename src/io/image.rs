@@ -21,6 +21,15 @@ pub fn load_gray(path: &Path) -> Result<Plane> {
     Ok(to_gray(&img))
 }
 
+/// Reads a label image (8-bit grayscale, one label per pixel, as `epiflow segment` writes):
+/// width, height and the labels.
+pub fn load_labels(path: &Path) -> Result<(usize, usize, Vec<u8>)> {
+    match decode(path)? {
+        DynamicImage::ImageLuma8(g) => Ok((g.width() as usize, g.height() as usize, g.into_raw())),
+        other => Err(Error::format(path, format!("a label image must be 8-bit grayscale, this one is {:?}", other.color()))),
+    }
+}
+
 fn decode(path: &Path) -> Result<DynamicImage> {
     let mut reader = ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?

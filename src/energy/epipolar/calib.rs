@@ -53,7 +53,7 @@ pub fn to_level(f: &Matrix3<f64>, scale: f64) -> Matrix3<f64> {
     unit(s.transpose() * f * s)
 }
 
-fn matrix3(v: &serde_json::Value, what: &str) -> std::result::Result<Matrix3<f64>, String> {
+pub(crate) fn matrix3(v: &serde_json::Value, what: &str) -> std::result::Result<Matrix3<f64>, String> {
     let nums = |a: &Vec<serde_json::Value>| a.iter().map(|x| x.as_f64().ok_or(format!("{what}: not a number"))).collect::<std::result::Result<Vec<f64>, String>>();
     match v.as_array() {
         Some(rows) if rows.len() == 3 && rows.iter().all(|r| r.is_array()) => {

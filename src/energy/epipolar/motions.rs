@@ -9,6 +9,7 @@
 
 use crate::error::{Error, Result};
 use nalgebra::Matrix3;
+use std::path::Path;
 
 /// Motion labels of frame 1 and one F per motion (full-resolution px, x₂ᵀFx₁ = 0).
 #[derive(Clone, Debug, PartialEq)]
@@ -38,5 +39,40 @@ impl Motions {
         let xi = (x.round().max(0.0) as usize).min(self.width - 1);
         let yi = (y.round().max(0.0) as usize).min(self.height - 1);
         self.labels[yi * self.width + xi]
+    }
+
+    /// The motions `epiflow segment` writes (or a caller's own masks and F's): a label image
+    /// (8-bit grayscale, 255 = no motion) and a JSON `{"motions": [{"label": k, "F": [[…], […],
+    /// […]]}, …]}`, each F in full-resolution pixels (x₂ᵀFx₁ = 0). Every label in the image
+    /// must be a motion of the JSON, or 255.
+    pub fn load(labels: &Path, json: &Path) -> Result<Motions> {
+        let (w, h, l) = crate::io::image::load_labels(labels)?;
+        let text = std::fs::read_to_string(json).map_err(|e| Error::io(json, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::format(json, format!("not valid JSON: {e}")))?;
+        let list = v.get("motions").and_then(|m| m.as_array()).ok_or_else(|| Error::format(json, "no \"motions\" list"))?;
+        let mut fs: Vec<Option<Matrix3<f64>>> = Vec::new();
+        for m in list {
+            let k = m.get("label").and_then(|k| k.as_u64()).filter(|&k| k < 255).ok_or_else(|| Error::format(json, "each motion needs a \"label\" from 0 to 254"))? as usize;
+            let f = super::calib::matrix3(m.get("F").unwrap_or(&serde_json::Value::Null), "F").map_err(|e| Error::format(json, format!("motion {k}: {e}")))?;
+            if !f.iter().all(|x| x.is_finite()) || f.norm() == 0.0 {
+                return Err(Error::format(json, format!("motion {k}: the fundamental matrix is zero or not finite")));
+            }
+            if fs.len() <= k {
+                fs.resize(k + 1, None);
+            }
+            if fs[k].replace(f / f.norm()).is_some() {
+                return Err(Error::format(json, format!("motion {k} is given twice")));
+            }
+        }
+        if fs.is_empty() {
+            return Err(Error::format(json, "the \"motions\" list is empty"));
+        }
+        if let Some(k) = fs.iter().position(|f| f.is_none()) {
+            return Err(Error::format(json, format!("motion {k} is missing (labels must be 0, 1, … without gaps)")));
+        }
+        if let Some(&bad) = l.iter().find(|&&x| x != 255 && x as usize >= fs.len()) {
+            return Err(Error::format(labels, format!("label {bad} has no motion in {} ({} motions)", json.display(), fs.len())));
+        }
+        Motions::new(w, h, l, fs.into_iter().flatten().collect())
     }
 }
