@@ -221,17 +221,22 @@ fn guided_median_respects_its_minimum_scale() {
 /// `--epipolar auto` is F where the scene is rigid and no term where it is not: on a static
 /// data_synth scene it finds the scene rigid and gives exactly mode `f` from the same level; on
 /// a scene whose two moving objects cover a quarter of the view or more it gives exactly no term.
+/// Scene 0 of `seed` at w×h with `objects` moving objects, refined by default but for `ep`.
+fn synth_refined(w: usize, h: usize, objects: usize, seed: u64, ep: epiflow::energy::epipolar::EpipolarParams) -> (epiflow::solver::Refined, data_synth::Sample) {
+    let mut sc = data_synth::Config::default();
+    (sc.scene.width, sc.scene.height, sc.scene.objects) = (w, h, (objects, objects));
+    let s = data_synth::generate(&sc, seed, 0);
+    let mut cfg = RefineConfig::default();
+    cfg.energy.epipolar = ep;
+    (refine(&Plane::from_vec(w, h, s.frame1.clone()), &Plane::from_vec(w, h, s.frame2.clone()), &cfg, None).unwrap(), s)
+}
+
 #[test]
 fn auto_epipolar_is_f_on_rigid_scenes_and_none_on_dynamic_ones() {
     use epiflow::energy::epipolar::{EpipolarMode, EpipolarParams};
     let (w, h) = (128, 96);
     let run = |objects: usize, seed: u64, mode: EpipolarMode| {
-        let mut sc = data_synth::Config::default();
-        (sc.scene.width, sc.scene.height, sc.scene.objects) = (w, h, (objects, objects));
-        let s = data_synth::generate(&sc, seed, 0);
-        let mut cfg = RefineConfig::default();
-        cfg.energy.epipolar = EpipolarParams { mode, weight: 0.1, min_scale: 0.7, ..Default::default() };
-        let r = refine(&Plane::from_vec(w, h, s.frame1.clone()), &Plane::from_vec(w, h, s.frame2.clone()), &cfg, None).unwrap();
+        let (r, s) = synth_refined(w, h, objects, seed, EpipolarParams { mode, weight: 0.1, min_scale: 0.7, ..Default::default() });
         let moving = s.labels.iter().zip(&s.occluded).filter(|(&l, &o)| !o && l != 0 && l != 255).count() as f64 / s.occluded.iter().filter(|&&o| !o).count() as f64;
         (r, moving)
     };
@@ -247,6 +252,25 @@ fn auto_epipolar_is_f_on_rigid_scenes_and_none_on_dynamic_ones() {
     assert_eq!(auto.report.rigid, Some(false));
     assert!(bit_identical(&auto.forward.data, &none.forward.data));
     assert_eq!(none.report.rigid, None);
+}
+
+/// `--epipolar motions` is `auto` where the segmentation finds one motion (a static scene: the
+/// flow is `auto`'s to the bit, nothing solved again), and on a scene with moving objects it
+/// finds several and solves the finest levels again under them.
+#[test]
+fn motions_mode_is_auto_on_one_motion_and_solves_again_on_several() {
+    use epiflow::energy::epipolar::EpipolarParams;
+    let (w, h) = (128, 96);
+    let run = |objects: usize, seed: u64, ep: EpipolarParams| synth_refined(w, h, objects, seed, ep).0;
+    let (auto, motions) = (run(0, 6, EpipolarParams::auto()), run(0, 6, EpipolarParams::motions()));
+    let m = motions.report.motions.as_ref().expect("a motions report");
+    assert_eq!((m.motions, m.solved_again), (1, false));
+    assert!(bit_identical(&auto.forward.data, &motions.forward.data));
+    let moving = run(2, 6, EpipolarParams::motions());
+    let m = moving.report.motions.as_ref().expect("a motions report");
+    println!("static scene: 1 motion; scene with two objects: {} motions", m.motions);
+    assert!(m.motions > 1 && m.solved_again, "{m:?}");
+    assert!(moving.forward.is_finite());
 }
 
 /// `--epipolar auto` on data_synth's rectified stereo pairs: it finds them rectified, and the

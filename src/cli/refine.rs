@@ -82,6 +82,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     let motions = match &r.report.motions {
         None => String::new(),
         Some(m) if m.motions == 0 => ", no motions to segment (the first solve stands)".into(),
+        Some(m) if !m.solved_again => format!(", {} motion segmented (the first solve stands)", m.motions),
         Some(m) => format!(", {} motions segmented, the finest levels solved again under them ({:.2} s)", m.motions, m.seconds),
     };
     eprintln!(

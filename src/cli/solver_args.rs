@@ -44,8 +44,8 @@ pub enum EpipolarArg {
     Lowrank,
     /// Union of subspaces.
     Subspace,
-    /// Segment the solved flow into rigid motions (as `epiflow segment` does), then solve the
-    /// finest levels again with each pixel held to its motion's F.
+    /// As auto, then segment the flow into rigid motions (as `epiflow segment` does) and, where
+    /// there are several, solve the finest levels again with each pixel held to its motion's F.
     Motions,
 }
 

@@ -8,7 +8,7 @@ use super::median::{guided_median_filter, median_filter};
 use super::minimize::minimize;
 use super::report::{LevelReport, MotionsReport, RematchReport, Report, SolveReport};
 use crate::energy::epipolar::motions::Motions;
-use crate::energy::epipolar::{calib, rigidity, EpipolarMode, AUTO_RECTIFIED_CUT_PX};
+use crate::energy::epipolar::{calib, rigidity, EpipolarMode, EpipolarParams, AUTO_RECTIFIED_CUT_PX};
 use crate::matching;
 use crate::segment::{self, SegmentParams};
 use std::sync::Arc;
@@ -96,21 +96,27 @@ fn on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow
 }
 
 fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
-    let solved = solve_and_rematch(first, second, cfg, init)?;
     let p = &cfg.energy.epipolar;
     if !matches!(p.mode, EpipolarMode::Motions { .. }) || p.motions.is_some() || p.weight <= 0.0 {
-        return Ok(solved);
+        return solve_and_rematch(first, second, cfg, init);
     }
-    // Mode `motions` without given motions: segment the solved flow into rigid motions, then
-    // solve the finest levels again from it with each pixel held to its motion's F.
+    // Mode `motions` without given motions: solve as `auto` does, segment the flow into rigid
+    // motions, and where there are several, solve the finest levels again with each pixel held
+    // to its own motion's F. One motion is `auto`'s case, and its verdict stands: a single F
+    // fitted to a scene that moves without being rigid hurts (Middlebury's Dimetrodon 0.108 →
+    // 0.251, RubberWhale 0.092 → 0.274), and a rectified pair has its exact F (Venus 0.221 → 0.274).
+    let auto = RefineConfig { energy: EnergyParams { epipolar: EpipolarParams::auto(), ..cfg.energy.clone() }, ..cfg.clone() };
+    let solved = solve_and_rematch(first, second, &auto, init)?;
     let t0 = Instant::now();
     let seg = match segment::segment(&solved.forward, &solved.visible, first, &SegmentParams::default()) {
-        Ok(seg) => seg,
-        // Nothing to segment (too few usable pixels, or no cluster that an F fits): no motions
-        // to hold the flow to, and the report says so with 0 motions.
-        Err(_) => {
+        Ok(seg) if seg.fundamentals.len() > 1 => seg,
+        // One motion, or nothing to segment (too few usable pixels, no cluster that an F fits):
+        // the first solve stands, and the report says how many motions there were.
+        found => {
             let mut solved = solved;
-            solved.report.motions = Some(MotionsReport { motions: 0, seconds: t0.elapsed().as_secs_f64() });
+            let motions = found.map_or(0, |s| s.fundamentals.len());
+            solved.report.motions = Some(MotionsReport { motions, seconds: t0.elapsed().as_secs_f64(), solved_again: false });
+            solved.report.seconds += t0.elapsed().as_secs_f64();
             return Ok(solved);
         }
     };
@@ -122,7 +128,7 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     let mut refined = descend(first, second, &again, Some(Cow::Borrowed(&solved.forward)))?;
     let seconds = t0.elapsed().as_secs_f64();
     (refined.report.rigid, refined.report.rectified, refined.report.rematch) = (solved.report.rigid, solved.report.rectified, solved.report.rematch.clone());
-    refined.report.motions = Some(MotionsReport { motions: count, seconds });
+    refined.report.motions = Some(MotionsReport { motions: count, seconds, solved_again: true });
     refined.report.seconds = solved.report.seconds + seconds;
     Ok(refined)
 }

@@ -14,4 +14,4 @@ pub mod vecops;
 
 pub use coarse_to_fine::{check_inputs, refine, refine_owned, Refined};
 pub use config::{Optimizer, RefineConfig};
-pub use report::{LevelReport, RematchReport, Report, SolveReport};
+pub use report::{LevelReport, MotionsReport, RematchReport, Report, SolveReport};

@@ -81,8 +81,10 @@ pub struct Report {
 /// The outcome of mode `motions`.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct MotionsReport {
-    /// Rigid motions the segmentation found.
+    /// Rigid motions the segmentation found (0: nothing could be segmented).
     pub motions: usize,
+    /// Whether the finest levels were solved again under them (only for more than one motion).
+    pub solved_again: bool,
     /// Seconds of the segmentation and the second solve.
     pub seconds: f64,
 }

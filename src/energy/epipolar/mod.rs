@@ -106,7 +106,8 @@ impl EpipolarParams {
     }
 
     /// Mode `motions`: each pixel's motion's F at weight 0.1, with `auto`'s cut-off, from the
-    /// segmentation of the solved flow (the solver finds the motions).
+    /// segmentation of the solved flow (the solver solves as `auto` does, segments, and solves
+    /// the finest levels again where it finds more than one motion).
     pub fn motions() -> Self {
         EpipolarParams { mode: EpipolarMode::Motions { backward: false }, weight: 0.1, sampson_cut: AUTO_SAMPSON_CUT_PX, ..Default::default() }
     }
