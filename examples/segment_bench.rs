@@ -83,7 +83,7 @@ fn main() {
                         let mut c = cfg.clone();
                         c.init_levels = v[0] as usize;
                         c.init_fallback = false;
-                        c.energy.epipolar = epiflow::energy::epipolar::EpipolarParams { mode: epiflow::energy::epipolar::EpipolarMode::Motions { backward: false }, weight: v[1] as f32, sampson_cut: v[2], motions: Some(std::sync::Arc::new(m)), ..Default::default() };
+                        c.energy.epipolar = epiflow::energy::epipolar::EpipolarParams { weight: v[1] as f32, sampson_cut: v[2], motions: Some(std::sync::Arc::new(m)), ..epiflow::energy::epipolar::EpipolarParams::motions() };
                         let r = refine(&a, &b, &c, Some(&forward)).expect("refine");
                         let seg2 = segment(&r.forward, &r.visible, &a, &params()).expect("segment");
                         line += &format!(" [before: {:.3}]", agreement(&seg.labels, &s.labels, &mask));

@@ -1,7 +1,7 @@
 //! Known motions are recovered: sub-pixel and large translations, a rotation, and data_synth scenes.
 
 mod common;
-use common::{epe, render, texture};
+use common::{epe, render, synth_config, synth_frames, texture};
 use epiflow::flow::Flow;
 use epiflow::energy::epipolar::motions::Motions;
 use epiflow::energy::epipolar::{EpipolarMode, EpipolarParams};
@@ -70,8 +70,7 @@ fn rotation_is_recovered() {
 
 /// EPE over non-occluded pixels of `refine` with `cfg` on a data_synth pair, and of zero flow.
 fn synth_epe(s: &data_synth::Sample, w: usize, h: usize, cfg: &RefineConfig) -> (f64, f64) {
-    let f1 = epiflow::plane::Plane::from_vec(w, h, s.frame1.clone());
-    let f2 = epiflow::plane::Plane::from_vec(w, h, s.frame2.clone());
+    let (f1, f2) = synth_frames(s, w, h);
     let r = refine(&f1, &f2, cfg, None).unwrap();
     let n = w * h;
     let (mut e, mut e0, mut k) = (0.0, 0.0, 0);
@@ -92,10 +91,7 @@ fn synth_epe(s: &data_synth::Sample, w: usize, h: usize, cfg: &RefineConfig) -> 
 /// scene 2 — a striped wall, a textbook aperture problem — stays at about 0.9 px.)
 #[test]
 fn data_synth_static_scene_is_recovered() {
-    let mut cfg = data_synth::Config::default();
-    cfg.scene.width = 192;
-    cfg.scene.height = 144;
-    cfg.scene.objects = (0, 0);
+    let mut cfg = synth_config(192, 144, (0, 0));
     cfg.scene.camera_translation = 0.15;
     for index in 0..3 {
         let s = data_synth::generate(&cfg, 21, index);
@@ -118,10 +114,7 @@ fn data_synth_static_scene_is_recovered() {
 /// its lines.
 #[test]
 fn data_synth_dynamic_scene_gains_from_its_motions() {
-    let mut cfg = data_synth::Config::default();
-    cfg.scene.width = 192;
-    cfg.scene.height = 144;
-    cfg.scene.objects = (2, 2);
+    let cfg = synth_config(192, 144, (2, 2));
     let (mut sum_motions, mut sum_plain) = (0.0, 0.0);
     for index in 0..3 {
         let s = data_synth::generate(&cfg, 23, index);

@@ -2,7 +2,7 @@
 //! data_synth ground truth warping frame 2 onto frame 1.
 
 mod common;
-use common::{bit_identical, render, texture};
+use common::{bit_identical, render, synth_config, synth_frames, texture};
 use epiflow::energy::{Energy, Frame, Level};
 use epiflow::flow::Flow;
 use epiflow::plane::Plane;
@@ -82,10 +82,7 @@ fn gt_warp_error(s: &data_synth::Sample, w: usize, h: usize) -> (f64, f64, usize
 
 #[test]
 fn data_synth_ground_truth_warps_frame2_onto_frame1() {
-    let mut cfg = data_synth::Config::default();
-    cfg.scene.width = 128;
-    cfg.scene.height = 96;
-    cfg.scene.objects = (1, 2);
+    let cfg = synth_config(128, 96, (1, 2));
     // A noise "photograph" for the --textures path.
     let mut rng = data_synth::rng::Rng::new(77);
     let noise = Plane::from_vec(96, 80, (0..96 * 80).map(|_| rng.uniform() as f32).collect());
@@ -223,12 +220,11 @@ fn guided_median_respects_its_minimum_scale() {
 /// a scene whose two moving objects cover a quarter of the view or more it gives exactly no term.
 /// Scene 0 of `seed` at w×h with `objects` moving objects, refined by default but for `ep`.
 fn synth_refined(w: usize, h: usize, objects: usize, seed: u64, ep: epiflow::energy::epipolar::EpipolarParams) -> (epiflow::solver::Refined, data_synth::Sample) {
-    let mut sc = data_synth::Config::default();
-    (sc.scene.width, sc.scene.height, sc.scene.objects) = (w, h, (objects, objects));
-    let s = data_synth::generate(&sc, seed, 0);
+    let s = data_synth::generate(&synth_config(w, h, (objects, objects)), seed, 0);
     let mut cfg = RefineConfig::default();
     cfg.energy.epipolar = ep;
-    (refine(&Plane::from_vec(w, h, s.frame1.clone()), &Plane::from_vec(w, h, s.frame2.clone()), &cfg, None).unwrap(), s)
+    let (f1, f2) = synth_frames(&s, w, h);
+    (refine(&f1, &f2, &cfg, None).unwrap(), s)
 }
 
 #[test]
@@ -281,8 +277,8 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
     use epiflow::energy::epipolar::{EpipolarMode, EpipolarParams};
     let (w, h) = (160, 120);
     for seed in [2, 3] {
-        let mut sc = data_synth::Config::default();
-        (sc.scene.width, sc.scene.height, sc.scene.objects, sc.scene.stereo) = (w, h, (1, 2), true);
+        let mut sc = synth_config(w, h, (1, 2));
+        sc.scene.stereo = true;
         let s = data_synth::generate(&sc, seed, 0);
         let truth = Flow::from_vec(w, h, s.forward.clone());
         let run = |epipolar: EpipolarParams| {
@@ -311,8 +307,7 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
 #[test]
 fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
     let (w, h) = (160, 120);
-    let mut sc = data_synth::Config::default();
-    (sc.scene.width, sc.scene.height, sc.scene.objects) = (w, h, (1, 2));
+    let mut sc = synth_config(w, h, (1, 2));
     sc.scene.scale_motion(3.0);
     for seed in [4, 5] {
         let s = data_synth::generate(&sc, seed, 0);

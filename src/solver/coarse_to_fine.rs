@@ -113,10 +113,9 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
         // One motion, or nothing to segment (too few usable pixels, no cluster that an F fits):
         // the first solve stands, and the report says how many motions there were.
         found => {
-            let mut solved = solved;
-            let motions = found.map_or(0, |s| s.fundamentals.len());
-            solved.report.motions = Some(MotionsReport { motions, seconds: t0.elapsed().as_secs_f64(), solved_again: false });
-            solved.report.seconds += t0.elapsed().as_secs_f64();
+            let (mut solved, seconds) = (solved, t0.elapsed().as_secs_f64());
+            solved.report.motions = Some(MotionsReport { motions: found.map_or(0, |s| s.fundamentals.len()), seconds, solved_again: false });
+            solved.report.seconds += seconds;
             return Ok(solved);
         }
     };

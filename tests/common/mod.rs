@@ -6,6 +6,18 @@ use data_synth::texture::{Kind, Texture};
 use epiflow::flow::Flow;
 use epiflow::plane::Plane;
 
+/// data_synth's default settings at w×h with between objects.0 and objects.1 moving objects.
+pub fn synth_config(w: usize, h: usize, objects: (usize, usize)) -> data_synth::Config {
+    let mut c = data_synth::Config::default();
+    (c.scene.width, c.scene.height, c.scene.objects) = (w, h, objects);
+    c
+}
+
+/// A sample's two frames as planes.
+pub fn synth_frames(s: &data_synth::Sample, w: usize, h: usize) -> (Plane, Plane) {
+    (Plane::from_vec(w, h, s.frame1.clone()), Plane::from_vec(w, h, s.frame2.clone()))
+}
+
 /// Renders `tex` at the coordinates `map(x, y)` for every pixel (exact, no resampling error;
 /// band-limited for one texel per pixel).
 pub fn render(tex: &Texture, w: usize, h: usize, map: impl Fn(f64, f64) -> (f64, f64)) -> Plane {

@@ -91,14 +91,18 @@ pub struct Sampson {
 const NO_MOTION: u8 = u8::MAX;
 
 impl Sampson {
+    fn new(weight: f64, eps: f64, refit: bool, fs: Vec<Matrix3<f64>>, motions: Option<(Arc<Motions>, bool, f64)>) -> Self {
+        Sampson { weight, eps, cut: 0.0, refit, fs, motions, which: Vec::new(), corr: None }
+    }
+
     /// Mode `f`: F refitted to the flow at every stage.
     pub fn fitted(weight: f64, eps: f64) -> Self {
-        Sampson { weight, eps, cut: 0.0, refit: true, fs: Vec::new(), motions: None, which: Vec::new(), corr: None }
+        Sampson::new(weight, eps, true, Vec::new(), None)
     }
 
     /// Mode `gtf`: a given F (level pixel coordinates).
     pub fn given(weight: f64, eps: f64, f: Matrix3<f64>) -> Self {
-        Sampson { weight, eps, cut: 0.0, refit: false, fs: vec![f], motions: None, which: Vec::new(), corr: None }
+        Sampson::new(weight, eps, false, vec![f], None)
     }
 
     /// Mode `motions` at a level of `scale`: each pixel held to its own motion's F. The forward
@@ -107,7 +111,7 @@ impl Sampson {
     /// (x₁ᵀFᵀx₂ = 0).
     pub fn motions(weight: f64, eps: f64, motions: Arc<Motions>, scale: f64, backward: bool) -> Self {
         let fs = motions.fundamentals.iter().map(|f| calib::to_level(&if backward { f.transpose() } else { *f }, scale)).collect();
-        Sampson { weight, eps, cut: 0.0, refit: false, fs, motions: Some((motions, backward, scale)), which: Vec::new(), corr: None }
+        Sampson::new(weight, eps, false, fs, Some((motions, backward, scale)))
     }
 
     /// The same term with the log penalty of cut-off `cut` (level px; 0 keeps the Charbonnier):
