@@ -57,7 +57,7 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     assert!(report["report"]["rematch"]["moved"].as_f64().is_some(), "{}", report["report"]);
 
     // Mode `motions` segments the solved flow and says how many motions it held the flow to;
-    // on a frame without texture there is nothing to segment, and the solve stands.
+    // a frame without texture holds no motion at all: zero flow, and the report says why.
     let out = bin().arg("refine").arg("--pair").arg(&a).arg(&b).args(["--epipolar", "motions", "-o"]).arg(d.join("m.flo")).arg("--report").arg(d.join("m.json")).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("m.json")).unwrap()).unwrap();
@@ -67,7 +67,9 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     let out = bin().arg("refine").arg("--pair").arg(&flat).arg(&flat).args(["--epipolar", "motions", "-o"]).arg(d.join("flat.flo")).arg("--report").arg(d.join("flat.json")).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("flat.json")).unwrap()).unwrap();
-    assert!(report["report"]["motions"]["motions"].as_u64().is_some(), "{}", report["report"]);
+    assert!(report["report"]["start"].as_str().unwrap().contains("featureless"), "{}", report["report"]);
+    let (flat_flow, _) = epiflow::io::read_flow(&d.join("flat.flo")).unwrap();
+    assert!(flat_flow.data.iter().all(|&x| x == 0.0));
 
     // Settings that cannot mean anything are refused, not ignored: a calibration outside mode
     // gtf, a weight or λ that is not a finite number.
@@ -102,12 +104,14 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     let badflo = d.join("bad.flo");
     std::fs::write(&badflo, b"PIEH").unwrap();
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--init".as_ref(), badflo.as_os_str()], "bad.flo");
-    // An init field with NaN.
+    // A start with NaN: unknown there, started from zero, and the result is finite.
     let mut nan = epiflow::flow::Flow::zeros(96, 72);
     nan.data[5] = f32::NAN;
     let nanflo = d.join("nan.flo");
     epiflow::io::flo::write(&nanflo, &nan).unwrap();
-    fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--init".as_ref(), nanflo.as_os_str()], "non-finite");
+    let out = bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("--init").arg(&nanflo).arg("-o").arg(d.join("from-nan.flo")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(epiflow::io::read_flow(&d.join("from-nan.flo")).unwrap().0.is_finite());
     // A penalty exponent outside (0, 1].
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--smooth-q".as_ref(), "0".as_ref()], "0 < q <= 1");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--data-eps".as_ref(), "0".as_ref()], "eps > 0");

@@ -89,5 +89,7 @@ fn corrupt_files_are_rejected_with_a_reason() {
     let msg = io::read_flow(&p).unwrap_err().to_string();
     assert!(msg.contains("missing.flo"), "{msg}");
     let (_q_dir, q) = tmp("x.txt");
-    assert!(io::write_flow(&q, &f).unwrap_err().to_string().contains("unknown flow format"));
+    let msg = io::write_flow(&q, &f).unwrap_err().to_string();
+    assert!(msg.contains("unknown extension '.txt' (use .flo, .png, .npy)"), "{msg}");
+    assert!(!q.exists());
 }

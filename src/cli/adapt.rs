@@ -7,11 +7,11 @@ use super::pair_args::PairArgs;
 use super::solver_args::SolverArgs;
 use anyhow::Result;
 use clap::Args;
-use epiflow::io::atomic;
+use epiflow::io::outputs::Kind;
 use epiflow::net::weights;
 use epiflow::solver;
 use epiflow::train::adapt::{adapt, AdaptConfig};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Arguments of `adapt`.
@@ -43,7 +43,10 @@ pub struct AdaptArgs {
 
 pub fn run(a: &AdaptArgs) -> Result<()> {
     let cfg = a.solver.config()?;
-    let (first, second) = a.io.load()?;
+    anyhow::ensure!(a.lr.is_finite() && a.lr > 0.0, "--lr must be a finite number > 0, got {}", a.lr);
+    let inputs: Vec<&Path> = a.model.iter().map(|p| p.as_path()).collect();
+    let mut outs = a.io.plan(&inputs, &[("--save-model", a.save_model.as_ref(), Kind::Model), ("--report", a.report.as_ref(), Kind::Json)])?;
+    let (first, second) = a.io.load(&cfg)?;
     let model = load_model(a.model.as_deref())?;
     let t0 = Instant::now();
     let ac = AdaptConfig { steps: a.steps, lr: a.lr, energy: cfg.energy.clone() };
@@ -51,14 +54,15 @@ pub fn run(a: &AdaptArgs) -> Result<()> {
     let adapt_seconds = t0.elapsed().as_secs_f64();
     let init = adapted.net.infer(&adapted.params, &first, &second)?;
     let flow = if a.no_refine { init } else { solver::refine(&first, &second, &cfg, Some(&init))?.forward };
-    a.io.write(&flow)?;
+    a.io.write(&mut outs, &flow)?;
     if let Some(p) = &a.save_model {
-        weights::save(p, &adapted, &[])?;
+        outs.write(p, &weights::encode(&adapted, &[])?)?;
     }
     if let Some(p) = &a.report {
         let doc = serde_json::json!({ "steps": a.steps, "lr": a.lr, "energy": energies, "adapt_seconds": adapt_seconds, "seconds": t0.elapsed().as_secs_f64() });
-        atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        outs.write(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
+    outs.commit()?;
     let energy = match (energies.first(), energies.last()) {
         (Some(e0), Some(e1)) => format!(" (energy {e0:.5} -> {e1:.5})"),
         _ => String::new(), // --steps 0: the network as it is

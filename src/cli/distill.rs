@@ -2,6 +2,7 @@
 //! `--synth` (data_synth's exact flow, supervised pre-training): trains the network on target
 //! flows, masked by the teacher's confidence.
 
+use epiflow::io::outputs::{Kind, Outputs};
 use super::train_args::{command_line, parse_size, save_checkpoint, TrainArgs};
 use anyhow::{bail, Result};
 use clap::Args;
@@ -57,7 +58,10 @@ pub fn synth_source(a: &SynthArgs, seed: u64) -> Result<SynthSource> {
 /// Trains with `objective` on `source`, writing checkpoints and the final model.
 pub fn train_model(t: &TrainArgs, source: &dyn Source, objective: &dyn Objective) -> Result<()> {
     let cfg = t.config()?;
-    let (mut model, mut adam) = t.start()?;
+    // The model's path is checked before the first step, and the model written whole at the end.
+    let inputs: Vec<&std::path::Path> = t.init.iter().map(|p| p.as_path()).collect();
+    let mut outs = Outputs::plan(&inputs, &[("-o", t.out.as_path(), Kind::Model)])?;
+    let (mut model, mut adam) = t.start(&objective.describe())?;
     model.info.insert("command".into(), command_line());
     model.info.insert("data".into(), source.describe());
     model.info.insert("objective".into(), objective.describe());
@@ -74,7 +78,8 @@ pub fn train_model(t: &TrainArgs, source: &dyn Source, objective: &dyn Objective
     if !last.is_empty() {
         model.info.insert("final_loss".into(), format!("{:.5}", last.iter().sum::<f64>() / last.len() as f64));
     }
-    weights::save(&t.out, &model, &[])?;
+    outs.write(&t.out, &weights::encode(&model, &[])?)?;
+    outs.commit()?;
     eprintln!("{} steps in {:.0} s, wrote {}", out.losses.len(), out.seconds, t.out.display());
     Ok(())
 }

@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use epiflow::eval::datasets::{self, Pair};
 use epiflow::eval::metrics::{median, score, sparsification, Scores, Sparsification};
+use epiflow::io::outputs::{Kind, Outputs};
 use epiflow::io::{atomic, flo};
 use epiflow::solver;
 use epiflow::train::adapt::{adapt, AdaptConfig};
@@ -33,8 +34,8 @@ pub struct EvalArgs {
     /// Write the results as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Only list the pairs found.
-    #[arg(long)]
+    /// Only list the pairs found (id and the two frames, one pair a line, on stdout).
+    #[arg(long, conflicts_with_all = ["json", "out_dir"])]
     pub list: bool,
     #[command(flatten)]
     pub init: InitArgs,
@@ -144,7 +145,10 @@ enum Start {
 
 impl Start {
     fn resolve(a: &EvalArgs) -> Result<Start> {
-        match (&a.init_dir, a.init.init.as_str()) {
+        if let (Some(m), true) = (&a.init.model, a.init_dir.is_some() || a.init.name() == "gt") {
+            bail!("--model {} is used only with --init net", m.display());
+        }
+        match (&a.init_dir, a.init.name()) {
             (Some(_), i) if i != "net" => bail!("--init-dir gives each pair's start; drop --init {i}"),
             (Some(d), _) if !d.is_dir() => bail!("--init-dir {}: not a folder", d.display()),
             (Some(d), _) => Ok(Start::Dir(d.clone())),
@@ -202,9 +206,20 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if a.confidence && a.no_refine {
         bail!("--confidence scores the solver's confidence map; it needs the solver (drop --no-refine)");
     }
+    // The JSON output is checked before any pair is solved, and written whole at the end.
+    let mut outs = match &a.json {
+        Some(j) => Some(Outputs::plan(&[], &[("--json", j.as_path(), Kind::Json)])?),
+        None => None,
+    };
+    if let Some(d) = a.out_dir.as_ref().filter(|d| d.exists() && !d.is_dir()) {
+        bail!("--out-dir {}: not a folder", d.display());
+    }
     let pairs = selected(datasets::discover(&a.data)?, &a.pairs);
     if pairs.is_empty() {
-        bail!("no pairs found under {} (pattern {:?})", a.data.display(), a.pairs);
+        match &a.pairs {
+            Some(p) => bail!("no pairs under {} match --pairs {p}", a.data.display()),
+            None => bail!("no pairs found under {}", a.data.display()),
+        }
     }
     if a.list {
         for p in &pairs {
@@ -313,9 +328,10 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if let Some(d) = &a.out_dir {
         atomic::write_bytes(&d.join("times.json"), serde_json::to_string_pretty(&times)?.as_bytes())?;
     }
-    if let Some(j) = &a.json {
-        let doc = serde_json::json!({"config": cfg, "init": a.init.init, "init_dir": a.init_dir, "no_refine": a.no_refine, "confidence": a.confidence, "adapt_steps": a.adapt_steps, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
-        atomic::write_bytes(j, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    if let (Some(j), Some(mut outs)) = (&a.json, outs.take()) {
+        let doc = serde_json::json!({"config": cfg, "init": a.init.name(), "init_dir": a.init_dir, "no_refine": a.no_refine, "confidence": a.confidence, "adapt_steps": a.adapt_steps, "threads": rayon::current_num_threads(), "pairs": rows, "groups": summary});
+        outs.write(j, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        outs.commit()?;
     }
     Ok(())
 }

@@ -13,9 +13,10 @@ use std::time::Instant;
 /// Initial-flow flags.
 #[derive(Args, Debug, Clone)]
 pub struct InitArgs {
-    /// Initial flow: `net` (the network's prediction), `zero`, or a flow file (.flo, KITTI .png, .npy).
-    #[arg(long, default_value = "net")]
-    pub init: String,
+    /// Initial flow: `net` (the network's prediction), `zero`, or a flow file (.flo, KITTI .png,
+    /// .npy; its unknown vectors start from zero) [default: net].
+    #[arg(long)]
+    pub init: Option<String>,
     /// Network weights for --init net (default: the built-in model).
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -32,9 +33,22 @@ pub enum Init {
 }
 
 impl InitArgs {
+    /// The initialiser asked for (`net` when none was).
+    pub fn name(&self) -> &str {
+        self.init.as_deref().unwrap_or("net")
+    }
+
+    /// Whether the user gave either flag.
+    pub fn given(&self) -> bool {
+        self.init.is_some() || self.model.is_some()
+    }
+
     /// Loads the model or the flow file once.
     pub fn resolve(&self) -> Result<Init> {
-        match self.init.as_str() {
+        if let (Some(m), false) = (&self.model, self.name() == "net") {
+            anyhow::bail!("--model {} is used only with --init net, not with --init {}", m.display(), self.name());
+        }
+        match self.name() {
             "zero" => Ok(Init::Zero),
             "net" => Ok(Init::Net(Box::new(self.model()?))),
             "gt" => anyhow::bail!("--init gt starts each pair from its ground truth, which only `eval` has"),

@@ -4,9 +4,11 @@ use anyhow::Result;
 use clap::Args;
 use epiflow::flow::Flow;
 use epiflow::io;
+use epiflow::io::outputs::{Kind, Outputs};
 use epiflow::plane::Plane;
+use epiflow::solver::{memory, RefineConfig};
 use epiflow::viz;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Frames in, flow (and its picture) out.
 #[derive(Args, Debug)]
@@ -17,7 +19,7 @@ pub struct PairArgs {
     /// Output flow: .flo (Middlebury), .png (KITTI 16-bit) or .npy (float32 H×W×2).
     #[arg(short, long, default_value = "flow.flo")]
     pub out: PathBuf,
-    /// Colour-wheel picture of the flow.
+    /// Colour-wheel picture of the flow (.png).
     #[arg(long)]
     pub viz: Option<PathBuf>,
     /// Flow magnitude at full saturation in --viz (fixed scale across frames).
@@ -26,21 +28,53 @@ pub struct PairArgs {
 }
 
 impl PairArgs {
-    /// The two frames as luma (after checking the other arguments, so that a bad one costs no
-    /// solve).
-    pub fn load(&self) -> Result<(Plane, Plane)> {
+    /// Checks every output of the command (-o, --viz and the command's `extra`) against the
+    /// inputs (the frames and the command's `inputs`) and each other, before any work.
+    pub fn plan(&self, inputs: &[&Path], extra: &[(&str, Option<&PathBuf>, Kind)]) -> Result<Outputs> {
         if let Some(m) = self.max_flow.filter(|m| !(m.is_finite() && *m > 0.0)) {
             anyhow::bail!("--max-flow must be a positive number of pixels, got {m}");
         }
-        Ok((io::image::load_gray(&self.pair[0])?, io::image::load_gray(&self.pair[1])?))
+        let mut all: Vec<&Path> = self.pair.iter().map(|p| p.as_path()).collect();
+        all.extend_from_slice(inputs);
+        let mut outs: Vec<(&str, &Path, Kind)> = vec![("-o", self.out.as_path(), Kind::Flow)];
+        outs.extend(self.viz.as_deref().map(|p| ("--viz", p, Kind::Png)));
+        outs.extend(extra.iter().filter_map(|(flag, p, kind)| p.map(|p| (*flag, p.as_path(), *kind))));
+        Ok(Outputs::plan(&all, &outs)?)
     }
 
-    /// Writes the flow to --out and its picture to --viz (each file whole or not at all).
-    pub fn write(&self, flow: &Flow) -> Result<()> {
-        io::write_flow(&self.out, flow)?;
+    /// The two frames as luma: their headers are read first, and frames of different sizes, or
+    /// too large for `cfg`'s memory bound, are refused before either is decoded.
+    pub fn load(&self, cfg: &RefineConfig) -> Result<(Plane, Plane)> {
+        load_pair(&self.pair[0], &self.pair[1], cfg)
+    }
+
+    /// Writes the flow to -o and its picture to --viz, staged in `outs` (renamed into place by its
+    /// commit, with the command's other outputs).
+    pub fn write(&self, outs: &mut Outputs, flow: &Flow) -> Result<()> {
+        write_flow(outs, &self.out, flow)?;
         if let Some(p) = &self.viz {
-            io::image::write_png(p, &viz::colorize(flow, self.max_flow))?;
+            outs.write(p, &io::image::encode_png(&viz::colorize(flow, self.max_flow))?)?;
         }
         Ok(())
     }
+}
+
+/// Two frames, checked from their headers (same size, within `cfg`'s memory bound) before either
+/// is decoded.
+pub fn load_pair(first: &Path, second: &Path, cfg: &RefineConfig) -> Result<(Plane, Plane)> {
+    let (a, b) = (io::image::dimensions(first)?, io::image::dimensions(second)?);
+    anyhow::ensure!(a == b, "frames differ in size: {} is {}x{}, {} is {}x{}", first.display(), a.0, a.1, second.display(), b.0, b.1);
+    memory::check(a.0, a.1, cfg)?;
+    Ok((io::image::load_gray(first)?, io::image::load_gray(second)?))
+}
+
+/// Stages a flow in `outs`, saying how many vectors the format could not hold (KITTI PNG keeps
+/// ±512 px: those are written as invalid).
+pub fn write_flow(outs: &mut Outputs, path: &Path, flow: &Flow) -> Result<()> {
+    let lost = io::unrepresentable(path, flow);
+    if lost > 0 {
+        eprintln!("warning: {}: {lost} vectors are beyond the ±512 px a KITTI PNG holds and are written as invalid (use .flo or .npy to keep them)", path.display());
+    }
+    outs.write(path, &io::encode_flow(path, flow)?)?;
+    Ok(())
 }

@@ -1,17 +1,19 @@
-//! `epiflow refine --pair a.png b.png`: flow between two frames, written whole or not at all.
+//! `epiflow refine --pair a.png b.png`: flow between two frames. Every output is checked before
+//! the solve and written whole, all of them together, or none.
 
 use super::init_args::InitArgs;
-use super::pair_args::PairArgs;
+use super::pair_args::{write_flow, PairArgs};
 use super::solver_args::{EpipolarArg, SolverArgs};
-use epiflow::energy::epipolar::motions::Motions;
-use epiflow::energy::epipolar::EpipolarParams;
-use std::sync::Arc;
 use anyhow::Result;
 use clap::Args;
-use epiflow::io::{self, atomic};
+use epiflow::energy::epipolar::motions::Motions;
+use epiflow::energy::epipolar::EpipolarParams;
+use epiflow::io;
+use epiflow::io::outputs::Kind;
 use epiflow::plane::Plane;
 use epiflow::solver;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Arguments of `refine`.
 #[derive(Args, Debug)]
@@ -44,7 +46,11 @@ pub struct RefineArgs {
 pub fn run(a: &RefineArgs) -> Result<()> {
     let mut cfg = a.solver.config()?;
     cfg.backward = a.backward.is_some() || a.occ.is_some();
-    let (first, second) = a.io.load()?;
+    let mut inputs: Vec<&Path> = [&a.motion_labels, &a.motions_json, &a.init.model].into_iter().flatten().map(|p| p.as_path()).collect();
+    let init_file = a.init.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(Path::new);
+    inputs.extend(init_file);
+    let mut outs = a.io.plan(&inputs, &[("--backward", a.backward.as_ref(), Kind::Flow), ("--occ", a.occ.as_ref(), Kind::Png), ("--report", a.report.as_ref(), Kind::Json)])?;
+    let (first, second) = a.io.load(&cfg)?;
     if let (Some(labels), Some(json)) = (&a.motion_labels, &a.motions_json) {
         // Given motions mean mode `motions`; any other mode asked for is a contradiction.
         anyhow::ensure!(matches!(a.solver.epipolar, None | Some(EpipolarArg::Motions)), "--motion-labels and --motions-json go with --epipolar motions");
@@ -57,18 +63,19 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     let (init, init_seconds) = a.init.resolve()?.flow(&first, &second)?;
     let mut r = solver::refine_owned(&first, &second, &cfg, init)?;
     r.report.seconds += init_seconds;
-    a.io.write(&r.forward)?;
+    a.io.write(&mut outs, &r.forward)?;
     if let Some(p) = &a.backward {
-        io::write_flow(p, &r.backward)?;
+        write_flow(&mut outs, p, &r.backward)?;
     }
     if let Some(p) = &a.occ {
         let occ = Plane::from_vec(first.width, first.height, r.visible.iter().map(|&v| 1.0 - v).collect());
-        io::image::write_gray_png(p, &occ)?;
+        outs.write(p, &io::image::encode_gray_png(&occ)?)?;
     }
     if let Some(p) = &a.report {
-        let doc = serde_json::json!({ "config": cfg, "init": a.init.init, "init_seconds": init_seconds, "report": r.report });
-        atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        let doc = serde_json::json!({ "config": cfg, "init": a.init.name(), "init_seconds": init_seconds, "report": r.report });
+        outs.write(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
+    outs.commit()?;
     // What the re-match did, in a few words: a user who sees the time double learns why.
     let rematch = match &r.report.rematch {
         None => String::new(),
@@ -85,8 +92,9 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         Some(m) if !m.solved_again => format!(", {} motion segmented (the first solve stands)", m.motions),
         Some(m) => format!(", {} motions segmented, the finest levels solved again under them ({:.2} s)", m.motions, m.seconds),
     };
+    let featureless = if r.report.levels.is_empty() { ", featureless frames: zero flow" } else { "" };
     eprintln!(
-        "{}x{}: {:.3} s, {} levels{rematch}{motions}, wrote {}",
+        "{}x{}: {:.3} s, {} levels{rematch}{motions}{featureless}, wrote {}",
         first.width,
         first.height,
         r.report.seconds,

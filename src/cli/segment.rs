@@ -8,11 +8,13 @@ use anyhow::{Context, Result};
 use clap::Args;
 use epiflow::energy::epipolar::EpipolarParams;
 use epiflow::energy::occlusion;
-use epiflow::io::{self, atomic};
+use epiflow::io;
+use epiflow::io::outputs::{Kind, Outputs};
+use super::pair_args::load_pair;
 use epiflow::segment::{segment, SegmentParams};
 use epiflow::solver;
 use image::{DynamicImage, GrayImage, RgbImage};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `segment`.
 #[derive(Args, Debug)]
@@ -87,8 +89,18 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         // Segmentation looks for several motions: no camera F pulls the flow unless asked.
         cfg.energy.epipolar = EpipolarParams::default();
     }
-    let first = io::image::load_gray(&a.pair[0])?;
-    let second = io::image::load_gray(&a.pair[1])?;
+    if a.flow.is_some() && a.init.given() {
+        anyhow::bail!("--init and --model start a solve, and --flow segments a given flow without one: give one or the other");
+    }
+    let mut inputs: Vec<&Path> = a.pair.iter().chain(&a.flow).chain(&a.flow_backward).chain(&a.init.model).map(|p| p.as_path()).collect();
+    inputs.extend(a.init.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(Path::new));
+    let outputs: Vec<(&str, &Path, Kind)> = [("-o", Some(&a.out)), ("--overlay", a.overlay.as_ref())]
+        .into_iter()
+        .filter_map(|(f, p)| p.map(|p| (f, p.as_path(), Kind::Png)))
+        .chain(a.json.as_deref().map(|p| ("--json", p, Kind::Json)))
+        .collect();
+    let mut outs = Outputs::plan(&inputs, &outputs)?;
+    let (first, second) = load_pair(&a.pair[0], &a.pair[1], &cfg)?;
     // A given flow passes the checks refine makes of an initial flow (the frames' size, finite).
     let read = |p: &PathBuf, what: &str| -> Result<epiflow::flow::Flow> {
         let f = io::read_flow(p).with_context(|| format!("reading {what}"))?.0;
@@ -114,7 +126,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     let s = segment(&forward, &visible, &first, &params)?;
     let (w, h) = (first.width as u32, first.height as u32);
     let gray = GrayImage::from_raw(w, h, s.labels.clone()).context("label image size")?;
-    io::image::write_png(&a.out, &DynamicImage::ImageLuma8(gray))?;
+    outs.write(&a.out, &io::image::encode_png(&DynamicImage::ImageLuma8(gray))?)?;
     if let Some(p) = &a.overlay {
         let mut img = RgbImage::new(w, h);
         for (i, px) in img.pixels_mut().enumerate() {
@@ -122,7 +134,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
             let c = COLOURS[s.labels[i] as usize % COLOURS.len()];
             *px = image::Rgb(std::array::from_fn(|k| (0.5 * g + 0.5 * c[k] as f32) as u8));
         }
-        io::image::write_png(p, &DynamicImage::ImageRgb8(img))?;
+        outs.write(p, &io::image::encode_png(&DynamicImage::ImageRgb8(img))?)?;
     }
     let counts: Vec<usize> = (0..s.fundamentals.len()).map(|k| s.labels.iter().filter(|&&l| l as usize == k).count()).collect();
     if let Some(p) = &a.json {
@@ -134,8 +146,9 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
             .map(|(k, (f, c))| serde_json::json!({"label": k, "pixels": c, "F": [[f[(0,0)], f[(0,1)], f[(0,2)]], [f[(1,0)], f[(1,1)], f[(1,2)]], [f[(2,0)], f[(2,1)], f[(2,2)]]]}))
             .collect();
         let doc = serde_json::json!({"motions": motions, "laplacian_spectrum": &s.spectrum[..s.spectrum.len().min(8)]});
-        atomic::write_bytes(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        outs.write(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
+    outs.commit()?;
     eprintln!("{} motions; pixels per motion {:?}; wrote {}", s.fundamentals.len(), counts, a.out.display());
     Ok(())
 }

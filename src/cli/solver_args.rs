@@ -250,6 +250,10 @@ pub struct SolverArgs {
     /// the pixels by more than 3 px (0 = always; default 0.1).
     #[arg(long)]
     pub rematch_trigger: Option<f32>,
+    /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
+    /// frames are decoded (default: the memory available).
+    #[arg(long, value_parser = epiflow::solver::memory::parse_size, value_name = "SIZE")]
+    pub max_memory: Option<u64>,
 }
 
 impl SolverArgs {
@@ -370,6 +374,9 @@ impl SolverArgs {
             anyhow::ensure!((0.0..=1.0).contains(&s), "--epipolar-min-scale must be in [0, 1], got {s}");
             ep.min_scale = s;
         }
+        c.max_memory = self.max_memory;
+        // Every setting checked here, before any file is read.
+        c.validate()?;
         Ok(c)
     }
 }

@@ -9,6 +9,7 @@ use data_synth::photo::Photo;
 use data_synth::{generate_with_photos, Config};
 use std::sync::Arc;
 use epiflow::flow::Flow;
+use epiflow::eval::datasets;
 use epiflow::io::{self, atomic, flo};
 use epiflow::plane::Plane;
 use image::{DynamicImage, GrayImage};
@@ -46,6 +47,10 @@ pub struct SynthArgs {
     /// Index of the first pair.
     #[arg(long, default_value_t = 0)]
     pub start: u64,
+    /// Keep the pair folders already complete under --out (a stopped run continued); without
+    /// it, existing pair folders are replaced.
+    #[arg(long)]
+    pub resume: bool,
     /// Folder of photographs (PNG, JPEG, PPM) to texture about half of the surfaces with.
     #[arg(long)]
     pub textures: Option<PathBuf>,
@@ -121,6 +126,48 @@ fn gray_png(path: &Path, w: usize, h: usize, data: Vec<u8>) -> Result<()> {
     Ok(io::image::write_png(path, &DynamicImage::ImageLuma8(img))?)
 }
 
+/// The largest pair index: folder names have six digits or more, and indices stay far from
+/// overflow in the generator's seeding.
+pub const MAX_INDEX: u64 = (1 << 48) - 1;
+
+/// The files of a pair folder besides [`datasets::SYNTH_FILES`].
+const EXTRA_FILES: [&str; 3] = ["extra/flow_backward.flo", "extra/occ_backward.png", "extra/labels.png"];
+
+/// Whether `dir` holds every file of a pair.
+fn complete(dir: &Path) -> bool {
+    datasets::SYNTH_FILES.iter().chain(&EXTRA_FILES).all(|f| dir.join(f).is_file())
+}
+
+/// Writes one pair's files into the new folder `dir`.
+fn write_pair(dir: &Path, s: &data_synth::Sample, w: usize, h: usize) -> Result<()> {
+    std::fs::create_dir_all(dir.join("extra"))?;
+    io::image::write_gray_png(&dir.join("frame1.png"), &Plane::from_vec(w, h, s.frame1.clone()))?;
+    io::image::write_gray_png(&dir.join("frame2.png"), &Plane::from_vec(w, h, s.frame2.clone()))?;
+    flo::write(&dir.join("flow.flo"), &Flow::from_vec(w, h, s.forward.clone()))?;
+    flo::write(&dir.join("extra/flow_backward.flo"), &Flow::from_vec(w, h, s.backward.clone()))?;
+    gray_png(&dir.join("occ.png"), w, h, s.occluded.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
+    gray_png(&dir.join("extra/occ_backward.png"), w, h, s.occluded_backward.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
+    gray_png(&dir.join("extra/labels.png"), w, h, s.labels.clone())?;
+    atomic::write_bytes(&dir.join("scene.json"), serde_json::to_string_pretty(&s.meta)?.as_bytes())?;
+    let pair = serde_json::json!({"frame1": "frame1.png", "frame2": "frame2.png", "gt": "flow.flo", "noc": "occ.png", "noc_kind": "occ"});
+    atomic::write_bytes(&dir.join("pair.json"), serde_json::to_string_pretty(&pair)?.as_bytes())?;
+    Ok(())
+}
+
+/// Renames the folder `new` to `dir`, replacing a folder already there (moved aside first, then
+/// removed, so that `dir` is at every moment either the old pair or the new one).
+fn replace_dir(new: &Path, dir: &Path) -> Result<()> {
+    if dir.exists() {
+        let old = atomic::aside_path(dir);
+        std::fs::rename(dir, &old).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        std::fs::rename(new, dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        let _ = std::fs::remove_dir_all(&old);
+    } else {
+        std::fs::rename(new, dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    }
+    Ok(())
+}
+
 pub fn run(a: &SynthArgs) -> Result<()> {
     if a.width < 16 || a.height < 16 || a.width > 8192 || a.height > 8192 {
         bail!("--width and --height must be within 16..=8192");
@@ -140,27 +187,32 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     };
     photos.extend(leaves_bank("--leaves", a.leaves, a.seed)?);
     cfg.scene.scale_motion(a.motion);
-    std::fs::create_dir_all(&a.out)?;
+    let end = a.start.checked_add(a.count).filter(|&e| e <= MAX_INDEX + 1).ok_or_else(|| anyhow::anyhow!("--start {} --count {} runs past the last pair index, {MAX_INDEX}", a.start, a.count))?;
+    std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("--out {}: {e}", a.out.display()))?;
     let bar = ProgressBar::new(a.count);
-    (a.start..a.start + a.count).into_par_iter().try_for_each(|i| -> Result<()> {
-        let s = generate_with_photos(&cfg, a.seed, i, &photos);
+    let kept = std::sync::atomic::AtomicU64::new(0);
+    (a.start..end).into_par_iter().try_for_each(|i| -> Result<()> {
         let dir = a.out.join(format!("{i:06}"));
-        std::fs::create_dir_all(dir.join("extra"))?;
-        let (w, h) = (a.width, a.height);
-        io::image::write_gray_png(&dir.join("frame1.png"), &Plane::from_vec(w, h, s.frame1.clone()))?;
-        io::image::write_gray_png(&dir.join("frame2.png"), &Plane::from_vec(w, h, s.frame2.clone()))?;
-        flo::write(&dir.join("flow.flo"), &Flow::from_vec(w, h, s.forward))?;
-        flo::write(&dir.join("extra/flow_backward.flo"), &Flow::from_vec(w, h, s.backward))?;
-        gray_png(&dir.join("occ.png"), w, h, s.occluded.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
-        gray_png(&dir.join("extra/occ_backward.png"), w, h, s.occluded_backward.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
-        gray_png(&dir.join("extra/labels.png"), w, h, s.labels.clone())?;
-        atomic::write_bytes(&dir.join("scene.json"), serde_json::to_string_pretty(&s.meta)?.as_bytes())?;
-        let pair = serde_json::json!({"frame1": "frame1.png", "frame2": "frame2.png", "gt": "flow.flo", "noc": "occ.png", "noc_kind": "occ"});
-        atomic::write_bytes(&dir.join("pair.json"), serde_json::to_string_pretty(&pair)?.as_bytes())?;
+        atomic::sweep(&dir);
+        if a.resume && complete(&dir) {
+            kept.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            bar.inc(1);
+            return Ok(());
+        }
+        let s = generate_with_photos(&cfg, a.seed, i, &photos);
+        // Written under a hidden temporary name and renamed when whole: a stopped run leaves
+        // no half pair for `eval` to score (the next run removes the temporary).
+        let tmp = atomic::temp_path(&dir);
+        let written = write_pair(&tmp, &s, a.width, a.height).and_then(|()| replace_dir(&tmp, &dir));
+        if written.is_err() {
+            let _ = std::fs::remove_dir_all(&tmp);
+        }
+        written?;
         bar.inc(1);
         Ok(())
     })?;
     bar.finish_and_clear();
-    eprintln!("wrote {} pairs to {}", a.count, a.out.display());
+    let kept = kept.into_inner();
+    eprintln!("wrote {} pairs to {}{}", a.count - kept, a.out.display(), if kept > 0 { format!(" ({kept} complete ones kept)") } else { String::new() });
     Ok(())
 }

@@ -69,11 +69,20 @@ pub struct TrainArgs {
 impl TrainArgs {
     /// The loop's settings.
     pub fn config(&self) -> Result<TrainConfig> {
-        if self.batch == 0 || self.steps == 0 {
-            bail!("--steps and --batch must be at least 1");
+        if self.steps == 0 {
+            bail!("--steps must be at least 1");
         }
-        if !(self.lr > 0.0 && self.lr_final >= 0.0 && self.lr.is_finite() && self.clip > 0.0) {
-            bail!("--lr must be positive, --lr-final non-negative and --clip positive");
+        if !(1..=epiflow::train::loop_::MAX_BATCH).contains(&self.batch) {
+            bail!("--batch must be within 1..={}, got {}", epiflow::train::loop_::MAX_BATCH, self.batch);
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            bail!("--lr must be a finite number > 0, got {}", self.lr);
+        }
+        if !(self.lr_final.is_finite() && self.lr_final >= 0.0) {
+            bail!("--lr-final must be a finite number ≥ 0, got {}", self.lr_final);
+        }
+        if !(self.clip.is_finite() && self.clip > 0.0) {
+            bail!("--clip must be a finite number > 0, got {}", self.clip);
         }
         let aug = !self.no_augment;
         Ok(TrainConfig {
@@ -98,11 +107,21 @@ impl TrainArgs {
     }
 
     /// The starting model and optimiser: from the checkpoint (--resume), from --init, or fresh.
-    pub fn start(&self) -> Result<(Model, Adam)> {
+    /// `objective` is this run's ([`epiflow::train::objective::Objective::describe`]): a
+    /// checkpoint written under another (a `distill` checkpoint resumed by `train`) is refused.
+    pub fn start(&self, objective: &str) -> Result<(Model, Adam)> {
         let ckpt = self.checkpoint_path();
         if self.resume && ckpt.exists() {
             let (model, extra) = weights::load_with(&ckpt, &["adam.m", "adam.v"]).with_context(|| "reading the checkpoint for --resume")?;
             let step: u64 = model.info.get("step").and_then(|s| s.parse().ok()).context("checkpoint has no step")?;
+            match model.info.get("objective") {
+                Some(o) if o == objective => {}
+                Some(o) => bail!("{}: the checkpoint was trained with {o}, this run trains with {objective}; --resume continues only the same kind of run", ckpt.display()),
+                None => bail!("{}: the checkpoint does not say what it was trained with; cannot resume it", ckpt.display()),
+            }
+            if step > self.steps {
+                bail!("{}: the checkpoint is at step {step}, past --steps {}; give --steps {step} or more to continue it", ckpt.display(), self.steps);
+            }
             let mut adam = Adam::new(model.net.len);
             match (&extra[0], &extra[1]) {
                 (Some(m), Some(v)) if m.len() == model.net.len && v.len() == model.net.len => {

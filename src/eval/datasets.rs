@@ -133,11 +133,30 @@ pub fn discover(root: &Path) -> Result<Vec<Pair>> {
     let mut out = Vec::new();
     walk(root, root, &mut out);
     out.sort_by(|a, b| a.id.cmp(&b.id));
+    if let Some(bad) = out.iter().find_map(|p| incomplete_synth(p)) {
+        return Err(Error::Invalid(bad));
+    }
     Ok(out)
 }
 
+/// The files of a pair folder that `epiflow synth` writes.
+pub const SYNTH_FILES: [&str; 6] = ["frame1.png", "frame2.png", "flow.flo", "occ.png", "scene.json", "pair.json"];
+
+/// Why a pair in a data_synth folder (one with `scene.json`, `pair.json` or `extra/`) cannot be
+/// scored: a run of `synth` from before its folders were written whole, stopped midway, left
+/// some of its files out. Such a pair is refused, not scored without its occlusion mask.
+fn incomplete_synth(p: &Pair) -> Option<String> {
+    let dir = p.frame1.parent()?;
+    let synth = dir.join("scene.json").is_file() || dir.join("pair.json").is_file() || dir.join("extra").is_dir();
+    let missing: Vec<&str> = SYNTH_FILES.iter().copied().filter(|f| !dir.join(f).is_file()).collect();
+    (synth && !missing.is_empty()).then(|| {
+        format!("{}: an incomplete data_synth pair (no {}); remove it or write it again with `epiflow synth --resume`", dir.display(), missing.join(", "))
+    })
+}
+
 fn walk(root: &Path, dir: &Path, out: &mut Vec<Pair>) {
-    let subdirs: Vec<PathBuf> = files(dir).into_iter().filter(|p| p.is_dir()).collect();
+    // Hidden folders are skipped: a pair that `synth` is still writing lives under a dot-name.
+    let subdirs: Vec<PathBuf> = files(dir).into_iter().filter(|p| p.is_dir() && !name(p).starts_with('.')).collect();
     let has = |n: &str| dir.join(n).is_dir();
     if has("flow") && (has("clean") || has("final")) {
         sintel(root, dir, out);
@@ -285,12 +304,7 @@ fn flat(root: &Path, dir: &Path, out: &mut Vec<Pair>) {
 
 /// First channel of an 8/16-bit mask image as it would be read by OpenCV (B of BGR for colour).
 fn mask_channel(path: &Path) -> Result<(Vec<u16>, usize, usize)> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| Error::io(path, e))?
-        .decode()
-        .map_err(|e| Error::format(path, format!("cannot decode mask: {e}")))?;
+    let img = crate::io::image::decode(path)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let ch = img.color().channel_count() as usize;
     let raw: Vec<u16> = img.to_rgba16().into_raw();

@@ -1,22 +1,30 @@
 //! Whole-or-nothing file output: write to a temporary file in the target's folder, flush and sync,
 //! then rename over the target. A crash or an error leaves the old file (or none), never half a file.
+//!
+//! Temporaries are named `.NAME.epiflow-tmp<PID>` beside their target `NAME`, so that a later run
+//! writing the same target recognises one left by a run that was killed (its process is gone)
+//! and removes it ([`sweep`]).
 
 use crate::error::{Error, Result};
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+/// What a temporary's name holds between the target's name and the process id.
+const TAG: &str = ".epiflow-tmp";
+/// The same for a target moved aside while its replacement is renamed in.
+const OLD_TAG: &str = ".epiflow-old";
+
+/// `path`'s sibling under which this process moves it aside.
+pub fn aside_path(path: &Path) -> PathBuf {
+    with_tag(path, &format!("{OLD_TAG}{}", std::process::id()))
+}
+
 /// Writes the bytes produced by `fill` to `path` atomically.
 pub fn write_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
+    sweep(path);
     let tmp = temp_path(path);
-    let result = (|| -> std::io::Result<()> {
-        let file = File::create(&tmp)?;
-        let mut w = BufWriter::new(file);
-        fill(&mut w)?;
-        let file = w.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
-        fs::rename(&tmp, path)
-    })();
+    let result = fill_file(&tmp, fill).and_then(|()| fs::rename(&tmp, path));
     if let Err(e) = result {
         let _ = fs::remove_file(&tmp);
         return Err(Error::io(path, e));
@@ -24,18 +32,65 @@ pub fn write_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Res
     Ok(())
 }
 
+/// Creates (or truncates) `tmp`, fills it, flushes and syncs it.
+pub(crate) fn fill_file(tmp: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> std::io::Result<()> {
+    let file = File::create(tmp)?;
+    let mut w = BufWriter::new(file);
+    fill(&mut w)?;
+    let file = w.into_inner().map_err(|e| e.into_error())?;
+    file.sync_all()
+}
+
 /// Writes `bytes` to `path` atomically.
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
     write_with(path, |w| w.write_all(bytes))
 }
 
-fn temp_path(path: &Path) -> PathBuf {
+/// This process's temporary for `path`: `.NAME.epiflow-tmp<PID>` in the same folder (a rename
+/// within one folder is atomic; across file systems it is not).
+pub fn temp_path(path: &Path) -> PathBuf {
+    with_tag(path, &format!("{TAG}{}", std::process::id()))
+}
+
+/// `path`'s sibling `.NAME<suffix>`.
+fn with_tag(path: &Path, suffix: &str) -> PathBuf {
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = format!(".{name}.tmp{}", std::process::id());
+    let tmp = format!(".{name}{suffix}");
     match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.join(tmp),
         _ => PathBuf::from(tmp),
     }
+}
+
+/// Removes the temporaries of `path` (files or folders, new ones and old ones moved aside) that
+/// runs which no longer exist left behind. One of a process that still runs is left alone, and so is every one where it cannot
+/// be told whether its process runs (no `/proc`).
+pub fn sweep(path: &Path) {
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else { return };
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let prefixes = [format!(".{name}{TAG}"), format!(".{name}{OLD_TAG}")];
+    let Ok(entries) = fs::read_dir(&dir) else { return };
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = prefixes.iter().find_map(|x| file.strip_prefix(x.as_str())).and_then(|p| p.parse::<u32>().ok()) else { continue };
+        if pid != std::process::id() && process_gone(pid) {
+            let p = e.path();
+            let _ = if p.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) };
+        }
+    }
+}
+
+#[cfg(target_os = "linux")]
+fn process_gone(pid: u32) -> bool {
+    Path::new("/proc/self").exists() && !Path::new(&format!("/proc/{pid}")).exists()
+}
+
+#[cfg(not(target_os = "linux"))]
+fn process_gone(_pid: u32) -> bool {
+    false
 }
 
 #[cfg(test)]
@@ -56,6 +111,26 @@ mod tests {
         assert_eq!(fs::read_dir(&dir).unwrap().count(), 0, "temporary file left behind");
         write_bytes(&target, b"whole").unwrap();
         assert_eq!(fs::read(&target).unwrap(), b"whole");
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A temporary of a process that is gone is removed by the next write of its target; one of
+    /// a live process (this one's parent) and other files are kept.
+    #[test]
+    fn stale_temporaries_are_swept() {
+        let dir = std::env::temp_dir().join(format!("epiflow-sweep-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        let target = dir.join("flow.flo");
+        // pid_max is at most 2^22 on Linux: this process id cannot exist.
+        let dead = with_tag(&target, &format!("{TAG}{}", 1u32 << 30));
+        let live = with_tag(&target, &format!("{TAG}{}", std::os::unix::process::parent_id()));
+        let other = dir.join(".other.flo.epiflow-tmp99999999");
+        for p in [&dead, &live, &other] {
+            fs::write(p, b"x").unwrap();
+        }
+        write_bytes(&target, b"whole").unwrap();
+        assert!(!dead.exists(), "a dead run's temporary was kept");
+        assert!(live.exists() && other.exists());
         fs::remove_dir_all(&dir).unwrap();
     }
 }

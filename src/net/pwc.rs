@@ -55,8 +55,12 @@ impl Default for PwcConfig {
 impl PwcConfig {
     /// Checks that the architecture is buildable.
     pub fn validate(&self) -> Result<()> {
+        const MAX_WIDTH: usize = 1024;
         let l = self.channels.len();
-        if l == 0 || self.finest == 0 || self.finest > l || self.channels.contains(&0) || self.decoder.contains(&0) || self.radius == 0 || l > 8 || !(self.slope > 0.0 && self.slope <= 1.0) {
+        // Upper bounds far above any useful network, so that a corrupt or hostile config cannot
+        // declare more parameters than memory holds (or than a usize counts).
+        let wide = |c: &usize| *c > MAX_WIDTH;
+        if l == 0 || self.finest == 0 || self.finest > l || self.channels.contains(&0) || self.decoder.contains(&0) || self.radius == 0 || l > 8 || !(self.slope > 0.0 && self.slope <= 1.0) || self.channels.iter().any(wide) || self.decoder.iter().any(wide) || self.decoder.len() > 16 || self.radius > 16 || self.extra_convs > 8 {
             return Err(Error::Invalid(format!("invalid network architecture {self:?}")));
         }
         Ok(())

@@ -84,6 +84,10 @@ pub fn decode(buf: &[u8], extra: &[&str]) -> std::result::Result<(Model, Extras)
     let config = info.remove("config").ok_or("the file has no `config` metadata: not an epiflow model")?;
     let cfg: PwcConfig = serde_json::from_str(&config).map_err(|e| format!("bad `config` metadata: {e}"))?;
     let net = Pwc::new(cfg).map_err(|e| e.to_string())?;
+    // Checked before the parameters are allocated: every one of them is 4 bytes of the file.
+    if net.len.saturating_mul(4) > buf.len() {
+        return Err(format!("the architecture has {} parameters, more than the file's {} bytes hold", net.len, buf.len()));
+    }
     let st = SafeTensors::deserialize(buf).map_err(|e| format!("not a safetensors file: {e}"))?;
     let mut params = vec![0.0f32; net.len];
     for (key, range, shape) in net.named_params() {

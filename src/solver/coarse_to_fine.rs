@@ -67,7 +67,7 @@ pub fn check_inputs(first: &Plane, second: &Plane, init: Option<&Flow>) -> Resul
             )));
         }
         if !f.is_finite() || f.data.iter().any(|x| x.abs() > 1e6) {
-            return Err(Error::Invalid("initial flow contains unknown or non-finite vectors".into()));
+            return Err(Error::Invalid("the flow contains vectors that are non-finite, unknown or longer than 10⁶ px".into()));
         }
     }
     Ok(())
@@ -86,6 +86,21 @@ pub fn refine_owned(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
 }
 
 fn on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
+    cfg.validate()?;
+    check_inputs(first, second, None)?;
+    // Before anything of the solve's size is allocated.
+    super::memory::check(first.width, first.height, cfg)?;
+    let init = match init {
+        Some(f) => Some(Cow::Owned(super::start::prepare(f.into_owned(), first.width, first.height)?.0)),
+        None => None,
+    };
+    if super::start::featureless(first) || super::start::featureless(second) {
+        // Every flow explains a constant frame equally: the answer is no motion, not the
+        // start's (the network's bias on two black frames was a uniform (2.25, −4.25) px).
+        let (w, h) = (first.width, first.height);
+        let report = Report { optimizer: format!("{:?}", cfg.optimizer), start: "none (featureless frames: zero flow)".into(), ..Default::default() };
+        return Ok(Refined { forward: Flow::zeros(w, h), backward: Flow::zeros(w, h), visible: vec![1.0; w * h], report });
+    }
     // Run on a rayon worker: a parallel loop started from any other thread is injected into the
     // pool and the caller sleeps until it ends, a futex round trip per loop, and the solver
     // starts thousands of small loops (every sweep of every iteration of the coarse levels).
@@ -405,7 +420,9 @@ fn zero_path_wins(frames: &(Frame, Frame), init: (&Flow, &Flow), zero: (&Flow, &
             return o_zero < o_init;
         }
     }
-    e_zero < e_init
+    // An exact tie (frames with nothing to match where the start differs) goes to zero: no
+    // evidence for the start's motion.
+    e_zero <= e_init
 }
 
 /// E(forward) + E(backward, when solved) on one level with every in-frame pixel counted.

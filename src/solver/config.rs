@@ -123,6 +123,29 @@ pub struct RefineConfig {
     /// under 6 %.
     #[serde(default = "tenth")]
     pub rematch_trigger: f32,
+    /// Bytes the solve may take at its peak ([`super::memory::estimate`]); a larger frame is
+    /// refused before anything is allocated. `None`: the memory available when the solve starts.
+    #[serde(default)]
+    pub max_memory: Option<u64>,
+}
+
+/// Upper bounds on the settings whose cost grows without limit, so that no setting turns a solve
+/// into one that never ends: each is well past where a larger value stops paying.
+pub mod limits {
+    /// Warping stages per level.
+    pub const STAGES: usize = 10;
+    /// L-BFGS iterations of any one solve.
+    pub const ITERATIONS: u64 = 1000;
+    /// Median filter radius (a (2r+1)² window per pixel).
+    pub const MEDIAN_RADIUS: usize = 10;
+    /// Guided median radius.
+    pub const GUIDED_RADIUS: usize = 20;
+    /// Gauss–Seidel sweeps of the preconditioner per application.
+    pub const PRECONDITION_ITERATIONS: usize = 200;
+    /// L-BFGS memory.
+    pub const MEMORY: usize = 50;
+    /// Linearisations per solve.
+    pub const LINEARIZATIONS: usize = 100;
 }
 
 fn eight() -> usize {
@@ -188,6 +211,7 @@ impl Default for RefineConfig {
             rematch: true,
             rematch_levels: 8,
             rematch_trigger: 0.1,
+            max_memory: None,
         }
     }
 }
@@ -256,6 +280,29 @@ impl RefineConfig {
         }
         if self.levels == Some(0) {
             return Err(Error::Invalid("levels must be positive".into()));
+        }
+        let bounded: [(&str, u64, u64); 9] = [
+            ("stages", self.stages as u64, limits::STAGES as u64),
+            ("iterations", self.iterations, limits::ITERATIONS),
+            ("finest iterations", self.finest_iterations, limits::ITERATIONS),
+            ("penultimate iterations", self.penultimate_iterations, limits::ITERATIONS),
+            ("median radius", self.median_radius as u64, limits::MEDIAN_RADIUS as u64),
+            ("guided median radius", self.guided_median.radius as u64, limits::GUIDED_RADIUS as u64),
+            ("precondition iterations", self.precondition_iterations as u64, limits::PRECONDITION_ITERATIONS as u64),
+            ("L-BFGS memory", self.memory as u64, limits::MEMORY as u64),
+            ("linearizations", self.linearizations as u64, limits::LINEARIZATIONS as u64),
+        ];
+        if let Some((name, value, most)) = bounded.iter().find(|(_, v, most)| v > most) {
+            return Err(Error::Invalid(format!("{name} {value} is more than the {most} this solver allows")));
+        }
+        if !(self.init_fallback_scale.is_finite() && (0.0..=1.0).contains(&self.init_fallback_scale)) {
+            return Err(Error::Invalid(format!("init fallback scale {} outside [0, 1]", self.init_fallback_scale)));
+        }
+        if !self.rematch_trigger.is_finite() || !self.linearize_min_scale.is_finite() {
+            return Err(Error::Invalid("rematch trigger and linearize min scale must be finite".into()));
+        }
+        if self.max_memory == Some(0) {
+            return Err(Error::Invalid("max memory must be positive".into()));
         }
         Ok(())
     }

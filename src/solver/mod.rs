@@ -5,10 +5,12 @@ pub mod coarse_to_fine;
 pub mod config;
 pub mod lbfgs;
 pub mod median;
+pub mod memory;
 pub mod minimize;
 pub mod precondition;
 pub mod problem;
 pub mod report;
+pub mod start;
 pub mod state;
 pub mod vecops;
 

@@ -54,11 +54,24 @@ pub fn learning_rate(cfg: &TrainConfig, step: u64) -> f64 {
     cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1.0 + (std::f64::consts::PI * t).cos())
 }
 
+/// Largest batch: each slot holds a crop's activations and gradients (tens of MB at the default
+/// crop), and past this a step takes minutes.
+pub const MAX_BATCH: usize = 64;
+
 /// Trains `params` from step `adam.t` up to `cfg.steps`; `checkpoint` is called every
 /// `checkpoint_every` steps and at the end.
 pub fn run(net: &Pwc, params: &mut [f32], adam: &mut Adam, source: &dyn Source, objective: &dyn Objective, cfg: &TrainConfig, checkpoint: &mut dyn FnMut(&[f32], &Adam) -> Result<()>) -> Result<TrainOutcome> {
-    if cfg.batch == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 || !cfg.lr.is_finite() {
-        return Err(Error::Invalid("batch must be ≥ 1 and the learning rate positive".into()));
+    if cfg.batch == 0 || cfg.batch > MAX_BATCH {
+        return Err(Error::Invalid(format!("the batch must be within 1..={MAX_BATCH}, got {}", cfg.batch)));
+    }
+    if !(cfg.lr.is_finite() && cfg.lr > 0.0) {
+        return Err(Error::Invalid(format!("the learning rate must be a finite number > 0, got {}", cfg.lr)));
+    }
+    if !(cfg.lr_final.is_finite() && cfg.lr_final >= 0.0 && cfg.clip.is_finite() && cfg.clip > 0.0) {
+        return Err(Error::Invalid(format!("the final learning rate must be finite and ≥ 0 and the clip finite and > 0, got {} and {}", cfg.lr_final, cfg.clip)));
+    }
+    if adam.t > cfg.steps {
+        return Err(Error::Invalid(format!("the run is at step {}, past the {} steps asked", adam.t, cfg.steps)));
     }
     let t0 = Instant::now();
     let bar = if cfg.progress { ProgressBar::new(cfg.steps) } else { ProgressBar::hidden() };

@@ -119,7 +119,12 @@ pub fn confidence_with(first: &Plane, second: &Plane, fwd: &Flow, bwd: &Flow, rh
         .collect();
     let sum = box_sum(&k, w, h, radius);
     let count = box_sum(&vec![1.0; w * h], w, h, radius);
-    (0..w * h).map(|i| warped.inside[i] * (sum[i] / count[i]) as f32).collect()
+    // A window without a single change of intensity holds nothing that measured the flow there:
+    // whatever the solver returned is interpolation, and it gets no confidence.
+    let d = &first.data;
+    let changes: Vec<f64> = (0..w * h).map(|i| ((i % w + 1 < w && d[i + 1] != d[i]) || (i + w < w * h && d[i + w] != d[i])) as u8 as f64).collect();
+    let texture = box_sum(&changes, w, h, radius);
+    (0..w * h).map(|i| if texture[i] > 0.0 { warped.inside[i] * (sum[i] / count[i]) as f32 } else { 0.0 }).collect()
 }
 
 /// The solver's initial flow for a pair (None: zero).

@@ -115,7 +115,14 @@ pub fn load(spec: &str) -> Result<Matrix3<f64>> {
         return Ok(unit(rectified()));
     }
     let path = Path::new(spec);
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse(path, &bytes)
+}
+
+/// A calibration file's content (JSON or KITTI text) as its unit-norm F (`path` names it in the
+/// messages).
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<Matrix3<f64>> {
+    let text = std::str::from_utf8(bytes).map_err(|_| Error::format(path, "not UTF-8 text"))?;
     let f = if text.trim_start().starts_with('{') {
         let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;
         from_json(&v)

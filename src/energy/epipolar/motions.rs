@@ -46,8 +46,16 @@ impl Motions {
     /// […]]}, …]}`, each F in full-resolution pixels (x₂ᵀFx₁ = 0). Every label in the image
     /// must be a motion of the JSON, or 255.
     pub fn load(labels: &Path, json: &Path) -> Result<Motions> {
-        let (w, h, l) = crate::io::image::load_labels(labels)?;
-        let text = std::fs::read_to_string(json).map_err(|e| Error::io(json, e))?;
+        let png = std::fs::read(labels).map_err(|e| Error::io(labels, e))?;
+        let text = std::fs::read(json).map_err(|e| Error::io(json, e))?;
+        Motions::decode(labels, &png, json, &text)
+    }
+
+    /// [`Motions::load`] of files already read: the label image's bytes and the JSON's (the paths
+    /// only name them in the messages).
+    pub fn decode(labels: &Path, png: &[u8], json: &Path, text: &[u8]) -> Result<Motions> {
+        let (w, h, l) = crate::io::image::labels_from(labels, crate::io::image::decode_bytes(labels, png)?)?;
+        let text = std::str::from_utf8(text).map_err(|_| Error::format(json, "not UTF-8 text"))?;
         let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::format(json, format!("not valid JSON: {e}")))?;
         let list = v.get("motions").and_then(|m| m.as_array()).ok_or_else(|| Error::format(json, "no \"motions\" list"))?;
         let mut fs: Vec<Option<Matrix3<f64>>> = Vec::new();
