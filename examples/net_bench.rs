@@ -19,7 +19,7 @@ fn main() {
         }
     };
     let (w, h) = (1024, 436);
-    let img = |phase: f32| Plane::from_vec(w, h, (0..w * h).map(|i| (((i % w) as f32 * 0.05 + phase).sin() * ((i / w) as f32 * 0.07).cos() + 1.0) * 0.5).collect());
+    let img = |phase: f32| Plane::new(w, h, (0..w * h).map(|i| (((i % w) as f32 * 0.05 + phase).sin() * ((i / w) as f32 * 0.07).cos() + 1.0) * 0.5).collect()).unwrap();
     let (a, b) = (img(0.0), img(0.3));
     net.infer(&params, &a, &b).unwrap();
     let mut times: Vec<f64> = (0..7)

@@ -25,11 +25,11 @@ fn main() {
 fn bench() {
     let (w, h) = (584, 388);
     let mut rng = data_synth::rng::Rng::new(1);
-    let img = |rng: &mut data_synth::rng::Rng| Plane::from_vec(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect());
+    let img = |rng: &mut data_synth::rng::Rng| Plane::new(w, h, (0..w * h).map(|_| rng.uniform() as f32).collect()).unwrap();
     let (a, b) = (Frame::new(img(&mut rng)), Frame::new(img(&mut rng)));
     let level = Level::new(&a, &b);
     let energy = Energy::from_params(&EnergyParams::default(), &level);
-    let flow = Flow::from_vec(w, h, (0..2 * w * h).map(|_| rng.uniform() as f32 - 0.5).collect());
+    let flow = Flow::new(w, h, (0..2 * w * h).map(|_| rng.uniform() as f32 - 0.5).collect()).unwrap();
     let mut grad = Flow::zeros(w, h);
     let mut c = Curvature::zeros(w, h);
     energy.curvature(&level, &flow, &mut c);

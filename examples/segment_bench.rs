@@ -55,9 +55,9 @@ fn main() {
                 continue;
             }
             let s = data_synth::generate(&sc, seed, index);
-            let (a, b) = (Plane::from_vec(w, h, s.frame1.clone()), Plane::from_vec(w, h, s.frame2.clone()));
+            let (a, b) = (Plane::new(w, h, s.frame1.clone()).unwrap(), Plane::new(w, h, s.frame2.clone()).unwrap());
             let mask: Vec<bool> = s.occluded.iter().map(|&o| !o).collect();
-            let gt = Flow::from_vec(w, h, s.forward.clone());
+            let gt = Flow::new(w, h, s.forward.clone()).unwrap();
             let mut line = format!("{} motions, scene {index}:", objects + 1);
             {
                 let vis: Vec<f32> = mask.iter().map(|&m| if m { 1.0 } else { 0.0 }).collect();

@@ -23,8 +23,18 @@ impl Flow {
         Flow { width, height, data: vec![0.0; 2 * width * height] }
     }
 
-    /// Wraps a buffer of `2 * width * height` values (u plane, then v plane).
-    pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
+    /// Wraps a buffer of `2 * width * height` values (the u plane, then the v plane); a buffer
+    /// of another length is an error.
+    pub fn new(width: usize, height: usize, data: Vec<f32>) -> crate::error::Result<Self> {
+        let n = width.saturating_mul(height).saturating_mul(2);
+        if data.len() != n {
+            return Err(crate::error::Error::Invalid(format!("a {width}x{height} flow needs {n} values, got {}", data.len())));
+        }
+        Ok(Flow { width, height, data })
+    }
+
+    /// [`Flow::new`] where the length is right by construction.
+    pub(crate) fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
         assert_eq!(data.len(), 2 * width * height, "flow data length");
         Flow { width, height, data }
     }

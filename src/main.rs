@@ -5,10 +5,39 @@ mod cli;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "epiflow", version, about = "Dense optical flow on the CPU (coarse-to-fine variational solver)")]
+#[command(
+    name = "epiflow",
+    version,
+    about = "Dense optical flow on the CPU (coarse-to-fine variational solver)",
+    after_help = "Each command's developer settings are listed by `epiflow COMMAND --help-all`."
+)]
 struct Cli {
+    /// Worker threads (default: one per core).
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
+    /// Print only errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// Print more of what each step does.
+    #[arg(short, long, global = true)]
+    verbose: bool,
     #[command(subcommand)]
     command: Command,
+}
+
+/// `epiflow COMMAND --help-all` (or `epiflow help COMMAND --all`): the command's help with its
+/// hidden developer settings shown. Handled before parsing, since those settings stay hidden from
+/// `--help`.
+fn help_all(args: &[String]) -> Option<String> {
+    let all = args.iter().any(|a| a == "--help-all") || (args.get(1).map(String::as_str) == Some("help") && args.iter().any(|a| a == "--all"));
+    if !all {
+        return None;
+    }
+    let name = args.iter().skip(1).find(|a| !a.starts_with('-') && *a != "help")?;
+    let mut cmd = <Cli as clap::CommandFactory>::command();
+    let sub = cmd.find_subcommand_mut(name)?.clone();
+    let mut sub = sub.mut_args(|a| a.hide(false)).bin_name(format!("epiflow {name}"));
+    Some(sub.render_long_help().to_string())
 }
 
 #[derive(Subcommand)]
@@ -66,7 +95,23 @@ fn tune_allocator() {}
 
 fn main() {
     tune_allocator();
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(text) = help_all(&args) {
+        print!("{text}");
+        return;
+    }
     let cli = Cli::parse();
+    cli::verbosity::set(if cli.quiet { 0 } else if cli.verbose { 2 } else { 1 });
+    if let Some(n) = cli.threads {
+        if n == 0 || n > 1024 {
+            eprintln!("error: --threads must be within 1..=1024, got {n}");
+            std::process::exit(1);
+        }
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: cannot start {n} threads: {e}");
+            std::process::exit(1);
+        }
+    }
     // Every command runs on a rayon worker, so that its many small parallel loops (the
     // network's layers as much as the solver's sweeps) start without a futex round trip from
     // an outside thread each (`solver::refine` does the same for library callers).

@@ -19,8 +19,17 @@ impl Plane {
         Plane { width, height, data: vec![0.0; width * height] }
     }
 
-    /// Wraps `data`, which must hold `width * height` samples.
-    pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
+    /// Wraps `data`, `width * height` samples row by row; a buffer of another length is an
+    /// error.
+    pub fn new(width: usize, height: usize, data: Vec<f32>) -> crate::error::Result<Self> {
+        if data.len() != width.saturating_mul(height) {
+            return Err(crate::error::Error::Invalid(format!("a {width}x{height} plane needs {} samples, got {}", width.saturating_mul(height), data.len())));
+        }
+        Ok(Plane { width, height, data })
+    }
+
+    /// [`Plane::new`] where the length is right by construction.
+    pub(crate) fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
         assert_eq!(data.len(), width * height, "plane data length");
         Plane { width, height, data }
     }

@@ -16,7 +16,7 @@ fn tmp(name: &str) -> (common::Scratch, PathBuf) {
 fn field() -> Flow {
     let (w, h) = (7, 5);
     let data = (0..2 * w * h).map(|i| ((i as f32) * 0.37).sin() * 40.0 + 1e-7 * i as f32).collect();
-    Flow::from_vec(w, h, data)
+    Flow::new(w, h, data).unwrap()
 }
 
 #[test]

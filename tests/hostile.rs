@@ -177,7 +177,7 @@ fn encoded(img: image::DynamicImage, format: image::ImageFormat) -> Vec<u8> {
 
 fn a_flow(w: usize, h: usize) -> Flow {
     let data = (0..2 * w * h).map(|i| ((i * 7919) % 2001) as f32 / 100.0 - 10.0).collect();
-    Flow::from_vec(w, h, data)
+    Flow::new(w, h, data).unwrap()
 }
 
 #[test]

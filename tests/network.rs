@@ -313,7 +313,7 @@ fn refine_initialisers_and_bad_model_files() {
     weights::save(&d.join("m.safetensors"), &model, &[]).unwrap();
     let back = weights::load(&d.join("m.safetensors")).unwrap();
     assert_eq!(back.params, model.params);
-    let frame = Plane::from_vec(64, 48, vec![0.5; 64 * 48]);
+    let frame = Plane::new(64, 48, vec![0.5; 64 * 48]).unwrap();
     assert!(back.net.infer(&back.params, &frame, &frame).unwrap().is_finite());
 }
 

@@ -24,10 +24,10 @@ fn case(objects: usize, seed: u64, index: u64, w: usize, h: usize) -> Case {
     cfg.scene.objects = (objects, objects);
     cfg.scene.depth = (6.0, 9.0);
     let scene = data_synth::generate(&cfg, seed, index);
-    let flow = Flow::from_vec(w, h, scene.forward.clone());
+    let flow = Flow::new(w, h, scene.forward.clone()).unwrap();
     let visible = scene.occluded.iter().map(|&o| if o { 0.0 } else { 1.0 }).collect();
     let mask = scene.occluded.iter().map(|&o| !o).collect();
-    let image = epiflow::plane::Plane::from_vec(w, h, scene.frame1.clone());
+    let image = epiflow::plane::Plane::new(w, h, scene.frame1.clone()).unwrap();
     let present = scene.meta.objects.iter().filter(|o| o.coverage > 0.005).count();
     Case { scene, flow, visible, mask, image, present }
 }

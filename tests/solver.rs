@@ -45,8 +45,8 @@ fn in_place_lbfgs_matches_argmin_stock_lbfgs() {
 /// boundaries, with the exact V and with V off by half a pixel. The exactness of V itself, free of
 /// interpolation error, is tested in data_synth/tests/geometry.rs.
 fn gt_warp_error(s: &data_synth::Sample, w: usize, h: usize) -> (f64, f64, usize) {
-    let f2 = Plane::from_vec(w, h, s.frame2.clone());
-    let gt = Flow::from_vec(w, h, s.forward.clone());
+    let f2 = Plane::new(w, h, s.frame2.clone()).unwrap();
+    let gt = Flow::new(w, h, s.forward.clone()).unwrap();
     let wp = warp::Warped::new(&f2, &gt);
     // The same flow off by half a pixel: a GT error of that size must show.
     let mut off = gt.clone();
@@ -85,7 +85,7 @@ fn data_synth_ground_truth_warps_frame2_onto_frame1() {
     let cfg = synth_config(128, 96, (1, 2));
     // A noise "photograph" for the --textures path.
     let mut rng = data_synth::rng::Rng::new(77);
-    let noise = Plane::from_vec(96, 80, (0..96 * 80).map(|_| rng.uniform() as f32).collect());
+    let noise = Plane::new(96, 80, (0..96 * 80).map(|_| rng.uniform() as f32).collect()).unwrap();
     let photo = data_synth::photo::Photo::new(96, 80, epiflow::pyramid::gaussian_blur(&noise, 1.5).data).unwrap();
     let photos = [std::sync::Arc::new(photo)];
     for index in 0..4 {
@@ -280,10 +280,10 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
         let mut sc = synth_config(w, h, (1, 2));
         sc.scene.stereo = true;
         let s = data_synth::generate(&sc, seed, 0);
-        let truth = Flow::from_vec(w, h, s.forward.clone());
+        let truth = Flow::new(w, h, s.forward.clone()).unwrap();
         let run = |epipolar: EpipolarParams| {
             let cfg = RefineConfig { energy: epiflow::energy::EnergyParams { epipolar, ..Default::default() }, ..Default::default() };
-            refine(&Plane::from_vec(w, h, s.frame1.clone()), &Plane::from_vec(w, h, s.frame2.clone()), &cfg, None).unwrap()
+            refine(&Plane::new(w, h, s.frame1.clone()).unwrap(), &Plane::new(w, h, s.frame2.clone()).unwrap(), &cfg, None).unwrap()
         };
         let auto = run(EpipolarParams::auto());
         let none = run(EpipolarParams { mode: EpipolarMode::None, ..Default::default() });
@@ -311,7 +311,7 @@ fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
     sc.scene.scale_motion(3.0);
     for seed in [4, 5] {
         let s = data_synth::generate(&sc, seed, 0);
-        let (a, b) = (Plane::from_vec(w, h, s.frame1.clone()), Plane::from_vec(w, h, s.frame2.clone()));
+        let (a, b) = (Plane::new(w, h, s.frame1.clone()).unwrap(), Plane::new(w, h, s.frame2.clone()).unwrap());
         let plain = refine(&a, &b, &RefineConfig { rematch: false, ..Default::default() }, None).unwrap();
         let cfg = RefineConfig { rematch_trigger: 0.0, ..Default::default() };
         let r = refine(&a, &b, &cfg, None).unwrap();

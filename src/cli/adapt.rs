@@ -67,6 +67,6 @@ pub fn run(a: &AdaptArgs) -> Result<()> {
         (Some(e0), Some(e1)) => format!(" (energy {e0:.5} -> {e1:.5})"),
         _ => String::new(), // --steps 0: the network as it is
     };
-    eprintln!("{}x{}: adapted {} steps{energy} in {adapt_seconds:.2} s, total {:.2} s, wrote {}", first.width, first.height, a.steps, t0.elapsed().as_secs_f64(), a.io.out.display());
+    say!("{}x{}: adapted {} steps{energy} in {adapt_seconds:.2} s, total {:.2} s, wrote {}", first.width, first.height, a.steps, t0.elapsed().as_secs_f64(), a.io.out().display());
     Ok(())
 }

@@ -80,7 +80,7 @@ pub fn train_model(t: &TrainArgs, source: &dyn Source, objective: &dyn Objective
     }
     outs.write(&t.out, &weights::encode(&model, &[])?)?;
     outs.commit()?;
-    eprintln!("{} steps in {:.0} s, wrote {}", out.losses.len(), out.seconds, t.out.display());
+    say!("{} steps in {:.0} s, wrote {}", out.losses.len(), out.seconds, t.out.display());
     Ok(())
 }
 

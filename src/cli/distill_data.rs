@@ -66,7 +66,7 @@ fn finished(manifest: &Path, out: &Path) -> Result<Vec<ManifestEntry>> {
 pub fn run(a: &DistillDataArgs) -> Result<()> {
     let cfg = a.solver.config()?;
     let init = a.init.resolve()?;
-    let initialiser = |f: &epiflow::plane::Plane, s: &epiflow::plane::Plane| init.flow(f, s).map(|r| r.0).map_err(|e| epiflow::error::Error::Invalid(format!("{e:#}")));
+    let initialiser = |f: &epiflow::plane::Plane, s: &epiflow::plane::Plane| init.flow(f, s);
     let (index, count) = a.shard;
     let all = discover(&a.pairs)?;
     if all.is_empty() {
@@ -85,7 +85,7 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
     atomic::write_bytes(&manifest, text.as_bytes())?;
     let done: HashSet<String> = kept.into_iter().map(|e| e.id).collect();
     let todo: Vec<_> = mine.into_iter().filter(|p| !done.contains(&p.id)).collect();
-    eprintln!("shard {index}/{count}: {} pairs to label, {} already done", todo.len(), done.len());
+    say!("shard {index}/{count}: {} pairs to label, {} already done", todo.len(), done.len());
     let mut file = std::fs::OpenOptions::new().append(true).open(&manifest).with_context(|| format!("opening {}", manifest.display()))?;
     let bar = ProgressBar::new(todo.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} pairs, {elapsed} (eta {eta}) {msg}").expect("template"));
@@ -106,7 +106,7 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    eprintln!("shard {index}/{count}: labelled {} pairs, {} failed; manifest {}", todo.len() - failed.len(), failed.len(), manifest.display());
+    say!("shard {index}/{count}: labelled {} pairs, {} failed; manifest {}", todo.len() - failed.len(), failed.len(), manifest.display());
     if !failed.is_empty() {
         bail!("{} pairs failed (they are retried by --resume): first {}: {}", failed.len(), failed[0].0, failed[0].1);
     }

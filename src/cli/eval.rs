@@ -22,8 +22,9 @@ use std::time::Instant;
 /// Arguments of `eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Data root holding the benchmark folders.
-    #[arg(long, default_value = "../shared/data")]
+    /// Data root holding the benchmark folders (Middlebury, Sintel, KITTI, Chairs, data_synth
+    /// layouts), or the EPIFLOW_DATA environment variable.
+    #[arg(long, env = "EPIFLOW_DATA", value_name = "DIR")]
     pub data: PathBuf,
     /// Only pairs whose id matches this pattern (`*` and `?` wildcards; several separated by commas).
     #[arg(long)]
@@ -86,28 +87,7 @@ struct Row {
     confidence: Option<Sparsification>,
 }
 
-/// `*`/`?` wildcard match.
-pub fn wildcard(pattern: &str, text: &str) -> bool {
-    let (p, t): (Vec<char>, Vec<char>) = (pattern.chars().collect(), text.chars().collect());
-    let (mut pi, mut ti, mut star, mut mark) = (0, 0, None, 0);
-    while ti < t.len() {
-        if pi < p.len() && (p[pi] == '?' || p[pi] == t[ti]) {
-            pi += 1;
-            ti += 1;
-        } else if pi < p.len() && p[pi] == '*' {
-            star = Some(pi);
-            mark = ti;
-            pi += 1;
-        } else if let Some(s) = star {
-            pi = s + 1;
-            mark += 1;
-            ti = mark;
-        } else {
-            return false;
-        }
-    }
-    p[pi..].iter().all(|&c| c == '*')
-}
+pub use epiflow::io::sequence::wildcard;
 
 fn selected(pairs: Vec<Pair>, pattern: &Option<String>) -> Vec<Pair> {
     match pattern {
@@ -161,12 +141,12 @@ impl Start {
     /// The start of pair `p` (None: from zero).
     fn flow(&self, a: &EvalArgs, p: &Pair, l: &datasets::Loaded, cfg: &epiflow::solver::RefineConfig) -> Result<Option<epiflow::flow::Flow>> {
         Ok(match self {
-            Start::Shared(Init::Net(m)) if a.adapt_steps > 0 => {
+            Start::Shared(Init::Network(m)) if a.adapt_steps > 0 => {
                 let ac = AdaptConfig { steps: a.adapt_steps, lr: a.adapt_lr, energy: cfg.energy.clone() };
                 let (adapted, _) = adapt(m, &l.first, &l.second, &ac)?;
-                Init::Net(Box::new(adapted)).flow(&l.first, &l.second)?.0
+                Init::Network(Box::new(adapted)).flow(&l.first, &l.second)?
             }
-            Start::Shared(init) => init.flow(&l.first, &l.second)?.0,
+            Start::Shared(init) => init.flow(&l.first, &l.second)?,
             Start::GroundTruth => {
                 // Zero where the truth is not known (KITTI's sparse pixels, Middlebury's unknowns).
                 let mut f = l.gt.clone();

@@ -13,24 +13,17 @@ use std::time::Instant;
 /// Initial-flow flags.
 #[derive(Args, Debug, Clone)]
 pub struct InitArgs {
-    /// Initial flow: `net` (the network's prediction), `zero`, or a flow file (.flo, KITTI .png,
-    /// .npy; its unknown vectors start from zero) [default: net].
-    #[arg(long)]
+    /// Where the solve starts: `net` (the network's prediction), `zero`, or a flow file (.flo,
+    /// KITTI .png, .npy; its unknown vectors start from zero) [default: net].
+    #[arg(long, value_name = "net|zero|FILE", help_heading = "Start")]
     pub init: Option<String>,
-    /// Network weights for --init net (default: the built-in model).
-    #[arg(long)]
+    /// Network weights for --init net [default: the built-in model].
+    #[arg(long, value_name = "MODEL.safetensors", help_heading = "Start")]
     pub model: Option<PathBuf>,
 }
 
-/// A resolved initialiser.
-pub enum Init {
-    /// Start from zero.
-    Zero,
-    /// Start from the network's prediction.
-    Net(Box<Model>),
-    /// Start from a given flow.
-    File(Flow),
-}
+/// A resolved initialiser: the library's [`epiflow::Start`].
+pub use epiflow::Start as Init;
 
 impl InitArgs {
     /// The initialiser asked for (`net` when none was).
@@ -50,9 +43,9 @@ impl InitArgs {
         }
         match self.name() {
             "zero" => Ok(Init::Zero),
-            "net" => Ok(Init::Net(Box::new(self.model()?))),
+            "net" => Ok(Init::Network(Box::new(self.model()?))),
             "gt" => anyhow::bail!("--init gt starts each pair from its ground truth, which only `eval` has"),
-            path => Ok(Init::File(io::read_flow(std::path::Path::new(path)).with_context(|| format!("reading --init {path}"))?.0)),
+            path => Ok(Init::Flow(io::read_flow(std::path::Path::new(path)).with_context(|| format!("reading --init {path}"))?.0)),
         }
     }
 
@@ -70,22 +63,9 @@ pub fn load_model(path: Option<&std::path::Path>) -> Result<Model> {
     })
 }
 
-impl Init {
-    /// The initial flow for a pair and the seconds it took (None: start from zero; also for
-    /// frames too small for the network).
-    pub fn flow(&self, first: &Plane, second: &Plane) -> Result<(Option<Flow>, f64)> {
-        let t0 = Instant::now();
-        let f = match self {
-            Init::Zero => None,
-            Init::File(f) => Some(f.clone()),
-            Init::Net(m) => {
-                if first.width < m.net.min_side() || first.height < m.net.min_side() {
-                    None
-                } else {
-                    Some(m.net.infer(&m.params, first, second)?)
-                }
-            }
-        };
-        Ok((f, t0.elapsed().as_secs_f64()))
-    }
+/// The start for a pair and the seconds it took (None: from zero).
+pub fn timed(init: &Init, first: &Plane, second: &Plane) -> Result<(Option<Flow>, f64)> {
+    let t0 = Instant::now();
+    let f = init.flow(first, second)?;
+    Ok((f, t0.elapsed().as_secs_f64()))
 }

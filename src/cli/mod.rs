@@ -1,5 +1,14 @@
 //! The command line: one module per subcommand; each only parses and calls the library.
 
+/// A summary line on stderr, unless `-q`.
+macro_rules! say {
+    ($($t:tt)*) => {
+        if $crate::cli::verbosity::normal() {
+            eprintln!($($t)*)
+        }
+    };
+}
+
 pub mod eval;
 pub mod refine;
 pub mod segment;
@@ -12,3 +21,5 @@ pub mod init_args;
 pub mod adapt;
 pub mod train;
 pub mod pair_args;
+pub mod sequence;
+pub mod verbosity;

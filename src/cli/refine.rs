@@ -20,23 +20,39 @@ use std::sync::Arc;
 pub struct RefineArgs {
     #[command(flatten)]
     pub io: PairArgs,
-    /// Occlusion mask PNG (255 = occluded).
-    #[arg(long)]
-    pub occ: Option<PathBuf>,
+    /// Occlusion mask PNG (255 = occluded; with --sequence or --video, no name: one
+    /// `<frame>_occ.png` per flow).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, help_heading = "Input/output")]
+    pub occ: Option<Option<PathBuf>>,
     /// Backward flow (second frame onto the first), same formats as --out.
-    #[arg(long)]
+    #[arg(long, help_heading = "Input/output")]
     pub backward: Option<PathBuf>,
     /// JSON report: per level, energy per term, iterations, evaluations, seconds.
-    #[arg(long)]
+    #[arg(long, help_heading = "Input/output")]
     pub report: Option<PathBuf>,
     /// With --motions-json: the motion of every pixel of the first frame (8-bit grayscale,
     /// 255 = none), e.g. `epiflow segment`'s labels or a caller's own masks. Mode `motions` then
     /// holds each pixel to its motion's F on every level, instead of segmenting the flow.
-    #[arg(long, requires = "motions_json")]
+    #[arg(long, requires = "motions_json", help_heading = "Energy")]
     pub motion_labels: Option<PathBuf>,
     /// With --motion-labels: each motion's F, as `epiflow segment --json` writes it.
-    #[arg(long, requires = "motion_labels")]
+    #[arg(long, requires = "motion_labels", help_heading = "Energy")]
     pub motions_json: Option<PathBuf>,
+    /// A sequence of frames: a folder (its image files whose names hold a number, in the
+    /// number's order; other files are skipped) or a pattern such as 'frames/img_*.png'. One flow
+    /// per consecutive pair goes to --out-dir, named after the pair's first frame.
+    #[arg(long, value_name = "DIR|GLOB", help_heading = "Sequences and video")]
+    pub sequence: Option<PathBuf>,
+    /// A video (anything FFmpeg reads; needs ffmpeg and ffprobe on PATH), decoded to gray
+    /// frames: one flow per consecutive pair to --out-dir, as frame_000000.flo, ….
+    #[arg(long, value_name = "FILE", conflicts_with = "sequence", help_heading = "Sequences and video")]
+    pub video: Option<PathBuf>,
+    /// Folder of the flows of --sequence or --video (made if missing).
+    #[arg(long, value_name = "DIR", help_heading = "Sequences and video")]
+    pub out_dir: Option<PathBuf>,
+    /// With --sequence or --video: skip the pairs whose outputs are all in --out-dir already.
+    #[arg(long, help_heading = "Sequences and video")]
+    pub resume: bool,
     #[command(flatten)]
     pub init: InitArgs,
     #[command(flatten)]
@@ -45,11 +61,22 @@ pub struct RefineArgs {
 
 pub fn run(a: &RefineArgs) -> Result<()> {
     let mut cfg = a.solver.config()?;
-    cfg.backward = a.backward.is_some() || a.occ.is_some();
+    if a.sequence.is_some() || a.video.is_some() {
+        return super::sequence::run(a, cfg);
+    }
+    if a.out_dir.is_some() || a.resume {
+        anyhow::bail!("--out-dir and --resume go with --sequence or --video; one pair's outputs are -o, --viz, --occ, --backward and --report");
+    }
+    let occ = match &a.occ {
+        Some(None) => anyhow::bail!("--occ needs a file name (FILE.png) for one pair; a bare --occ goes with --sequence or --video"),
+        Some(Some(p)) => Some(p),
+        None => None,
+    };
+    cfg.backward = a.backward.is_some() || occ.is_some();
     let mut inputs: Vec<&Path> = [&a.motion_labels, &a.motions_json, &a.init.model].into_iter().flatten().map(|p| p.as_path()).collect();
     let init_file = a.init.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(Path::new);
     inputs.extend(init_file);
-    let mut outs = a.io.plan(&inputs, &[("--backward", a.backward.as_ref(), Kind::Flow), ("--occ", a.occ.as_ref(), Kind::Png), ("--report", a.report.as_ref(), Kind::Json)])?;
+    let mut outs = a.io.plan(&inputs, &[("--backward", a.backward.as_ref(), Kind::Flow), ("--occ", occ, Kind::Png), ("--report", a.report.as_ref(), Kind::Json)])?;
     let (first, second) = a.io.load(&cfg)?;
     if let (Some(labels), Some(json)) = (&a.motion_labels, &a.motions_json) {
         // Given motions mean mode `motions`; any other mode asked for is a contradiction.
@@ -60,15 +87,15 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         // (`--epipolar-weight` and `--sampson-cut` were applied to the settings already.)
         *ep = EpipolarParams { weight: ep.weight, sampson_cut: ep.sampson_cut, motions: Some(Arc::new(m)), ..EpipolarParams::motions() };
     }
-    let (init, init_seconds) = a.init.resolve()?.flow(&first, &second)?;
+    let (init, init_seconds) = super::init_args::timed(&a.init.resolve()?, &first, &second)?;
     let mut r = solver::refine_owned(&first, &second, &cfg, init)?;
     r.report.seconds += init_seconds;
     a.io.write(&mut outs, &r.forward)?;
     if let Some(p) = &a.backward {
         write_flow(&mut outs, p, &r.backward)?;
     }
-    if let Some(p) = &a.occ {
-        let occ = Plane::from_vec(first.width, first.height, r.visible.iter().map(|&v| 1.0 - v).collect());
+    if let Some(p) = occ {
+        let occ = Plane::new(first.width, first.height, r.visible.iter().map(|&v| 1.0 - v).collect())?;
         outs.write(p, &io::image::encode_gray_png(&occ)?)?;
     }
     if let Some(p) = &a.report {
@@ -93,13 +120,16 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         Some(m) => format!(", {} motions segmented, the finest levels solved again under them ({:.2} s)", m.motions, m.seconds),
     };
     let featureless = if r.report.levels.is_empty() { ", featureless frames: zero flow" } else { "" };
+    if !super::verbosity::normal() {
+        return Ok(());
+    }
     eprintln!(
         "{}x{}: {:.3} s, {} levels{rematch}{motions}{featureless}, wrote {}",
         first.width,
         first.height,
         r.report.seconds,
         r.report.levels.len(),
-        a.io.out.display()
+        a.io.out().display()
     );
     Ok(())
 }

@@ -19,9 +19,8 @@ use std::path::{Path, PathBuf};
 /// Arguments of `segment`.
 #[derive(Args, Debug)]
 pub struct SegmentArgs {
-    /// The two frames.
-    #[arg(long, num_args = 2, value_names = ["FIRST", "SECOND"], required = true)]
-    pub pair: Vec<PathBuf>,
+    #[command(flatten)]
+    pub frames: super::pair_args::Frames,
     /// Segment this forward flow as it is instead of refining one (.flo, KITTI .png, .npy).
     #[arg(long)]
     pub flow: Option<PathBuf>,
@@ -92,7 +91,8 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
     if a.flow.is_some() && a.init.given() {
         anyhow::bail!("--init and --model start a solve, and --flow segments a given flow without one: give one or the other");
     }
-    let mut inputs: Vec<&Path> = a.pair.iter().chain(&a.flow).chain(&a.flow_backward).chain(&a.init.model).map(|p| p.as_path()).collect();
+    let (f1, f2) = a.frames.get()?;
+    let mut inputs: Vec<&Path> = [f1, f2].into_iter().chain([&a.flow, &a.flow_backward, &a.init.model].into_iter().flatten().map(|p| p.as_path())).collect();
     inputs.extend(a.init.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(Path::new));
     let outputs: Vec<(&str, &Path, Kind)> = [("-o", Some(&a.out)), ("--overlay", a.overlay.as_ref())]
         .into_iter()
@@ -100,7 +100,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         .chain(a.json.as_deref().map(|p| ("--json", p, Kind::Json)))
         .collect();
     let mut outs = Outputs::plan(&inputs, &outputs)?;
-    let (first, second) = load_pair(&a.pair[0], &a.pair[1], &cfg)?;
+    let (first, second) = load_pair(f1, f2, &cfg)?;
     // A given flow passes the checks refine makes of an initial flow (the frames' size, finite).
     let read = |p: &PathBuf, what: &str| -> Result<epiflow::flow::Flow> {
         let f = io::read_flow(p).with_context(|| format!("reading {what}"))?.0;
@@ -117,7 +117,7 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
             (fwd, visible)
         }
         None => {
-            let init = a.init.resolve()?.flow(&first, &second)?.0;
+            let init = a.init.resolve()?.flow(&first, &second)?;
             let r = solver::refine_owned(&first, &second, &cfg, init)?;
             (r.forward, r.visible)
         }
@@ -149,6 +149,6 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         outs.write(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     outs.commit()?;
-    eprintln!("{} motions; pixels per motion {:?}; wrote {}", s.fundamentals.len(), counts, a.out.display());
+    say!("{} motions; pixels per motion {:?}; wrote {}", s.fundamentals.len(), counts, a.out.display());
     Ok(())
 }

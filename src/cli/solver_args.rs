@@ -79,180 +79,180 @@ pub enum OptimizerArg {
 /// Energy and solver settings.
 #[derive(Args, Debug, Clone)]
 pub struct SolverArgs {
-    /// Weight of brightness constancy.
-    #[arg(long)]
+    /// Weight of brightness constancy. [default: 0.5]
+    #[arg(long, help_heading = "Energy")]
     pub intensity: Option<f32>,
-    /// Weight of gradient constancy.
-    #[arg(long)]
+    /// Weight of gradient constancy. [default: 1]
+    #[arg(long, help_heading = "Energy")]
     pub gradient: Option<f32>,
-    /// Weight of the soft census term.
-    #[arg(long)]
+    /// Weight of the soft census term. [default: 0]
+    #[arg(long, help_heading = "Energy")]
     pub census: Option<f32>,
-    /// Census window radius (3 = 7×7).
-    #[arg(long)]
+    /// Census window radius (3 = 7×7). [default: 3]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub census_radius: Option<usize>,
-    /// ζ of the data normalisation ζ/√(|∇I|² + ζ²) (0 = off).
-    #[arg(long)]
+    /// ζ of the data normalisation ζ/√(|∇I|² + ζ²) (0 = off). [default: 0.01]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub zeta: Option<f32>,
-    /// Weight of first-order smoothness.
-    #[arg(long)]
+    /// Weight of first-order smoothness. [default: 0.01]
+    #[arg(long, help_heading = "Energy")]
     pub smooth1: Option<f32>,
-    /// Weight of second-order smoothness.
-    #[arg(long)]
+    /// Weight of second-order smoothness. [default: 0]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub smooth2: Option<f32>,
-    /// Edge sensitivity of the first-order weight exp(−α|∇I|).
-    #[arg(long)]
+    /// Edge sensitivity of the first-order weight exp(−α|∇I|). [default: 10]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub alpha1: Option<f32>,
-    /// Edge sensitivity of the second-order weight.
-    #[arg(long)]
+    /// Edge sensitivity of the second-order weight. [default: 10]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub alpha2: Option<f32>,
-    /// ε of the smoothness Charbonnier (px).
-    #[arg(long)]
+    /// ε of the smoothness Charbonnier (px). [default: 0.01]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub smooth_eps: Option<f32>,
-    /// Exponent q of the smoothness penalty (x² + ε²)^q (½: Charbonnier; below ½: non-convex).
-    #[arg(long)]
+    /// Exponent q of the smoothness penalty (x² + ε²)^q (½: Charbonnier; below ½: non-convex). [default: 0.5]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub smooth_q: Option<f32>,
     /// Interpolation of the second frame in brightness constancy (default bilinear).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Advanced", hide = true)]
     pub intensity_kernel: Option<KernelArg>,
     /// Interpolation of the second frame's gradients in gradient constancy (default bicubic).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Advanced", hide = true)]
     pub gradient_kernel: Option<KernelArg>,
-    /// Linearise the intensity and gradient terms at each warping stage's flow (true) or
-    /// interpolate the second frame at every evaluation (false).
-    #[arg(long)]
-    pub linearize: Option<bool>,
-    /// With --linearize true: how many times each solve linearises the data terms, at evenly
+    /// Linearise the intensity and gradient terms at each warping stage's flow instead of
+    /// interpolating the second frame at every evaluation.
+    #[arg(long, help_heading = "Advanced", hide = true)]
+    pub linearize: bool,
+    /// With --linearize: how many times each solve linearises the data terms, at evenly
     /// spaced iterations (default 3).
-    #[arg(long)]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub linearizations: Option<usize>,
-    /// With --linearize true: levels below this fraction of full size keep the exact data terms
+    /// With --linearize: levels below this fraction of full size keep the exact data terms
     /// (default 0.3).
-    #[arg(long)]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub linearize_min_scale: Option<f32>,
-    /// ε of the intensity and gradient constancy penalty.
-    #[arg(long)]
+    /// ε of the intensity and gradient constancy penalty. [default: 0.001]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub data_eps: Option<f32>,
-    /// Exponent q of the intensity and gradient constancy penalty.
-    #[arg(long)]
+    /// Exponent q of the intensity and gradient constancy penalty. [default: 0.5]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub data_q: Option<f32>,
-    /// Size ratio between pyramid levels (0.5 … 0.95).
-    #[arg(long)]
+    /// Size ratio between pyramid levels (0.5 … 0.95). [default: 0.85]
+    #[arg(long, help_heading = "Pyramid and solver")]
     pub scale_factor: Option<f32>,
     /// Pyramid levels (default: down to a 16-pixel side).
-    #[arg(long)]
+    #[arg(long, help_heading = "Pyramid and solver")]
     pub levels: Option<usize>,
-    /// Warping stages per level.
-    #[arg(long)]
+    /// Warping stages per level. [default: 1]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub stages: Option<usize>,
-    /// L-BFGS iterations per stage at the coarser levels.
-    #[arg(long)]
+    /// L-BFGS iterations per stage at the coarser levels. [default: 10]
+    #[arg(long, help_heading = "Pyramid and solver")]
     pub iterations: Option<u64>,
-    /// L-BFGS iterations per stage at the finest level.
-    #[arg(long)]
+    /// L-BFGS iterations per stage at the finest level. [default: 6]
+    #[arg(long, help_heading = "Pyramid and solver")]
     pub finest_iterations: Option<u64>,
-    /// Levels just below the finest left unsolved, so that the last pyramid step is longer (0 or more).
-    #[arg(long)]
+    /// Levels just below the finest left unsolved, so that the last pyramid step is longer (0 or more). [default: 1]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub skip_below_finest: Option<usize>,
-    /// Forward iterations of the level before the finest solved one.
-    #[arg(long)]
+    /// Forward iterations of the level before the finest solved one. [default: 20]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub penultimate_iterations: Option<u64>,
-    /// Stop this many levels above full resolution and upsample (faster, coarser).
-    #[arg(long)]
+    /// Stop this many levels above full resolution and upsample (faster, coarser). [default: 0]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub skip_finest: Option<usize>,
-    /// Median filter radius between stages (0 = off).
-    #[arg(long)]
+    /// Median filter radius between stages (0 = off). [default: 1]
+    #[arg(long, help_heading = "Pyramid and solver")]
     pub median: Option<usize>,
     /// Radius of the image-guided weighted median applied near motion boundaries after each
-    /// stage (0 = off).
-    #[arg(long)]
+    /// stage (0 = off). [default: 6]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub guided_median: Option<usize>,
-    /// Solve the backward flow (for the occlusion masks) on every K-th level only (1 = all).
-    #[arg(long)]
+    /// Solve the backward flow (for the occlusion masks) on every K-th level only (1 = all). [default: 2]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub backward_every: Option<usize>,
-    /// Spacing of the guided median's window samples.
-    #[arg(long)]
+    /// Spacing of the guided median's window samples. [default: 2]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub guided_stride: Option<usize>,
-    /// σ of the guided median's intensity weight (intensities in [0, 1]).
-    #[arg(long)]
+    /// σ of the guided median's intensity weight (intensities in [0, 1]). [default: 0.015]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub guided_sigma: Option<f32>,
-    /// σ of the guided median's spatial weight (px).
-    #[arg(long)]
+    /// σ of the guided median's spatial weight (px). [default: 7]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub guided_sigma_space: Option<f32>,
-    /// The guided median acts only on pyramid levels of at least this fraction of full resolution.
-    #[arg(long)]
+    /// The guided median acts only on pyramid levels of at least this fraction of full resolution. [default: 0.25]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub guided_min_scale: Option<f32>,
-    /// Flow jump (px) that marks a motion boundary for the guided median.
-    #[arg(long)]
+    /// Flow jump (px) that marks a motion boundary for the guided median. [default: 0.5]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub guided_edge: Option<f32>,
-    /// Occlusion test.
-    #[arg(long, value_enum)]
+    /// Occlusion test [default: abs].
+    #[arg(long, value_enum, help_heading = "Pyramid and solver")]
     pub occlusion: Option<OccMode>,
-    /// Occlusion threshold τ in pixels (with --occlusion abs).
-    #[arg(long)]
+    /// Occlusion threshold τ in pixels (with --occlusion abs). [default: 3]
+    #[arg(long, help_heading = "Pyramid and solver")]
     pub tau: Option<f32>,
     /// Optimiser.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Advanced", hide = true)]
     pub optimizer: Option<OptimizerArg>,
     /// Epipolar term (default: auto, F where the scene looks rigid; `segment`: none).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Energy")]
     pub epipolar: Option<EpipolarArg>,
-    /// Weight μ₂ of the epipolar term.
-    #[arg(long)]
+    /// Weight μ₂ of the epipolar term. [default: 0.1 with f, auto, gtf and motions; 0.001 lowrank; 0.03 subspace]
+    #[arg(long, help_heading = "Energy")]
     pub epipolar_weight: Option<f32>,
     /// Cut-off (px) beyond which the Sampson penalty of f, auto and gtf lets go of a pixel (log
-    /// penalty; 0: Charbonnier).
-    #[arg(long)]
+    /// penalty; 0: Charbonnier). [default: 0.25]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub sampson_cut: Option<f64>,
-    /// λ of the subspace loss.
-    #[arg(long)]
+    /// λ of the subspace loss. [default: 10]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub subspace_lambda: Option<f64>,
     /// The epipolar models fitted to the flow (f, lowrank, subspace) act only on pyramid levels of
-    /// at least this fraction of full resolution (a given F, gtf, acts on all).
-    #[arg(long)]
+    /// at least this fraction of full resolution (a given F, gtf, acts on all). [default: 0.7]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub epipolar_min_scale: Option<f64>,
     /// Calibration for --epipolar gtf: `rectified`, a JSON file (F, or K, R, t; a data_synth
     /// scene.json) or a KITTI calibration file.
-    #[arg(long)]
+    #[arg(long, help_heading = "Energy")]
     pub calib: Option<String>,
-    /// L-BFGS memory (correction pairs).
-    #[arg(long)]
+    /// L-BFGS memory (correction pairs). [default: 5]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub memory: Option<usize>,
     /// Turn off the preconditioning of the in-place L-BFGS.
-    #[arg(long)]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub no_precondition: bool,
-    /// Red-black Gauss–Seidel iterations of the preconditioner (0 = diagonal only).
-    #[arg(long)]
+    /// Red-black Gauss–Seidel iterations of the preconditioner (0 = diagonal only). [default: 16]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub precondition_iterations: Option<usize>,
-    /// With an initial flow (--init): solve only the finest N pyramid levels (0 = all).
-    #[arg(long)]
+    /// With an initial flow (--init): solve only the finest N pyramid levels (0 = all). [default: 0]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub init_levels: Option<usize>,
     /// With an initial flow: do not also solve the coarsest level from zero (see the README).
-    #[arg(long)]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub no_init_fallback: bool,
-    /// Size (relative to full resolution) of the level where the fallback decides (0 = coarsest).
-    #[arg(long)]
+    /// Size (relative to full resolution) of the level where the fallback decides (0 = coarsest). [default: 0.1]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub init_fallback_scale: Option<f32>,
     /// Do not re-match: by default, after the solve, one pass of inverse search at half
     /// resolution starts from its flow, and where it moved at least --rematch-trigger of the
     /// pixels by more than 3 px the finest levels are solved again from its result and the flow
     /// of clearly lower data energy is kept (large motions; about 1.85× the time on such pairs,
     /// about 3 % on the others).
-    #[arg(long)]
+    #[arg(long, help_heading = "Pyramid and solver")]
     pub no_rematch: bool,
     /// Re-match (the default; kept so that older command lines still run).
-    #[arg(long, hide = true, conflicts_with = "no_rematch")]
+    #[arg(long, hide = true, conflicts_with = "no_rematch", help_heading = "Advanced")]
     pub rematch: bool,
     /// Levels the second solve of the re-match runs (default 8).
-    #[arg(long)]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub rematch_levels: Option<usize>,
     /// The second solve of the re-match runs only if the pass moved at least this fraction of
     /// the pixels by more than 3 px (0 = always; default 0.1).
-    #[arg(long)]
+    #[arg(long, help_heading = "Advanced", hide = true)]
     pub rematch_trigger: Option<f32>,
     /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
     /// frames are decoded (default: the memory available).
-    #[arg(long, value_parser = epiflow::solver::memory::parse_size, value_name = "SIZE")]
+    #[arg(long, value_parser = epiflow::solver::memory::parse_size, value_name = "SIZE", help_heading = "Pyramid and solver")]
     pub max_memory: Option<u64>,
 }
 
@@ -283,7 +283,9 @@ impl SolverArgs {
         set!(e.data_penalty.q, self.data_q);
         set!(e.intensity_kernel, self.intensity_kernel.map(Kernel::from));
         set!(e.gradient_kernel, self.gradient_kernel.map(Kernel::from));
-        set!(e.linearize, self.linearize);
+        if self.linearize {
+            e.linearize = true;
+        }
         set!(c.linearizations, self.linearizations);
         set!(c.linearize_min_scale, self.linearize_min_scale);
         set!(c.stages, self.stages);

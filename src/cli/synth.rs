@@ -141,10 +141,10 @@ fn complete(dir: &Path) -> bool {
 /// Writes one pair's files into the new folder `dir`.
 fn write_pair(dir: &Path, s: &data_synth::Sample, w: usize, h: usize) -> Result<()> {
     std::fs::create_dir_all(dir.join("extra"))?;
-    io::image::write_gray_png(&dir.join("frame1.png"), &Plane::from_vec(w, h, s.frame1.clone()))?;
-    io::image::write_gray_png(&dir.join("frame2.png"), &Plane::from_vec(w, h, s.frame2.clone()))?;
-    flo::write(&dir.join("flow.flo"), &Flow::from_vec(w, h, s.forward.clone()))?;
-    flo::write(&dir.join("extra/flow_backward.flo"), &Flow::from_vec(w, h, s.backward.clone()))?;
+    io::image::write_gray_png(&dir.join("frame1.png"), &Plane::new(w, h, s.frame1.clone())?)?;
+    io::image::write_gray_png(&dir.join("frame2.png"), &Plane::new(w, h, s.frame2.clone())?)?;
+    flo::write(&dir.join("flow.flo"), &Flow::new(w, h, s.forward.clone())?)?;
+    flo::write(&dir.join("extra/flow_backward.flo"), &Flow::new(w, h, s.backward.clone())?)?;
     gray_png(&dir.join("occ.png"), w, h, s.occluded.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
     gray_png(&dir.join("extra/occ_backward.png"), w, h, s.occluded_backward.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
     gray_png(&dir.join("extra/labels.png"), w, h, s.labels.clone())?;
@@ -213,6 +213,6 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let kept = kept.into_inner();
-    eprintln!("wrote {} pairs to {}{}", a.count - kept, a.out.display(), if kept > 0 { format!(" ({kept} complete ones kept)") } else { String::new() });
+    say!("wrote {} pairs to {}{}", a.count - kept, a.out.display(), if kept > 0 { format!(" ({kept} complete ones kept)") } else { String::new() });
     Ok(())
 }

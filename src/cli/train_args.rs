@@ -131,7 +131,7 @@ impl TrainArgs {
                 _ => bail!("{}: checkpoint has no Adam state", ckpt.display()),
             }
             adam.t = step;
-            eprintln!("resuming from {} at step {step}", ckpt.display());
+            say!("resuming from {} at step {step}", ckpt.display());
             return Ok((model, adam));
         }
         let model = match &self.init {

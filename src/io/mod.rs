@@ -7,6 +7,7 @@ pub mod image;
 pub mod kitti;
 pub mod npy;
 pub mod outputs;
+pub mod sequence;
 
 use crate::error::Result;
 use crate::flow::Flow;

@@ -58,7 +58,9 @@ fn walk(root: &Path, dir: &Path, out: &mut Vec<PairPaths>) -> Result<()> {
         }
     }
     let key = |p: &PathBuf| natural_key(&p.file_name().unwrap_or_default().to_string_lossy());
-    files.sort_by_key(key);
+    // The folder's one sequence (`io::sequence`): Middlebury's frame10_color.png is not paired
+    // with frame10.png.
+    let files = crate::io::sequence::frames_in(&files);
     dirs.sort_by_key(key);
     let rel = dir.strip_prefix(root).unwrap_or(dir).to_path_buf();
     for w in files.windows(2) {

@@ -15,7 +15,7 @@ pub fn synth_config(w: usize, h: usize, objects: (usize, usize)) -> data_synth::
 
 /// A sample's two frames as planes.
 pub fn synth_frames(s: &data_synth::Sample, w: usize, h: usize) -> (Plane, Plane) {
-    (Plane::from_vec(w, h, s.frame1.clone()), Plane::from_vec(w, h, s.frame2.clone()))
+    (Plane::new(w, h, s.frame1.clone()).unwrap(), Plane::new(w, h, s.frame2.clone()).unwrap())
 }
 
 /// Renders `tex` at the coordinates `map(x, y)` for every pixel (exact, no resampling error;
@@ -27,7 +27,7 @@ pub fn render(tex: &Texture, w: usize, h: usize, map: impl Fn(f64, f64) -> (f64,
             tex.sample(s, t, 1.0)
         })
         .collect();
-    Plane::from_vec(w, h, data)
+    Plane::new(w, h, data).unwrap()
 }
 
 /// A noise texture.
