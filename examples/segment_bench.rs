@@ -1,4 +1,4 @@
-//! Segmentation from *estimated* flow (issue #4's target: ≥ 90 % agreement with the object masks
+//! Segmentation from *estimated* flow (the target: ≥ 90 % agreement with the object masks
 //! on scenes with 2 and 3 motions): data_synth scenes at 256×192 (the test's settings, seeds 61
 //! and 62), refined from zero and from the built-in network, then segmented as `epiflow segment`
 //! does, with the number of motions from the eigengap and given; the exact flow is segmented too,

@@ -3,8 +3,6 @@
 //!
 //! Convention: pixel (x, y) of the first frame moves to (x + u, y + v) in the second.
 
-use crate::plane::Plane;
-use crate::warp;
 
 /// A dense flow field (u, v) of `width × height` pixels.
 #[derive(Clone, Debug, PartialEq)]
@@ -76,24 +74,5 @@ impl Flow {
     /// True when every value is finite.
     pub fn is_finite(&self) -> bool {
         self.data.iter().all(|x| x.is_finite())
-    }
-
-    /// The field resampled to `width × height`, with vectors scaled by the size ratio, as the
-    /// coarse-to-fine solver needs between pyramid levels. Pixel centres are aligned:
-    /// x_src = (x + ½)·W_src/W − ½.
-    pub fn resized(&self, width: usize, height: usize) -> Flow {
-        let sx = self.width as f32 / width as f32;
-        let sy = self.height as f32 / height as f32;
-        let n = self.pixels();
-        let u = Plane::from_vec(self.width, self.height, self.data[..n].to_vec());
-        let v = Plane::from_vec(self.width, self.height, self.data[n..].to_vec());
-        let mut out = Flow::zeros(width, height);
-        let m = width * height;
-        let (ou, ov) = out.data.split_at_mut(m);
-        warp::resample(&u, width, height, ou);
-        warp::resample(&v, width, height, ov);
-        ou.iter_mut().for_each(|x| *x /= sx);
-        ov.iter_mut().for_each(|x| *x /= sy);
-        out
     }
 }

@@ -32,12 +32,16 @@
 //! - [`net`], [`train`]: the network, its training by distillation from the solver, and
 //!   test-time adaptation.
 //! - [`segment`]: rigid-motion segmentation; [`eval`]: the benchmark layouts and metrics;
-//!   [`viz`]: flow pictures.
+//!   [`viz`]: flow pictures, [`viz_key`]: their key.
 //!
 //! ## Threads and determinism
 //! The work runs on rayon's global pool (`RAYON_NUM_THREADS`, or a pool of your own around the
 //! call). The same inputs and settings give the same bytes whatever the number of threads, on one
 //! CPU model.
+
+// Per-pixel loops index several parallel planes (the flow's u and v, a mask, a weight) by one
+// pixel index; an iterator over one of them would hide that the others are read at the same place.
+#![allow(clippy::needless_range_loop)]
 
 pub mod energy;
 pub mod error;
@@ -53,6 +57,7 @@ pub mod segment;
 pub mod solver;
 pub mod train;
 pub mod viz;
+pub mod viz_key;
 pub mod warp;
 
 pub use error::{Error, Result};
@@ -60,3 +65,8 @@ pub use estimator::{Estimator, Start};
 pub use flow::Flow;
 pub use plane::Plane;
 pub use solver::{Refined, RefineConfig, Report};
+
+/// The README's Rust example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -109,6 +109,29 @@ pub fn gradients(src: &Plane) -> (Plane, Plane) {
     (gx, gy)
 }
 
+/// Moving a flow between pyramid levels (here, beside the pyramid: the flow type itself knows
+/// nothing of warping).
+impl crate::flow::Flow {
+    /// The field resampled to `width × height`, with vectors scaled by the size ratio, as the
+    /// coarse-to-fine solver needs between pyramid levels. Pixel centres are aligned:
+    /// x_src = (x + ½)·W_src/W − ½.
+    pub fn resized(&self, width: usize, height: usize) -> crate::flow::Flow {
+        let sx = self.width as f32 / width as f32;
+        let sy = self.height as f32 / height as f32;
+        let n = self.pixels();
+        let u = crate::plane::Plane::from_vec(self.width, self.height, self.data[..n].to_vec());
+        let v = crate::plane::Plane::from_vec(self.width, self.height, self.data[n..].to_vec());
+        let mut out = crate::flow::Flow::zeros(width, height);
+        let m = width * height;
+        let (ou, ov) = out.data.split_at_mut(m);
+        crate::warp::resample(&u, width, height, ou);
+        crate::warp::resample(&v, width, height, ov);
+        ou.iter_mut().for_each(|x| *x /= sx);
+        ov.iter_mut().for_each(|x| *x /= sy);
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -62,6 +62,25 @@ pub fn colorize(flow: &Flow, max_flow: Option<f32>) -> DynamicImage {
     DynamicImage::ImageRgb8(img)
 }
 
+/// The end-point error of `flow` against the truth as a heat map: black at 0, through red and
+/// yellow to white at `max_error` px and beyond; pixels where the truth is unknown are blue-gray.
+pub fn error_map(flow: &Flow, truth: &Flow, valid: &[bool], max_error: f32) -> DynamicImage {
+    let (w, h) = (flow.width, flow.height);
+    let mut img = RgbImage::new(w as u32, h as u32);
+    for (i, px) in img.pixels_mut().enumerate() {
+        if !valid.get(i).copied().unwrap_or(false) {
+            *px = image::Rgb([70, 80, 100]);
+            continue;
+        }
+        let (du, dv) = (flow.u()[i] - truth.u()[i], flow.v()[i] - truth.v()[i]);
+        let t = ((du * du + dv * dv).sqrt() / max_error).clamp(0.0, 1.0);
+        // Black → red → yellow → white, each a third of the range.
+        let ramp = |lo: f32| ((t - lo) * 3.0).clamp(0.0, 1.0);
+        *px = image::Rgb([(255.0 * ramp(0.0)) as u8, (255.0 * ramp(1.0 / 3.0)) as u8, (255.0 * ramp(2.0 / 3.0)) as u8]);
+    }
+    DynamicImage::ImageRgb8(img)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -259,7 +259,7 @@ fn refine_takes_given_motions_and_refuses_ones_that_do_not_fit() {
 
     let refine = |labels: &Path, json: &Path, extra: &[&str], needle: &str| {
         let mut args: Vec<&std::ffi::OsStr> = vec!["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--motion-labels".as_ref(), labels.as_os_str(), "--motions-json".as_ref(), json.as_os_str()];
-        args.extend(extra.iter().map(|s| std::ffi::OsStr::new(s)));
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
         fails_with(&args, needle);
     };
     refine(&labels, &json, &["--epipolar", "f"], "go with --epipolar motions");

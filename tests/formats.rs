@@ -50,8 +50,8 @@ fn kitti_png_round_trips_on_its_grid() {
     kitti::write(&p, &f, Some(&valid)).unwrap();
     let (g, v) = kitti::read(&p).unwrap();
     assert_eq!(v, valid);
-    for i in 0..f.pixels() {
-        if valid[i] {
+    for (i, _) in valid.iter().enumerate().filter(|(_, ok)| **ok) {
+        {
             assert_eq!(f.u()[i].to_bits(), g.u()[i].to_bits());
             assert_eq!(f.v()[i].to_bits(), g.v()[i].to_bits());
         }

@@ -285,7 +285,7 @@ fn refine_initialisers_and_bad_model_files() {
     assert!(m.info.get("data").is_some_and(|d| d.contains("dead-leaves")), "{:?}", m.info);
     ok(bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("leaves.flo")).arg("--model").arg(&leaves));
     assert!(epiflow::io::flo::read(&d.join("leaves.flo")).unwrap().is_finite());
-    // So does the student distilled from the solver (session 16), which says it learned from
+    // So does the student distilled from the solver (06f1b57's models/pwc-distilled.safetensors), which says it learned from
     // teacher flows.
     let distilled = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwc-distilled.safetensors");
     let m = weights::load(&distilled).unwrap();

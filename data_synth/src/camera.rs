@@ -71,13 +71,13 @@ impl Rigid {
     }
 }
 
-/// [a]ₓ, the cross-product matrix.
+/// \[a\]ₓ, the cross-product matrix.
 pub fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
 }
 
 /// Fundamental matrix of a point set moving by `relative` (first camera frame → second camera
-/// frame), both views with intrinsics K: F = K⁻ᵀ [t]ₓ R K⁻¹, so x₂ᵀ F x₁ = 0. Scaled to unit
+/// frame), both views with intrinsics K: F = K⁻ᵀ \[t\]ₓ R K⁻¹, so x₂ᵀ F x₁ = 0. Scaled to unit
 /// Frobenius norm.
 pub fn fundamental(k: &Intrinsics, relative: &Rigid) -> Matrix3<f64> {
     let ki = k.matrix().try_inverse().expect("K is invertible");

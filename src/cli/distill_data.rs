@@ -36,7 +36,7 @@ pub struct DistillDataArgs {
     #[arg(long)]
     pub pairs: PathBuf,
     /// Output folder (flows, masks, confidence, manifests).
-    #[arg(long)]
+    #[arg(short, long, value_name = "DIR")]
     pub out: PathBuf,
     /// This process's shard, INDEX/COUNT (0-based), e.g. $SLURM_ARRAY_TASK_ID/16.
     #[arg(long, default_value = "0/1", value_parser = parse_shard)]

@@ -26,12 +26,21 @@ pub struct EvalArgs {
     /// layouts), or the EPIFLOW_DATA environment variable.
     #[arg(long, env = "EPIFLOW_DATA", value_name = "DIR")]
     pub data: PathBuf,
-    /// Only pairs whose id matches this pattern (`*` and `?` wildcards; several separated by commas).
-    #[arg(long)]
+    /// Only the pairs whose id matches this pattern (`*` and `?` wildcards; several separated
+    /// by commas), e.g. 'middlebury/*'.
+    #[arg(long = "only", alias = "pairs", value_name = "PATTERN")]
     pub pairs: Option<String>,
     /// Keep the flows here as `<stem>.flo`, with `times.json`.
-    #[arg(long)]
+    #[arg(long, value_name = "DIR")]
     pub out_dir: Option<PathBuf>,
+    /// With --out-dir: also each flow's colour-wheel picture with its key (`<stem>_viz.png`) and
+    /// its end-point error against the truth (`<stem>_err.png`: black 0, red, yellow, white at
+    /// --max-error px and beyond; blue-gray where the truth is unknown).
+    #[arg(long, requires = "out_dir")]
+    pub viz: bool,
+    /// The error at which `<stem>_err.png` saturates, in pixels.
+    #[arg(long, default_value_t = 5.0, value_name = "PX")]
+    pub max_error: f32,
     /// Write the results as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -152,7 +161,7 @@ impl Start {
                 let mut f = l.gt.clone();
                 let (u, v) = f.planes_mut();
                 for ((u, v), &ok) in u.iter_mut().zip(v.iter_mut()).zip(&l.valid) {
-                    if !ok || !(u.is_finite() && v.is_finite()) {
+                    if !ok || !u.is_finite() || !v.is_finite() {
                         (*u, *v) = (0.0, 0.0);
                     }
                 }
@@ -186,6 +195,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if a.confidence && a.no_refine {
         bail!("--confidence scores the solver's confidence map; it needs the solver (drop --no-refine)");
     }
+    if !(a.max_error.is_finite() && a.max_error > 0.0) {
+        bail!("--max-error must be a positive number of pixels, got {}", a.max_error);
+    }
     // The JSON output is checked before any pair is solved, and written whole at the end.
     let mut outs = match &a.json {
         Some(j) => Some(Outputs::plan(&[], &[("--json", j.as_path(), Kind::Json)])?),
@@ -197,7 +209,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     let pairs = selected(datasets::discover(&a.data)?, &a.pairs);
     if pairs.is_empty() {
         match &a.pairs {
-            Some(p) => bail!("no pairs under {} match --pairs {p}", a.data.display()),
+            Some(p) => bail!("no pairs under {} match --only {p}", a.data.display()),
             None => bail!("no pairs found under {}", a.data.display()),
         }
     }
@@ -243,6 +255,12 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let (all, noc) = score(&flow, &l.gt, &l.valid, l.noc.as_deref());
         if let Some(d) = &a.out_dir {
             flo::write(&d.join(format!("{}.flo", p.stem())), &flow)?;
+            if a.viz {
+                let scale = epiflow::viz::max_magnitude(&l.gt);
+                atomic::write_bytes(&d.join(format!("{}_viz.png", p.stem())), &super::pair_args::picture(&flow, Some(scale), true)?)?;
+                let err = epiflow::viz::error_map(&flow, &l.gt, &l.valid, a.max_error);
+                atomic::write_bytes(&d.join(format!("{}_err.png", p.stem())), &epiflow::io::image::encode_png(&err)?)?;
+            }
         }
         times.insert(p.stem(), seconds);
         rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds, init: init_scores, init_seconds, rematch, confidence });

@@ -50,6 +50,9 @@ pub struct PairArgs {
     /// `<frame>_viz.png` per flow).
     #[arg(long, value_name = "FILE", num_args = 0..=1, help_heading = "Input/output")]
     pub viz: Option<Option<PathBuf>>,
+    /// Add a key under the --viz picture: the colour wheel and its scale in pixels.
+    #[arg(long, requires = "viz", help_heading = "Input/output")]
+    pub viz_key: bool,
     /// Flow magnitude at full saturation in --viz, for a fixed scale across frames [default:
     /// the flow's own largest].
     #[arg(long, value_name = "PX", help_heading = "Input/output")]
@@ -98,10 +101,20 @@ impl PairArgs {
     pub fn write(&self, outs: &mut Outputs, flow: &Flow) -> Result<()> {
         write_flow(outs, self.out(), flow)?;
         if let Some(p) = self.viz()? {
-            outs.write(p, &io::image::encode_png(&viz::colorize(flow, self.max_flow))?)?;
+            outs.write(p, &picture(flow, self.max_flow, self.viz_key)?)?;
         }
         Ok(())
     }
+}
+
+/// The PNG bytes of a flow's colour-wheel picture, with its key under it if asked.
+pub fn picture(flow: &Flow, max_flow: Option<f32>, key: bool) -> Result<Vec<u8>> {
+    let img = viz::colorize(flow, max_flow);
+    if !key {
+        return Ok(io::image::encode_png(&img)?);
+    }
+    let scale = max_flow.unwrap_or_else(|| viz::max_magnitude(flow));
+    Ok(io::image::encode_png(&image::DynamicImage::ImageRgb8(epiflow::viz_key::with_key(&img.to_rgb8(), scale)))?)
 }
 
 /// Two frames, checked from their headers (same size, within `cfg`'s memory bound) before either

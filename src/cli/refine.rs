@@ -88,7 +88,19 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         *ep = EpipolarParams { weight: ep.weight, sampson_cut: ep.sampson_cut, motions: Some(Arc::new(m)), ..EpipolarParams::motions() };
     }
     let (init, init_seconds) = super::init_args::timed(&a.init.resolve()?, &first, &second)?;
-    let mut r = solver::refine_owned(&first, &second, &cfg, init)?;
+    // The levels as they are solved, on a terminal (a 4000×3000 pair takes over a minute).
+    let bar = super::verbosity::bar(1, "{msg:>12} {bar:40} {percent:>3}% {elapsed}");
+    if !bar.is_hidden() {
+        let b = bar.clone();
+        cfg.progress = solver::Progress::new(move |phase, done, total| {
+            b.set_length(total.max(1));
+            b.set_position(done);
+            b.set_message(phase.to_string());
+        });
+    }
+    let solved = solver::refine_owned(&first, &second, &cfg, init);
+    bar.finish_and_clear();
+    let mut r = solved?;
     r.report.seconds += init_seconds;
     a.io.write(&mut outs, &r.forward)?;
     if let Some(p) = &a.backward {

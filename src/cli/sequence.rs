@@ -11,7 +11,6 @@ use epiflow::io::outputs::{Kind, Outputs};
 use epiflow::io::{self, sequence};
 use epiflow::plane::Plane;
 use epiflow::solver::{self, memory, RefineConfig};
-use epiflow::viz;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -120,7 +119,7 @@ fn solve_pair(a: &RefineArgs, cfg: &RefineConfig, init: &super::init_args::Init,
     let r = solver::refine_owned(first, second, cfg, start)?;
     write_flow(&mut o, &outs.flow, &r.forward)?;
     if let Some(p) = &outs.viz {
-        o.write(p, &io::image::encode_png(&viz::colorize(&r.forward, a.io.max_flow))?)?;
+        o.write(p, &super::pair_args::picture(&r.forward, a.io.max_flow, a.io.viz_key)?)?;
     }
     if let Some(p) = &outs.occ {
         let occ = Plane::new(first.width, first.height, r.visible.iter().map(|&v| 1.0 - v).collect())?;

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 #[derive(Args, Debug)]
 pub struct SynthArgs {
     /// Output folder.
-    #[arg(long)]
+    #[arg(short, long, value_name = "DIR")]
     pub out: PathBuf,
     /// Number of pairs.
     #[arg(long, default_value_t = 10)]

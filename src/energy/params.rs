@@ -49,7 +49,7 @@ pub struct EnergyParams {
     pub linearize: bool,
 }
 
-/// The kernel of a serialised configuration without the field: one written before session 9
+/// The kernel of a serialised configuration without the field: one written before 553417f
 /// (a `--report`'s `config`), when every data term sampled bilinearly.
 fn bilinear() -> Kernel {
     Kernel::Bilinear

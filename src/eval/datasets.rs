@@ -133,7 +133,7 @@ pub fn discover(root: &Path) -> Result<Vec<Pair>> {
     let mut out = Vec::new();
     walk(root, root, &mut out);
     out.sort_by(|a, b| a.id.cmp(&b.id));
-    if let Some(bad) = out.iter().find_map(|p| incomplete_synth(p)) {
+    if let Some(bad) = out.iter().find_map(incomplete_synth) {
         return Err(Error::Invalid(bad));
     }
     Ok(out)

@@ -112,7 +112,7 @@ mod tests {
         let mut f = Flow::zeros(4, 1);
         {
             let (u, v) = f.planes_mut();
-            u.copy_from_slice(&[1000.0, -512.0, 511.984375, 3.25]);
+            u.copy_from_slice(&[1000.0, -512.0, 511.984_38, 3.25]);
             v.copy_from_slice(&[0.0, 0.0, -600.0, -1.5]);
         }
         assert_eq!(out_of_range(&f), 2);

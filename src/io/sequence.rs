@@ -31,7 +31,9 @@ fn split(name: &str) -> Option<(String, u128, String)> {
 /// The frames among `files` by the module's rule, in order (the files may come from several
 /// folders only if their names alone tell them apart).
 pub fn frames_in(files: &[PathBuf]) -> Vec<PathBuf> {
-    let mut groups: BTreeMap<(String, String), Vec<(u128, String, PathBuf)>> = BTreeMap::new();
+    // (prefix, suffix) → the group's (number, name, path).
+    type Groups = BTreeMap<(String, String), Vec<(u128, String, PathBuf)>>;
+    let mut groups: Groups = BTreeMap::new();
     for p in files.iter().filter(|p| is_frame_file(p)) {
         let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         if let Some((prefix, number, suffix)) = split(&name) {

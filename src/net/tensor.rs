@@ -29,7 +29,7 @@ pub fn concat(parts: &[&Tensor]) -> Tensor {
     ndarray::concatenate(Axis(0), &views).expect("concatenated tensors share height and width")
 }
 
-/// Splits `t` along the channels into pieces of `sizes` channels (the adjoint of [`concat`]).
+/// Splits `t` along the channels into pieces of `sizes` channels (the adjoint of [`concat()`]).
 pub fn split(t: &Tensor, sizes: &[usize]) -> Vec<Tensor> {
     let mut start = 0;
     sizes

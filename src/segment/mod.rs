@@ -21,7 +21,7 @@
 //! 5. Every pixel is labelled: where the flow is occluded or leaves the frame its data cost is
 //!    0, so the boundary price gives it its neighbours' motion.
 //!
-//! Why not label each pixel by its smallest residual (sessions 4–11): in the flat interior of a
+//! Why not label each pixel by its smallest residual (tried from b38ac64 to 2ee0fce): in the flat interior of a
 //! surface the estimated flow is interpolated, not measured, so its residuals there say little,
 //! and a merge threshold on median residuals cannot tell the planar parts of one rigid motion
 //! (each admits a family of F) from a slow object; the cost per motion and the boundary price
@@ -300,6 +300,7 @@ enum Move {
 
 /// Every merge of two motions a < b into one F fitted to both's usable pixels, with what it
 /// raises the energy by (from `energy`, that of `labels`).
+#[allow(clippy::too_many_arguments)]
 fn merge_moves(potts: &Potts, flow: &Flow, inside: &[bool], data: &[Vec<f64>], labels: &[u8], energy: f64, cap: f64, margin: f64) -> Vec<(Move, f64)> {
     let k = data.len();
     let pairs: Vec<(usize, usize)> = (0..k).flat_map(|a| (a + 1..k).map(move |b| (a, b))).collect();

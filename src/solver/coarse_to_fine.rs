@@ -174,7 +174,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     if moved < cfg.rematch_trigger as f64 {
         return finish(solved, RematchReport { moved, ..Default::default() });
     }
-    let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, ..cfg.clone() };
+    let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, progress: cfg.progress.phase("second solve"), ..cfg.clone() };
     // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the
     // peak is the first solve's plus the flows it returned (1184×888: 286 B/px, 315 with the
     // full-size start held and the finest frames copied).
@@ -251,8 +251,15 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), ..Default::default() };
     let finest = cfg.skip_finest.min(count - 1);
     let ((mut fwd, mut bwd), mut alt) = entering();
+    let level_px = |l: usize| (sizes[l].0 * sizes[l].1) as u64;
+    let total_px: u64 = (finest..count).map(level_px).sum();
+    let mut done_px = 0u64;
     let mut l = count;
     while l > finest {
+        if l < count {
+            done_px += level_px(l);
+            cfg.progress.tick(done_px, total_px);
+        }
         l -= 1;
         let (w, h) = sizes[l];
         if (fwd.width, fwd.height) != (w, h) {
@@ -340,6 +347,7 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         }
         report.levels.push(lr);
     }
+    cfg.progress.tick(total_px, total_px);
     if finest > 0 {
         fwd = fwd.resized(first.width, first.height);
         bwd = bwd.resized(first.width, first.height);

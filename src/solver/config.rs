@@ -50,7 +50,7 @@ pub struct RefineConfig {
     /// Levels just below the finest solved one that are left unsolved (the flow passes through
     /// their grid to the finest), so that the pyramid's last step is this many steps longer:
     /// with 1, 0.72 at the scale factor 0.85. The level below them is solved longer instead
-    /// (`penultimate_iterations`). Session 18, against 0: Middlebury 0.2481 → 0.2470, KITTI 2012
+    /// (`penultimate_iterations`). Measured at 21451ca, against 0: Middlebury 0.2481 → 0.2470, KITTI 2012
     /// 0.4679 → 0.4622, the stereo pair 1.754 → 1.750, held-out data_synth 1.907 → 1.908,
     /// Chairs 2.518 → 2.530, Sintel clean 3.712 → 3.828 and final 10.476 → 12.442 (market_5
     /// flips with nearly any change), 3.54× → 3.30× DeepFlow's time on Middlebury.
@@ -127,6 +127,53 @@ pub struct RefineConfig {
     /// refused before anything is allocated. `None`: the memory available when the solve starts.
     #[serde(default)]
     pub max_memory: Option<u64>,
+    /// Called as the solve goes (see [`Progress`]); not a setting: it never changes the flow.
+    #[serde(skip)]
+    pub progress: Progress,
+}
+
+/// The function a [`Progress`] calls: (phase, pixels done, pixels in all).
+pub type ProgressHook = std::sync::Arc<dyn Fn(&str, u64, u64) + Send + Sync>;
+
+/// A caller's view of a solve as it goes: after each pyramid level, the hook gets the phase
+/// ("levels", then "second solve" for the re-match's), the pixels of the levels done so far and
+/// those of all the phase's levels.
+#[derive(Clone, Default)]
+pub struct Progress {
+    hook: Option<ProgressHook>,
+    phase: &'static str,
+}
+
+impl Progress {
+    /// A hook called with (phase, pixels done, pixels in all).
+    pub fn new(hook: impl Fn(&str, u64, u64) + Send + Sync + 'static) -> Progress {
+        Progress { hook: Some(std::sync::Arc::new(hook)), phase: "levels" }
+    }
+
+    /// The same hook under another phase's name.
+    pub fn phase(&self, phase: &'static str) -> Progress {
+        Progress { hook: self.hook.clone(), phase }
+    }
+
+    /// Reports `done` of `total`.
+    pub fn tick(&self, done: u64, total: u64) {
+        if let Some(h) = &self.hook {
+            h(if self.phase.is_empty() { "levels" } else { self.phase }, done, total);
+        }
+    }
+}
+
+impl std::fmt::Debug for Progress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.hook.is_some() { "Progress(hook)" } else { "Progress(none)" })
+    }
+}
+
+/// Two settings are equal whatever their hooks: a hook is not a setting.
+impl PartialEq for Progress {
+    fn eq(&self, _: &Progress) -> bool {
+        true
+    }
 }
 
 /// Upper bounds on the settings whose cost grows without limit, so that no setting turns a solve
@@ -212,6 +259,7 @@ impl Default for RefineConfig {
             rematch_levels: 8,
             rematch_trigger: 0.1,
             max_memory: None,
+            progress: Progress::default(),
         }
     }
 }

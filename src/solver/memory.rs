@@ -78,7 +78,7 @@ pub fn parse_size(s: &str) -> std::result::Result<u64, String> {
     };
     let x: f64 = num.trim().parse().map_err(|_| format!("'{s}' is not a size such as 8G, 512M or 1000000"))?;
     let bytes = x * (1u64 << shift) as f64;
-    if !(bytes.is_finite() && bytes >= 1.0 && bytes < 1.8e19) {
+    if !(bytes.is_finite() && (1.0..1.8e19).contains(&bytes)) {
         return Err(format!("'{s}' is not a positive size"));
     }
     Ok(bytes as u64)

@@ -9,7 +9,7 @@
 //!   Pixels are coloured like a chequerboard; a pixel's neighbours all have the other colour, so
 //!   each half-sweep solves every pixel of one colour exactly (its 2×2 block, u and v coupled)
 //!   given the other colour. The half-sweeps run as a wavefront over bands of rows, cache-blocked
-//!   in time (see [`RedBlack::apply`]), with the result of whole sweeps bit for bit. The
+//!   in time (see `RedBlack::apply`), with the result of whole sweeps bit for bit. The
 //!   sequence R, B, R, …, R is a palindrome, which
 //!   makes the operator symmetric, and it is positive definite because Gauss–Seidel converges
 //!   on a symmetric positive definite A — so it is a valid H₀ for L-BFGS (Nocedal & Wright

@@ -57,7 +57,8 @@ pub fn prepare(start: Flow, width: usize, height: usize) -> Result<(Flow, usize)
 /// explains it equally and none is measured.
 pub fn featureless(frame: &Plane) -> bool {
     let (lo, hi) = frame.data.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
-    !(hi - lo > 0.0)
+    // NaN-free by `check_inputs`: hi ≥ lo, equal when every pixel is the same.
+    hi <= lo
 }
 
 #[cfg(test)]

@@ -10,7 +10,48 @@ use super::source::Source;
 use crate::error::{Error, Result};
 use crate::net::Pwc;
 use data_synth::rng::Rng;
-use indicatif::{ProgressBar, ProgressStyle};
+use progress::Bar;
+
+/// The training's progress bar on stderr: indicatif's with the `cli` feature, nothing without.
+mod progress {
+    #[cfg(feature = "cli")]
+    pub struct Bar(indicatif::ProgressBar);
+    #[cfg(not(feature = "cli"))]
+    pub struct Bar;
+
+    impl Bar {
+        #[cfg(feature = "cli")]
+        pub fn new(shown: bool, len: u64, at: u64) -> Bar {
+            let bar = if shown { indicatif::ProgressBar::new(len) } else { indicatif::ProgressBar::hidden() };
+            if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} (eta {eta}) {msg}") {
+                bar.set_style(style);
+            }
+            bar.set_position(at);
+            Bar(bar)
+        }
+        #[cfg(not(feature = "cli"))]
+        pub fn new(_shown: bool, _len: u64, _at: u64) -> Bar {
+            Bar
+        }
+        pub fn step(&self, _message: String) {
+            #[cfg(feature = "cli")]
+            {
+                self.0.inc(1);
+                self.0.set_message(_message);
+            }
+        }
+        pub fn println(&self, line: String) {
+            #[cfg(feature = "cli")]
+            self.0.suspend(|| eprintln!("{line}"));
+            #[cfg(not(feature = "cli"))]
+            eprintln!("{line}");
+        }
+        pub fn finish(&self) {
+            #[cfg(feature = "cli")]
+            self.0.finish_and_clear();
+        }
+    }
+}
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -74,9 +115,7 @@ pub fn run(net: &Pwc, params: &mut [f32], adam: &mut Adam, source: &dyn Source, 
         return Err(Error::Invalid(format!("the run is at step {}, past the {} steps asked", adam.t, cfg.steps)));
     }
     let t0 = Instant::now();
-    let bar = if cfg.progress { ProgressBar::new(cfg.steps) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} (eta {eta}) {msg}").expect("template"));
-    bar.set_position(adam.t);
+    let bar = Bar::new(cfg.progress, cfg.steps, adam.t);
     let mut out = TrainOutcome::default();
     let mut window = Vec::new();
     while adam.t < cfg.steps {
@@ -110,11 +149,10 @@ pub fn run(net: &Pwc, params: &mut [f32], adam: &mut Adam, source: &dyn Source, 
         adam.step(params, &g, learning_rate(cfg, step));
         out.losses.push(loss);
         window.push(loss);
-        bar.inc(1);
-        bar.set_message(format!("loss {loss:.4}"));
+        bar.step(format!("loss {loss:.4}"));
         if cfg.log_every > 0 && adam.t.is_multiple_of(cfg.log_every) {
             let mean = window.iter().sum::<f64>() / window.len() as f64;
-            eprintln!("step {:>6}/{}  loss {mean:.4}  |g| {norm:.3}  lr {:.2e}  {:.0} s", adam.t, cfg.steps, learning_rate(cfg, step), t0.elapsed().as_secs_f64());
+            bar.println(format!("step {:>6}/{}  loss {mean:.4}  |g| {norm:.3}  lr {:.2e}  {:.0} s", adam.t, cfg.steps, learning_rate(cfg, step), t0.elapsed().as_secs_f64()));
             window.clear();
         }
         if cfg.checkpoint_every > 0 && adam.t.is_multiple_of(cfg.checkpoint_every) && adam.t < cfg.steps {
@@ -122,7 +160,7 @@ pub fn run(net: &Pwc, params: &mut [f32], adam: &mut Adam, source: &dyn Source, 
         }
     }
     checkpoint(params, adam)?;
-    bar.finish_and_clear();
+    bar.finish();
     out.seconds = t0.elapsed().as_secs_f64();
     Ok(out)
 }

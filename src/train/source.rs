@@ -7,7 +7,6 @@ use crate::io;
 use crate::plane::Plane;
 use data_synth::photo::Photo;
 use data_synth::rng::Rng;
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -67,33 +66,7 @@ impl Source for SynthSource {
     }
 }
 
-/// One line of a distill-data manifest (paths relative to the manifest's folder, except the
-/// frames, which are where they were read).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct ManifestEntry {
-    /// The pair's id (its path under --pairs, with the frame names).
-    pub id: String,
-    /// First frame.
-    pub frame1: PathBuf,
-    /// Second frame.
-    pub frame2: PathBuf,
-    /// Forward flow (.flo).
-    pub forward: PathBuf,
-    /// Backward flow (.flo).
-    pub backward: PathBuf,
-    /// Occlusion mask (PNG, 255 = occluded).
-    pub occlusion: PathBuf,
-    /// Confidence (8-bit PNG, 255 = 1).
-    pub confidence: PathBuf,
-    /// Frame size.
-    pub width: usize,
-    /// Frame size.
-    pub height: usize,
-    /// Mean confidence.
-    pub mean_confidence: f64,
-    /// Teacher seconds.
-    pub seconds: f64,
-}
+pub use super::teacher::ManifestEntry;
 
 /// The teacher's flows from one or more distill-data folders.
 #[derive(Clone, Debug)]

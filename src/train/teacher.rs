@@ -16,7 +16,7 @@
 //! AUSE over all of ../shared/data): a wrong flow is rarely wrong at one pixel alone, while a
 //! single pixel's consistency can be good by chance; see `CONFIDENCE_RADIUS`.
 
-use super::source::ManifestEntry;
+use serde::{Deserialize, Serialize};
 use crate::energy::occlusion::{consistency, visibility, OcclusionCheck};
 use crate::error::{Error, Result};
 use crate::eval::datasets::{is_image, natural_key};
@@ -27,6 +27,34 @@ use crate::solver::{refine_owned, RefineConfig};
 use crate::warp::Warped;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// One line of a distill-data manifest (paths relative to the manifest's folder, except the
+/// frames, which are where they were read).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ManifestEntry {
+    /// The pair's id (its path under --pairs, with the frame names).
+    pub id: String,
+    /// First frame.
+    pub frame1: PathBuf,
+    /// Second frame.
+    pub frame2: PathBuf,
+    /// Forward flow (.flo).
+    pub forward: PathBuf,
+    /// Backward flow (.flo).
+    pub backward: PathBuf,
+    /// Occlusion mask (PNG, 255 = occluded).
+    pub occlusion: PathBuf,
+    /// Confidence (8-bit PNG, 255 = 1).
+    pub confidence: PathBuf,
+    /// Frame size.
+    pub width: usize,
+    /// Frame size.
+    pub height: usize,
+    /// Mean confidence.
+    pub mean_confidence: f64,
+    /// Teacher seconds.
+    pub seconds: f64,
+}
 
 /// One unlabeled pair.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -1,6 +1,6 @@
 //! A known fundamental matrix for mode `gtf`, from `--calib`:
-//! - `rectified`: a rectified stereo pair, x'ᵀFx = y − y' (F = [[0,0,0],[0,0,−1],[0,1,0]]);
-//! - JSON with `"F"`, or with `"K"`, `"R"`, `"t"` (and optionally `"K2"`): F = K₂⁻ᵀ[t]ₓRK⁻¹,
+//! - `rectified`: a rectified stereo pair, x'ᵀFx = y − y' (F = `[[0,0,0],[0,0,−1],[0,1,0]]`);
+//! - JSON with `"F"`, or with `"K"`, `"R"`, `"t"` (and optionally `"K2"`): F = K₂⁻ᵀ\[t\]ₓRK⁻¹,
 //!   where the second camera maps a first-camera point X to RX + t; matrices as nested rows,
 //!   or flat 9-element arrays in nalgebra's column-major order;
 //! - a data_synth `scene.json`: the static world's F (object 0);
@@ -124,10 +124,10 @@ pub fn load(spec: &str) -> Result<Matrix3<f64>> {
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Matrix3<f64>> {
     let text = std::str::from_utf8(bytes).map_err(|_| Error::format(path, "not UTF-8 text"))?;
     let f = if text.trim_start().starts_with('{') {
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;
+        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;
         from_json(&v)
     } else {
-        from_kitti(&text)
+        from_kitti(text)
     }
     .map_err(|r| Error::format(path, r))?;
     if !f.iter().all(|x| x.is_finite()) || f.norm() == 0.0 {

@@ -12,7 +12,7 @@
 //! algebraic fit minimises the geometric (Sampson) error.
 
 use super::gram::{h, Correspondences, Matrix9};
-use super::sampson::{distance_and_denominator, residual};
+use super::distance::{distance_and_denominator, residual};
 use crate::flow::Flow;
 use nalgebra::Matrix3;
 use rayon::prelude::*;

@@ -11,6 +11,7 @@
 //! - [`subspace`]: the union-of-subspaces loss (Eq. 10) in closed form over all pixels.
 
 pub mod calib;
+pub mod distance;
 pub mod eight_point;
 pub mod gram;
 pub mod lowrank;

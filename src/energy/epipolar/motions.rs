@@ -56,7 +56,7 @@ impl Motions {
     pub fn decode(labels: &Path, png: &[u8], json: &Path, text: &[u8]) -> Result<Motions> {
         let (w, h, l) = crate::io::image::labels_from(labels, crate::io::image::decode_bytes(labels, png)?)?;
         let text = std::str::from_utf8(text).map_err(|_| Error::format(json, "not UTF-8 text"))?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::format(json, format!("not valid JSON: {e}")))?;
+        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| Error::format(json, format!("not valid JSON: {e}")))?;
         let list = v.get("motions").and_then(|m| m.as_array()).ok_or_else(|| Error::format(json, "no \"motions\" list"))?;
         let mut fs: Vec<Option<Matrix3<f64>>> = Vec::new();
         for m in list {

@@ -1,6 +1,6 @@
 //! 2-D convolution by im2col and one GEMM.
 //!
-//! y[o, p] = b[o] + Σ_{c,ky,kx} W[o, c, ky, kx] · x[c, s·py + ky − pad, s·px + kx − pad]
+//! `y[o, p] = b[o] + Σ_{c,ky,kx} W[o, c, ky, kx] · x[c, s·py + ky − pad, s·px + kx − pad]`
 //! (zero outside the input). With the patch matrix X_col (cin·k² × Ho·Wo):
 //!   forward   Y = W·X_col + b,
 //!   backward  ∂W += ∂Y·X_colᵀ,  ∂b += Σ_p ∂Y[·, p],  ∂X_col = Wᵀ·∂Y, then col2im (the adjoint of

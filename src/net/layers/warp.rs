@@ -1,6 +1,6 @@
 //! Backward warping of a feature map by a flow, with the project's one bilinear sampler
-//! ([`crate::warp::Stencil`]): w[ch, p] = f[ch](p + V(p)), zero where p + V(p) leaves the frame.
-//! Backward: ∂V(p) = Σ_ch g[ch, p] ∇f[ch](p + V(p)) (the sampler's exact derivative), and ∂f is
+//! ([`crate::warp::Stencil`]): `w[ch, p] = f[ch](p + V(p))`, zero where p + V(p) leaves the frame.
+//! Backward: `∂V(p) = Σ_ch g[ch, p] ∇f[ch](p + V(p))` (the sampler's exact derivative), and ∂f is
 //! g scattered onto the four taps with the bilinear weights.
 
 use crate::net::tensor::{data, data_mut, Tensor};
