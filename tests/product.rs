@@ -157,3 +157,47 @@ fn help_groups_the_options_and_hides_the_developer_settings() {
     let said = ok(bin().args(["--threads", "1", "-q", "refine"]).arg(dir.join("img_0.png")).arg(dir.join("img_1.png")).arg("-o").arg(d.join("o.flo")).output().unwrap());
     assert!(said.trim().is_empty(), "-q printed: {said}");
 }
+
+#[test]
+fn pictures_carry_their_key_and_eval_draws_the_error() {
+    let d = Scratch::new("product-viz");
+    let dir = frames(&d, 2);
+    let (a, b) = (dir.join("img_0.png"), dir.join("img_1.png"));
+    ok(bin().arg("refine").arg(&a).arg(&b).arg("-o").arg(d.join("o.flo")).arg("--viz").arg(d.join("plain.png")).output().unwrap());
+    ok(bin().arg("refine").arg(&a).arg(&b).arg("-o").arg(d.join("o.flo")).arg("--viz").arg(d.join("keyed.png")).arg("--viz-key").output().unwrap());
+    let (plain, keyed) = (image::open(d.join("plain.png")).unwrap().to_rgb8(), image::open(d.join("keyed.png")).unwrap().to_rgb8());
+    assert_eq!(plain.width(), keyed.width());
+    assert!(keyed.height() > plain.height(), "no key strip");
+    assert!((0..plain.width()).all(|x| (0..plain.height()).all(|y| plain.get_pixel(x, y) == keyed.get_pixel(x, y))), "the key changed the picture");
+    // eval --out-dir --viz: the flow's picture and its error beside each flow.
+    ok(bin().arg("eval").arg("--data").arg(d.join("syn")).arg("--out-dir").arg(d.join("scored")).arg("--viz").args(["--init", "zero", "-q"]).output().unwrap());
+    for f in ["000000.flo", "000000_viz.png", "000000_err.png", "000001_err.png"] {
+        assert!(d.join("scored").join(f).is_file(), "no {f}");
+    }
+    let err = image::open(d.join("scored/000000_err.png")).unwrap().to_rgb8();
+    assert_eq!(err.dimensions(), (96, 72));
+}
+
+#[test]
+fn a_warm_started_sequence_starts_each_pair_from_the_lower_energy() {
+    let d = Scratch::new("product-warm");
+    // A sequence of one scene: the first frame, then the same frame shifted by 2 px twice, so
+    // that the previous pair's flow is the next pair's too.
+    ok(bin().args(["synth", "-q", "--out"]).arg(d.join("syn")).args(["--count", "1", "--width", "160", "--height", "120", "--seed", "5", "--objects", "0"]).output().unwrap());
+    let base = image::open(d.join("syn/000000/frame1.png")).unwrap().to_luma8();
+    let dir = d.join("frames");
+    std::fs::create_dir_all(&dir).unwrap();
+    for k in 0..3u32 {
+        let shifted = image::GrayImage::from_fn(160, 120, |x, y| *base.get_pixel((x + 200 - 2 * k) % 160, y));
+        shifted.save(dir.join(format!("f_{k}.png"))).unwrap();
+    }
+    // From zero, the previous pair's 2 px has the lower energy on the second pair.
+    let said = ok(bin().arg("refine").arg("--sequence").arg(&dir).arg("--out-dir").arg(d.join("warm")).args(["--warm-start", "--init", "zero"]).output().unwrap());
+    assert!(said.contains("(1 from the previous pair's flow)"), "{said}");
+    ok(bin().arg("refine").arg("--sequence").arg(&dir).arg("--out-dir").arg(d.join("cold")).args(["--init", "zero"]).output().unwrap());
+    // The first pair has no previous flow: the same bytes either way.
+    assert!(std::fs::read(d.join("warm/f_0.flo")).unwrap() == std::fs::read(d.join("cold/f_0.flo")).unwrap());
+    // Off a sequence it is refused.
+    let out = bin().arg("refine").arg(dir.join("f_0.png")).arg(dir.join("f_1.png")).arg("--warm-start").output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+}

@@ -53,6 +53,10 @@ pub struct RefineArgs {
     /// With --sequence or --video: skip the pairs whose outputs are all in --out-dir already.
     #[arg(long, help_heading = "Sequences and video")]
     pub resume: bool,
+    /// With --sequence or --video: start each pair from the previous pair's flow where that has
+    /// the lower energy than the --init start (off by default: see docs/findings.md).
+    #[arg(long, help_heading = "Sequences and video")]
+    pub warm_start: bool,
     #[command(flatten)]
     pub init: InitArgs,
     #[command(flatten)]
@@ -64,8 +68,8 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     if a.sequence.is_some() || a.video.is_some() {
         return super::sequence::run(a, cfg);
     }
-    if a.out_dir.is_some() || a.resume {
-        anyhow::bail!("--out-dir and --resume go with --sequence or --video; one pair's outputs are -o, --viz, --occ, --backward and --report");
+    if a.out_dir.is_some() || a.resume || a.warm_start {
+        anyhow::bail!("--out-dir, --resume and --warm-start go with --sequence or --video; one pair's outputs are -o, --viz, --occ, --backward and --report");
     }
     let occ = match &a.occ {
         Some(None) => anyhow::bail!("--occ needs a file name (FILE.png) for one pair; a bare --occ goes with --sequence or --video"),

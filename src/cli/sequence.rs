@@ -73,8 +73,10 @@ pub fn run(a: &RefineArgs, mut cfg: RefineConfig) -> Result<()> {
     };
     let name = |i: usize| names.get(i).cloned().unwrap_or_else(|| format!("frame_{i:06}"));
     let bar = verbosity::bar(count.unwrap_or(0) as u64, "{bar:40} {pos}/{len} pairs, {elapsed} (eta {eta}) {msg}");
-    let (mut solved, mut skipped) = (0usize, 0usize);
+    let (mut solved, mut skipped, mut warmed) = (0usize, 0usize, 0usize);
     let mut previous: Option<Plane> = None;
+    // The previous pair's flow, for --warm-start (None after a pair skipped by --resume).
+    let mut carried: Option<epiflow::flow::Flow> = None;
     let mut index = 0usize;
     loop {
         let Some(frame) = next_frame(&mut source, index, &cfg, previous.as_ref(), a)? else { break };
@@ -84,9 +86,14 @@ pub fn run(a: &RefineArgs, mut cfg: RefineConfig) -> Result<()> {
             bar.set_message(name(i));
             if a.resume && outs.done() {
                 skipped += 1;
+                carried = None;
             } else {
                 let t0 = std::time::Instant::now();
-                solve_pair(a, &cfg, &init, &first, &frame, &outs).with_context(|| format!("pair {} → {}", name(i), name(index)))?;
+                let (flow, warm) = solve_pair(a, &cfg, &init, &first, &frame, &outs, carried.take()).with_context(|| format!("pair {} → {}", name(i), name(index)))?;
+                carried = a.warm_start.then_some(flow);
+                if warm {
+                    warmed += 1;
+                }
                 solved += 1;
                 if verbosity::verbose() {
                     bar.suspend(|| eprintln!("{} → {}: {:.2} s, wrote {}", name(i), name(index), t0.elapsed().as_secs_f64(), outs.flow.display()));
@@ -108,14 +115,26 @@ pub fn run(a: &RefineArgs, mut cfg: RefineConfig) -> Result<()> {
         bail!("{index} frame(s) read: a sequence needs at least 2");
     }
     if verbosity::normal() {
-        eprintln!("{} pairs: {solved} solved, {skipped} already done; wrote {}", index - 1, out_dir.display());
+        let warm = if a.warm_start { format!(" ({warmed} from the previous pair's flow)") } else { String::new() };
+        eprintln!("{} pairs: {solved} solved{warm}, {skipped} already done; wrote {}", index - 1, out_dir.display());
     }
     Ok(())
 }
 
-fn solve_pair(a: &RefineArgs, cfg: &RefineConfig, init: &super::init_args::Init, first: &Plane, second: &Plane, outs: &PairOutputs) -> Result<()> {
+/// Solves one pair and writes its outputs; returns its flow and whether it started from
+/// `previous` (the previous pair's flow, when it has the lower energy than `init`'s start).
+#[allow(clippy::too_many_arguments)]
+fn solve_pair(a: &RefineArgs, cfg: &RefineConfig, init: &super::init_args::Init, first: &Plane, second: &Plane, outs: &PairOutputs, previous: Option<epiflow::flow::Flow>) -> Result<(epiflow::flow::Flow, bool)> {
     let mut o = Outputs::plan(&[], &outs.all())?;
-    let start = init.flow(first, second)?;
+    let mut start = init.flow(first, second)?;
+    let mut warm = false;
+    if let Some(p) = previous {
+        let e = |f: &epiflow::flow::Flow| solver::start_energy(first, second, f, cfg);
+        let zero = epiflow::flow::Flow::zeros(first.width, first.height);
+        if e(&p) < e(start.as_ref().unwrap_or(&zero)) {
+            (start, warm) = (Some(p), true);
+        }
+    }
     let r = solver::refine_owned(first, second, cfg, start)?;
     write_flow(&mut o, &outs.flow, &r.forward)?;
     if let Some(p) = &outs.viz {
@@ -126,7 +145,7 @@ fn solve_pair(a: &RefineArgs, cfg: &RefineConfig, init: &super::init_args::Init,
         o.write(p, &io::image::encode_gray_png(&occ)?)?;
     }
     o.commit()?;
-    Ok(())
+    Ok((r.forward, warm))
 }
 
 /// Frame `index` of the source (None at its end). A file is checked from its header against the

@@ -433,6 +433,17 @@ fn zero_path_wins(frames: &(Frame, Frame), init: (&Flow, &Flow), zero: (&Flow, &
     e_zero <= e_init
 }
 
+/// The energy of `flow` as a start of `first` → `second`: the data and smoothness terms at full
+/// resolution, every pixel counted (no epipolar term, which would be refitted to each flow). What
+/// a sequence's warm start picks its start by.
+pub fn start_energy(first: &Plane, second: &Plane, flow: &Flow, cfg: &RefineConfig) -> f64 {
+    let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
+    let mut c = cfg.clone();
+    c.energy.epipolar.weight = 0.0;
+    let (level, energy) = direction_energy(&frames.0, &frames.1, flow, None, &c, 1.0, false);
+    energy.eval(&level, flow, &mut Flow::zeros(flow.width, flow.height))
+}
+
 /// E(forward) + E(backward, when solved) on one level with every in-frame pixel counted.
 fn unmasked_energy((f1, f2): &(Frame, Frame), fwd: &Flow, bwd: &Flow, cfg: &RefineConfig, scale: f32) -> f64 {
     let one = |from: &Frame, to: &Frame, flow: &Flow, backward: bool| {

@@ -14,6 +14,6 @@ pub mod start;
 pub mod state;
 pub mod vecops;
 
-pub use coarse_to_fine::{check_inputs, refine, refine_owned, Refined};
+pub use coarse_to_fine::{check_inputs, refine, refine_owned, start_energy, Refined};
 pub use config::{Optimizer, Progress, RefineConfig};
 pub use report::{LevelReport, MotionsReport, RematchReport, Report, SolveReport};
