@@ -28,7 +28,7 @@ for _ in $(seq "$rounds"); do
     (cd "$peers" && "$python" peers.py --data "$data" --methods deepflow,dis_medium --pairs "$p" --threads "$threads" --repeats 1 --no-cache --out "$tmp/peers.json" >/dev/null 2>&1)
     python3 -c "import json,sys; [print(r['method'], r['pair'], r['timing']['$threads']['median_s'], r['metrics']['epe']) for r in json.load(open(sys.argv[1]))['results']]" "$tmp/peers.json"
     for b in "$@"; do
-      RAYON_NUM_THREADS=$threads "$b" eval --data "$data" --pairs "$p" --json "$tmp/e.json" >/dev/null 2>&1
+      RAYON_NUM_THREADS=$threads "$b" eval --data "$data" --only "$p" --json "$tmp/e.json" >/dev/null 2>&1
       python3 -c "import json,sys; x=json.load(open(sys.argv[1]))['pairs'][0]; print(sys.argv[2], x['id'], x['seconds'], x['all']['epe'], x['group'])" "$tmp/e.json" "$(basename "$b")"
     done
   done < "$tmp/pairs"

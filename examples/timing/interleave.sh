@@ -24,7 +24,7 @@ for _ in $(seq "$rounds"); do
     (cd "$peers" && "$python" peers.py --data "$data" --methods deepflow --pairs "middlebury/$p" --threads 2 --repeats 1 --no-cache --out "$tmp/df.json" >/dev/null 2>&1)
     python3 -c "import json,sys; x=json.load(open(sys.argv[1]))['results'][0]; print('deepflow', sys.argv[2], x['timing']['2']['median_s'])" "$tmp/df.json" "$p"
     for b in "$@"; do
-      "$b" eval --data "$data" --pairs "middlebury/$p" --json "$tmp/e.json" >/dev/null 2>&1
+      "$b" eval --data "$data" --only "middlebury/$p" --json "$tmp/e.json" >/dev/null 2>&1
       python3 -c "import json,sys; x=json.load(open(sys.argv[1]))['pairs'][0]; print(sys.argv[2], sys.argv[3], x['seconds'], x['width']*x['height'])" "$tmp/e.json" "$b" "$p"
     done
   done

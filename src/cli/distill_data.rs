@@ -13,7 +13,6 @@ use clap::Args;
 use epiflow::io::atomic;
 use epiflow::train::source::ManifestEntry;
 use epiflow::train::teacher::{discover, label, shard};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::HashSet;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -87,8 +86,7 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
     let todo: Vec<_> = mine.into_iter().filter(|p| !done.contains(&p.id)).collect();
     say!("shard {index}/{count}: {} pairs to label, {} already done", todo.len(), done.len());
     let mut file = std::fs::OpenOptions::new().append(true).open(&manifest).with_context(|| format!("opening {}", manifest.display()))?;
-    let bar = ProgressBar::new(todo.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} pairs, {elapsed} (eta {eta}) {msg}").expect("template"));
+    let bar = super::verbosity::bar(todo.len() as u64, "{bar:40} {pos}/{len} pairs, {elapsed} (eta {eta}) {msg}");
     let mut failed: Vec<(String, String)> = Vec::new();
     for p in &todo {
         bar.set_message(p.id.clone());

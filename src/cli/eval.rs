@@ -13,7 +13,6 @@ use epiflow::io::{atomic, flo};
 use epiflow::solver;
 use epiflow::train::adapt::{adapt, AdaptConfig};
 use epiflow::train::teacher::confidence;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -223,8 +222,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         std::fs::create_dir_all(d)?;
     }
     let start_from = Start::resolve(a)?;
-    let bar = ProgressBar::new(pairs.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed} < {eta}]").expect("template"));
+    let bar = super::verbosity::bar(pairs.len() as u64, "{bar:30} {pos}/{len} {msg} [{elapsed} < {eta}]");
     let mut rows = Vec::new();
     let mut times = BTreeMap::new();
     for p in &pairs {

@@ -13,7 +13,6 @@ use epiflow::eval::datasets;
 use epiflow::io::{self, atomic, flo};
 use epiflow::plane::Plane;
 use image::{DynamicImage, GrayImage};
-use indicatif::ProgressBar;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -189,7 +188,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     cfg.scene.scale_motion(a.motion);
     let end = a.start.checked_add(a.count).filter(|&e| e <= MAX_INDEX + 1).ok_or_else(|| anyhow::anyhow!("--start {} --count {} runs past the last pair index, {MAX_INDEX}", a.start, a.count))?;
     std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("--out {}: {e}", a.out.display()))?;
-    let bar = ProgressBar::new(a.count);
+    let bar = super::verbosity::bar(a.count, "{bar:40} {pos}/{len} pairs, {elapsed} (eta {eta})");
     let kept = std::sync::atomic::AtomicU64::new(0);
     (a.start..end).into_par_iter().try_for_each(|i| -> Result<()> {
         let dir = a.out.join(format!("{i:06}"));
