@@ -53,6 +53,13 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     }
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
     assert!(report["report"]["levels"].as_array().unwrap().len() >= 2);
+    // The phases: each part's seconds within the whole, the energy and the preconditioner within
+    // the runs, and the runs' counts.
+    let ph = &report["phases"];
+    let (fwd, energy, pre) = (ph["forward"].as_f64().unwrap(), ph["forward_energy"].as_f64().unwrap(), ph["forward_preconditioner"].as_f64().unwrap());
+    assert!(fwd > 0.0 && energy > 0.0 && pre > 0.0 && energy + pre <= fwd, "{ph}");
+    assert!(ph["evaluations"].as_u64().unwrap() >= ph["iterations"].as_u64().unwrap() && ph["preconditioner_applications"].as_u64().unwrap() > 0, "{ph}");
+    assert!(report["io"]["read_seconds"].as_f64().unwrap() > 0.0);
     // The re-match runs by default and says what it did.
     assert!(report["report"]["rematch"]["moved"].as_f64().is_some(), "{}", report["report"]);
 

@@ -80,8 +80,10 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     let mut inputs: Vec<&Path> = [&a.motion_labels, &a.motions_json, &a.init.model].into_iter().flatten().map(|p| p.as_path()).collect();
     let init_file = a.init.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(Path::new);
     inputs.extend(init_file);
+    let t_read = std::time::Instant::now();
     let mut outs = a.io.plan(&inputs, &[("--backward", a.backward.as_ref(), Kind::Flow), ("--occ", occ, Kind::Png), ("--report", a.report.as_ref(), Kind::Json)])?;
     let (first, second) = a.io.load(&cfg)?;
+    let read_seconds = t_read.elapsed().as_secs_f64();
     if let (Some(labels), Some(json)) = (&a.motion_labels, &a.motions_json) {
         // Given motions mean mode `motions`; any other mode asked for is a contradiction.
         anyhow::ensure!(matches!(a.solver.epipolar, None | Some(EpipolarArg::Motions)), "--motion-labels and --motions-json go with --epipolar motions");
@@ -106,6 +108,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     bar.finish_and_clear();
     let mut r = solved?;
     r.report.seconds += init_seconds;
+    let t_write = std::time::Instant::now();
     a.io.write(&mut outs, &r.forward)?;
     if let Some(p) = &a.backward {
         write_flow(&mut outs, p, &r.backward)?;
@@ -115,7 +118,9 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         outs.write(p, &io::image::encode_gray_png(&occ)?)?;
     }
     if let Some(p) = &a.report {
-        let doc = serde_json::json!({ "config": cfg, "init": a.init.name(), "init_seconds": init_seconds, "report": r.report });
+        // The write's seconds are those before the report itself (the other outputs' encoding).
+        let io = serde_json::json!({ "read_seconds": read_seconds, "write_seconds": t_write.elapsed().as_secs_f64() });
+        let doc = serde_json::json!({ "config": cfg, "init": a.init.name(), "init_seconds": init_seconds, "io": io, "phases": r.report.phases(), "report": r.report });
         outs.write(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     outs.commit()?;

@@ -224,7 +224,9 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     }
     // Side by side: a pyramid is a chain of levels, each made from the one before, and its
     // coarse levels are too small to keep two cores busy.
+    let tp = Instant::now();
     let (mut p1, mut p2) = rayon::join(|| Pyramid::build(first, count, cfg.scale_factor), || Pyramid::build(second, count, cfg.scale_factor));
+    let pyramid_seconds = tp.elapsed().as_secs_f64();
     // The levels' sizes, kept apart from the planes: a skipped level's planes are dropped.
     let sizes: Vec<(usize, usize)> = p1.levels.iter().map(|p| (p.width, p.height)).collect();
     // Level 0 is the caller's frames: the pyramid's copies are dropped here and taken again at the
@@ -248,7 +250,7 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         (paths, (init.is_some() && cfg.init_fallback).then(zero))
     };
     let start = if init.is_some() { "init" } else { "zero" };
-    let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), ..Default::default() };
+    let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), pyramid_seconds, ..Default::default() };
     let finest = cfg.skip_finest.min(count - 1);
     let ((mut fwd, mut bwd), mut alt) = entering();
     let level_px = |l: usize| (sizes[l].0 * sizes[l].1) as u64;

@@ -43,6 +43,9 @@ pub struct Lbfgs {
     converged: bool,
     /// The initial inverse Hessian H₀ (scaled by γ), when not the identity.
     precond: Option<Preconditioner>,
+    /// Applications of the preconditioner so far, and the seconds they took (for the report).
+    precond_applications: u64,
+    precond_seconds: f64,
     /// The held scaling γ of a Gauss–Seidel H₀ (set by the first correction pair).
     gamma: Option<f64>,
     /// Iterations at whose start the problem's linearised terms are linearised again.
@@ -69,9 +72,16 @@ impl Lbfgs {
             g_new: None,
             converged: false,
             precond: None,
+            precond_applications: 0,
+            precond_seconds: 0.0,
             gamma: None,
             relinearize_at: Vec::new(),
         }
+    }
+
+    /// How many times the preconditioner was applied, and the seconds that took.
+    pub fn preconditioner_use(&self) -> (u64, f64) {
+        (self.precond_applications, self.precond_seconds)
     }
 
     /// Uses H₀ = γP with the given preconditioner P (γ = sᵀy / yᵀPy of the newest pair, 1
@@ -133,7 +143,10 @@ impl Lbfgs {
         let gamma = idx.first().map_or(1.0, |&i| 1.0 / (self.rho[i] * self.ypy[i])) as f32;
         let oldest = idx.last().copied();
         if let Some(p) = self.precond.as_mut() {
+            let t0 = std::time::Instant::now();
             p.apply(&mut self.dir);
+            self.precond_applications += 1;
+            self.precond_seconds += t0.elapsed().as_secs_f64();
         }
         let mut b = oldest.map(|o| scale_dot(gamma, None, &mut self.dir, &self.y[o]));
         for k in (0..idx.len()).rev() {
@@ -167,7 +180,13 @@ impl Lbfgs {
             // application of the preconditioner, and the scale the Hessian model misses (its
             // IRLS weights are floored, so it underestimates the curvature of small residuals;
             // steps of 0.13–0.2 were accepted with γ = 1) varies little within a level.
+            let t0 = std::time::Instant::now();
+            let fresh = self.gamma.is_none();
             let gamma = *self.gamma.get_or_insert_with(|| Some(sy / p.quadratic(&self.y[i])).filter(|g| g.is_finite() && *g > 0.0).unwrap_or(1.0));
+            if fresh {
+                self.precond_applications += 1;
+                self.precond_seconds += t0.elapsed().as_secs_f64();
+            }
             ypy = sy / gamma;
         }
         if sy <= 1e-12 * ypy.max(1e-300) || !sy.is_finite() || !ypy.is_finite() {

@@ -28,6 +28,7 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
         Vec::new()
     };
     let problem = FlowProblem::new(energy, level);
+    let mut precond_use = (0u64, 0f64);
     let (flow, iters, evals, reason, energy_s, energy_start, terms) = match cfg.optimizer {
         Optimizer::InPlace => {
             let mut solver = Lbfgs::new(cfg.memory).with_tolerance_cost(cfg.tol_cost).with_max_step(4.0).with_relinearization(relinearize_at);
@@ -41,6 +42,7 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
                 .configure(|s| s.param(init).max_iters(iterations))
                 .run()
                 .map_err(|e| Error::Solver(e.to_string()))?;
+            precond_use = res.solver.preconditioner_use();
             let evals = res.problem.counts.get("cost_gradient").copied().unwrap_or(0);
             let reason = res.state.get_termination_reason().map(|r| r.text().to_string()).unwrap_or_default();
             let iters = res.state.get_iter();
@@ -89,6 +91,8 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
         termination: reason,
         seconds: t0.elapsed().as_secs_f64(),
         seconds_in_energy: energy_s,
+        preconditioner_applications: precond_use.0,
+        preconditioner_seconds: precond_use.1,
     };
     Ok((flow, report))
 }

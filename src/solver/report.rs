@@ -26,6 +26,14 @@ pub struct SolveReport {
     pub seconds: f64,
     /// Seconds spent inside energy evaluations (the rest is the optimiser and the framework).
     pub seconds_in_energy: f64,
+    /// Applications of the preconditioner (each `precondition_iterations` symmetric red-black
+    /// sweeps, or one Jacobi scaling); 0 without it.
+    #[serde(default)]
+    pub preconditioner_applications: u64,
+    /// Seconds spent applying the preconditioner (its set-up, from the Hessian model, is in
+    /// the solve's other seconds).
+    #[serde(default)]
+    pub preconditioner_seconds: f64,
 }
 
 /// One pyramid level.
@@ -54,6 +62,9 @@ pub struct Report {
     pub levels: Vec<LevelReport>,
     /// Seconds for everything.
     pub seconds: f64,
+    /// Seconds spent building the two image pyramids.
+    #[serde(default)]
+    pub pyramid_seconds: f64,
     /// Optimiser used.
     pub optimizer: String,
     /// Where the solve started: "zero", "init", or "zero (init rejected)" when the fallback
@@ -105,4 +116,55 @@ pub struct RematchReport {
     pub energy_rematched: Option<f64>,
     /// Seconds of the re-match pass, the second solve and the judging.
     pub seconds: f64,
+}
+
+/// Where a solve's seconds went, summed over the levels of the solve the report describes (with
+/// a kept re-match, the second solve's levels; the first solve's time is then in `rematch`'s).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Phases {
+    /// Building the two image pyramids.
+    pub pyramid: f64,
+    /// The forward L-BFGS runs, of which `forward_energy` in energy evaluations and
+    /// `forward_preconditioner` applying the preconditioner.
+    pub forward: f64,
+    pub forward_energy: f64,
+    pub forward_preconditioner: f64,
+    /// The backward runs (for the occlusion masks), the same way.
+    pub backward: f64,
+    pub backward_energy: f64,
+    pub backward_preconditioner: f64,
+    /// The median and guided median filters.
+    pub median: f64,
+    /// The rest of the levels: occlusion masks, the energy's set-up, resizing the flows.
+    pub other_levels: f64,
+    /// The re-match: its search pass, and its second solve when it ran.
+    pub rematch: f64,
+    /// Evaluations and L-BFGS iterations, and preconditioner applications, in all.
+    pub evaluations: u64,
+    pub iterations: u64,
+    pub preconditioner_applications: u64,
+}
+
+impl Report {
+    /// The report's seconds by phase.
+    pub fn phases(&self) -> Phases {
+        let mut p = Phases { pyramid: self.pyramid_seconds, ..Default::default() };
+        for l in &self.levels {
+            let mut solves = 0.0;
+            for s in &l.solves {
+                let (all, energy, pre) = if s.direction == "backward" { (&mut p.backward, &mut p.backward_energy, &mut p.backward_preconditioner) } else { (&mut p.forward, &mut p.forward_energy, &mut p.forward_preconditioner) };
+                *all += s.seconds;
+                *energy += s.seconds_in_energy;
+                *pre += s.preconditioner_seconds;
+                solves += s.seconds;
+                p.evaluations += s.evaluations;
+                p.iterations += s.iterations;
+                p.preconditioner_applications += s.preconditioner_applications;
+            }
+            p.median += l.median_seconds;
+            p.other_levels += (l.seconds - solves - l.median_seconds).max(0.0);
+        }
+        p.rematch = self.rematch.as_ref().map_or(0.0, |r| r.seconds);
+        p
+    }
 }
