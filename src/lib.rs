@@ -64,7 +64,7 @@ pub use error::{Error, Result};
 pub use estimator::{Estimator, Start};
 pub use flow::Flow;
 pub use plane::Plane;
-pub use solver::{Refined, RefineConfig, Report};
+pub use solver::{Preset, Refined, RefineConfig, Report};
 
 /// The README's Rust example, compiled and run as a doctest.
 #[cfg(doctest)]

@@ -162,3 +162,25 @@ fn initial_flow_is_used_when_right_and_rejected_when_wrong() {
     assert!(ew < 0.05, "{ew}");
     assert_eq!(wrong.report.start, "zero (init rejected)");
 }
+
+/// Each preset recovers the exact flow of data_synth scenes within its bound: the mean EPE over
+/// four 192×144 scenes (seed 77, 0–3 moving objects) from the built-in network's start, which is
+/// at 2.9 px alone. Measured: default 0.362, fast 0.677 (the bounds leave about 20 %).
+#[test]
+fn each_preset_recovers_synthetic_flows_within_its_bound() {
+    let (w, h) = (192, 144);
+    let cfg = common::synth_config(w, h, (0, 3));
+    for (preset, bound) in [(epiflow::Preset::Default, 0.45), (epiflow::Preset::Fast, 0.82)] {
+        let est = epiflow::Estimator::with(epiflow::RefineConfig::preset(preset), epiflow::Start::network().unwrap()).unwrap();
+        let mut sum = 0.0;
+        for i in 0..4 {
+            let s = data_synth::generate(&cfg, 77, i);
+            let (a, b) = common::synth_frames(&s, w, h);
+            let flow = est.solve(&a, &b).unwrap().forward;
+            sum += common::epe(&flow, &Flow::new(w, h, s.forward.clone()).unwrap(), 0);
+        }
+        let mean = sum / 4.0;
+        println!("{preset:?}: mean EPE {mean:.3} px on 4 scenes");
+        assert!(mean < bound, "{preset:?}: mean EPE {mean:.3} px, over its bound {bound}");
+    }
+}

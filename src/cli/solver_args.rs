@@ -79,6 +79,9 @@ pub enum OptimizerArg {
 /// Energy and solver settings.
 #[derive(Args, Debug, Clone)]
 pub struct SolverArgs {
+    /// A named set of the settings below, which the flags given then override.
+    #[arg(long, value_enum, default_value = "default", help_heading = "Pyramid and solver")]
+    pub preset: PresetArg,
     /// Weight of brightness constancy. [default: 0.5]
     #[arg(long, help_heading = "Energy")]
     pub intensity: Option<f32>,
@@ -256,10 +259,22 @@ pub struct SolverArgs {
     pub max_memory: Option<u64>,
 }
 
+/// `--preset`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PresetArg {
+    /// The best accuracy (the defaults).
+    Default,
+    /// About a quarter of the time, for video and bulk work.
+    Fast,
+}
+
 impl SolverArgs {
-    /// The configuration: defaults overridden by the flags given; fails on a bad --calib.
+    /// The configuration: the preset's, overridden by the flags given; fails on a bad --calib.
     pub fn config(&self) -> anyhow::Result<RefineConfig> {
-        let mut c = RefineConfig::default();
+        let mut c = RefineConfig::preset(match self.preset {
+            PresetArg::Default => epiflow::Preset::Default,
+            PresetArg::Fast => epiflow::Preset::Fast,
+        });
         let e = &mut c.energy;
         macro_rules! set {
             ($field:expr, $opt:expr) => {

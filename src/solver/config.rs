@@ -264,7 +264,37 @@ impl Default for RefineConfig {
     }
 }
 
+/// A named set of the solver's settings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Preset {
+    /// The defaults: the best accuracy this solver gives on the benchmark groups.
+    Default,
+    /// For video and bulk work: a coarser pyramid (0.7), 5 iterations a level (2 at the finest,
+    /// 8 before it), no occlusion test (so no backward flow), no guided median, 6 preconditioner
+    /// sweeps; the re-match stays. About a quarter of the default's time; its accuracy per group
+    /// is in the README.
+    Fast,
+}
+
 impl RefineConfig {
+    /// The settings of a preset.
+    pub fn preset(p: Preset) -> RefineConfig {
+        let d = RefineConfig::default();
+        match p {
+            Preset::Default => d,
+            Preset::Fast => RefineConfig {
+                occlusion: OcclusionCheck::None,
+                scale_factor: 0.7,
+                iterations: 5,
+                finest_iterations: 2,
+                penultimate_iterations: 8,
+                guided_median: super::median::GuidedMedian { radius: 0, ..d.guided_median },
+                precondition_iterations: 6,
+                ..d
+            },
+        }
+    }
+
     /// Whether the backward flow is solved: it is when asked for, and whenever the occlusion
     /// test needs it.
     pub fn solves_backward(&self) -> bool {

@@ -15,5 +15,5 @@ pub mod state;
 pub mod vecops;
 
 pub use coarse_to_fine::{check_inputs, refine, refine_owned, start_energy, Refined};
-pub use config::{Optimizer, Progress, RefineConfig};
+pub use config::{Optimizer, Preset, Progress, RefineConfig};
 pub use report::{LevelReport, MotionsReport, RematchReport, Report, SolveReport};
