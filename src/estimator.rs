@@ -27,8 +27,13 @@ impl Start {
         Ok(Start::Network(Box::new(default_model()?)))
     }
 
-    /// The starting flow for a pair (`None`: from zero).
+    /// The starting flow for a pair (`None`: from zero). Featureless frames get none: the solve
+    /// returns zero flow for them, and the network's pass over a large frame would cost more
+    /// than anything else (8192×8192: 45 s and 8 GB, for a flow that is thrown away).
     pub fn flow(&self, first: &Plane, second: &Plane) -> Result<Option<Flow>> {
+        if crate::solver::start::featureless(first) || crate::solver::start::featureless(second) {
+            return Ok(None);
+        }
         Ok(match self {
             Start::Zero => None,
             Start::Flow(f) => Some(f.clone()),
@@ -128,6 +133,18 @@ impl Flow {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Featureless frames start from nothing, whatever the start: no network pass, no given flow.
+    #[test]
+    fn featureless_frames_get_no_start() {
+        let flat = Plane::from_vec(40, 40, vec![0.2; 1600]);
+        let textured = Plane::from_vec(40, 40, (0..1600).map(|i| ((i * 37) % 101) as f32 / 100.0).collect());
+        let given = Start::Flow(Flow::constant(40, 40, 1.0, 0.0));
+        assert!(given.flow(&flat, &textured).unwrap().is_none());
+        assert!(Start::network().unwrap().flow(&textured, &flat).unwrap().is_none());
+        assert!(given.flow(&textured, &textured).unwrap().is_some());
+        assert!(Start::network().unwrap().flow(&textured, &textured).unwrap().is_some());
+    }
 
     #[test]
     fn arrays_round_trip_bit_exactly_and_a_wrong_shape_is_refused() {
