@@ -184,20 +184,7 @@ fn ok(cmd: &mut Command) -> String {
 }
 
 fn files(d: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![d.to_path_buf()];
-    while let Some(p) = stack.pop() {
-        for e in std::fs::read_dir(&p).unwrap() {
-            let e = e.unwrap().path();
-            if e.is_dir() {
-                stack.push(e);
-            } else {
-                out.push((e.strip_prefix(d).unwrap().to_path_buf(), std::fs::read(&e).unwrap()));
-            }
-        }
-    }
-    out.sort();
-    out
+    common::files_under(d)
 }
 
 fn manifest_ids(d: &Path) -> Vec<String> {

@@ -31,6 +31,12 @@ fn capped(bytes: u64) -> Command {
     c
 }
 
+/// The two frames of one synthetic 96×72 pair under `d`.
+fn one_pair(d: &Path) -> (PathBuf, PathBuf) {
+    let syn = synth(d, "syn", 1);
+    (syn.join("000000/frame1.png"), syn.join("000000/frame2.png"))
+}
+
 fn synth(d: &Path, name: &str, count: u64) -> PathBuf {
     let out = bin().args(["synth", "--out"]).arg(d.join(name)).args(["--width", "96", "--height", "72", "--seed", "4", "--objects", "1", "--count", &count.to_string()]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -51,24 +57,7 @@ fn ok(out: Output) -> String {
     err
 }
 
-/// Every file under `dir` with its bytes, sorted by path.
-fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let bytes = std::fs::read(&p).unwrap();
-                out.push((p, bytes));
-            }
-        }
-    }
-    out.sort();
-    out
-}
+use common::files_under as snapshot;
 
 fn gray_png(path: &Path, w: u32, h: u32, value: u8) {
     image::GrayImage::from_pixel(w, h, image::Luma([value])).save(path).unwrap();
@@ -107,8 +96,7 @@ fn an_output_that_is_an_input_or_another_output_is_refused_and_nothing_changes()
 #[test]
 fn outputs_are_checked_before_the_work_and_written_all_together_or_not_at_all() {
     let d = Scratch::new("rel-outputs");
-    let syn = synth(&d, "syn", 1);
-    let (a, b) = (syn.join("000000/frame1.png"), syn.join("000000/frame2.png"));
+    let (a, b) = one_pair(&d);
     let x = d.join("x.flo");
     std::fs::write(&x, b"the old flow").unwrap();
     let missing = d.join("missing_dir");
@@ -261,8 +249,7 @@ fn synth_writes_whole_pairs_resumes_them_and_eval_refuses_a_broken_one() {
 #[test]
 fn start_flows_are_checked_for_what_they_are() {
     let d = Scratch::new("rel-start");
-    let syn = synth(&d, "syn", 1);
-    let (a, b) = (syn.join("000000/frame1.png"), syn.join("000000/frame2.png"));
+    let (a, b) = one_pair(&d);
     let write = |name: &str, f: &epiflow::flow::Flow| {
         let p = d.join(name);
         epiflow::io::write_flow(&p, f).unwrap();
@@ -300,14 +287,13 @@ fn featureless_frames_give_zero_flow_and_zero_confidence() {
 }
 
 fn walk_find(dir: &Path, name: &str) -> Option<PathBuf> {
-    snapshot(dir).into_iter().map(|(p, _)| p).find(|p| p.file_name().is_some_and(|n| n == name))
+    snapshot(dir).into_iter().map(|(p, _)| dir.join(p)).find(|p| p.file_name().is_some_and(|n| n == name))
 }
 
 #[test]
 fn settings_that_would_run_without_end_are_refused() {
     let d = Scratch::new("rel-bounds");
-    let syn = synth(&d, "syn", 1);
-    let (a, b) = (syn.join("000000/frame1.png"), syn.join("000000/frame2.png"));
+    let (a, b) = one_pair(&d);
     let refine = |flag: &str, value: &str| bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("o.flo")).arg(format!("{flag}={value}")).output().unwrap();
     refused(refine("--median", "1000"), "median radius 1000 is more than the 10");
     refused(refine("--stages", "100000"), "stages 100000 is more than the 10");

@@ -31,6 +31,12 @@ impl InitArgs {
         self.init.as_deref().unwrap_or("net")
     }
 
+    /// The files the flags read (the model, a start flow), which no output may overwrite.
+    pub fn inputs(&self) -> Vec<&std::path::Path> {
+        let file = self.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(std::path::Path::new);
+        self.model.as_deref().into_iter().chain(file).collect()
+    }
+
     /// Whether the user gave either flag.
     pub fn given(&self) -> bool {
         self.init.is_some() || self.model.is_some()

@@ -117,6 +117,12 @@ pub fn picture(flow: &Flow, max_flow: Option<f32>, key: bool) -> Result<Vec<u8>>
     Ok(io::image::encode_png(&image::DynamicImage::ImageRgb8(epiflow::viz_key::with_key(&img.to_rgb8(), scale)))?)
 }
 
+/// The PNG bytes of the occlusion mask of a solve's visibility (255 = occluded).
+pub fn occlusion_png(width: usize, height: usize, visible: &[f32]) -> Result<Vec<u8>> {
+    let occ = Plane::new(width, height, visible.iter().map(|&v| 1.0 - v).collect())?;
+    Ok(io::image::encode_gray_png(&occ)?)
+}
+
 /// Two frames, checked from their headers (same size, within `cfg`'s memory bound) before either
 /// is decoded.
 pub fn load_pair(first: &Path, second: &Path, cfg: &RefineConfig) -> Result<(Plane, Plane)> {

@@ -8,9 +8,7 @@ use anyhow::Result;
 use clap::Args;
 use epiflow::energy::epipolar::motions::Motions;
 use epiflow::energy::epipolar::EpipolarParams;
-use epiflow::io;
 use epiflow::io::outputs::Kind;
-use epiflow::plane::Plane;
 use epiflow::solver;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -77,9 +75,8 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         None => None,
     };
     cfg.backward = a.backward.is_some() || occ.is_some();
-    let mut inputs: Vec<&Path> = [&a.motion_labels, &a.motions_json, &a.init.model].into_iter().flatten().map(|p| p.as_path()).collect();
-    let init_file = a.init.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(Path::new);
-    inputs.extend(init_file);
+    let mut inputs: Vec<&Path> = [&a.motion_labels, &a.motions_json].into_iter().flatten().map(|p| p.as_path()).collect();
+    inputs.extend(a.init.inputs());
     let t_read = std::time::Instant::now();
     let mut outs = a.io.plan(&inputs, &[("--backward", a.backward.as_ref(), Kind::Flow), ("--occ", occ, Kind::Png), ("--report", a.report.as_ref(), Kind::Json)])?;
     let (first, second) = a.io.load(&cfg)?;
@@ -114,8 +111,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         write_flow(&mut outs, p, &r.backward)?;
     }
     if let Some(p) = occ {
-        let occ = Plane::new(first.width, first.height, r.visible.iter().map(|&v| 1.0 - v).collect())?;
-        outs.write(p, &io::image::encode_gray_png(&occ)?)?;
+        outs.write(p, &super::pair_args::occlusion_png(first.width, first.height, &r.visible)?)?;
     }
     if let Some(p) = &a.report {
         // The write's seconds are those before the report itself (the other outputs' encoding).

@@ -92,8 +92,8 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         anyhow::bail!("--init and --model start a solve, and --flow segments a given flow without one: give one or the other");
     }
     let (f1, f2) = a.frames.get()?;
-    let mut inputs: Vec<&Path> = [f1, f2].into_iter().chain([&a.flow, &a.flow_backward, &a.init.model].into_iter().flatten().map(|p| p.as_path())).collect();
-    inputs.extend(a.init.init.as_deref().filter(|i| !["net", "zero", "gt"].contains(i)).map(Path::new));
+    let mut inputs: Vec<&Path> = [f1, f2].into_iter().chain([&a.flow, &a.flow_backward].into_iter().flatten().map(|p| p.as_path())).collect();
+    inputs.extend(a.init.inputs());
     let outputs: Vec<(&str, &Path, Kind)> = [("-o", Some(&a.out)), ("--overlay", a.overlay.as_ref())]
         .into_iter()
         .filter_map(|(f, p)| p.map(|p| (f, p.as_path(), Kind::Png)))

@@ -141,8 +141,7 @@ fn solve_pair(a: &RefineArgs, cfg: &RefineConfig, init: &super::init_args::Init,
         o.write(p, &super::pair_args::picture(&r.forward, a.io.max_flow, a.io.viz_key)?)?;
     }
     if let Some(p) = &outs.occ {
-        let occ = Plane::new(first.width, first.height, r.visible.iter().map(|&v| 1.0 - v).collect())?;
-        o.write(p, &io::image::encode_gray_png(&occ)?)?;
+        o.write(p, &super::pair_args::occlusion_png(first.width, first.height, &r.visible)?)?;
     }
     o.commit()?;
     Ok((r.forward, warm))
