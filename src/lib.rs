@@ -31,6 +31,7 @@
 //! - [`matching`]: the patch search that brings back large motions.
 //! - [`net`], [`train`]: the network, its training by distillation from the solver, and
 //!   test-time adaptation.
+//! - [`synth`]: synthetic pairs with exact ground truth (the `data_synth` crate's scenes).
 //! - [`segment`]: rigid-motion segmentation; [`eval`]: the benchmark layouts and metrics;
 //!   [`viz`]: flow pictures, [`viz_key`]: their key.
 //!
@@ -55,6 +56,7 @@ pub mod plane;
 pub mod pyramid;
 pub mod segment;
 pub mod solver;
+pub mod synth;
 pub mod train;
 pub mod viz;
 pub mod viz_key;

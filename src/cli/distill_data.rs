@@ -11,11 +11,10 @@ use super::solver_args::SolverArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use epiflow::io::atomic;
-use epiflow::train::source::ManifestEntry;
-use epiflow::train::teacher::{discover, label, shard};
+use epiflow::train::teacher::{discover, finished, label, manifest_line, manifest_name, shard};
 use std::collections::HashSet;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Parses "i/n".
 fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -49,19 +48,6 @@ pub struct DistillDataArgs {
     pub solver: SolverArgs,
 }
 
-/// Valid entries of a manifest whose outputs exist; a torn last line is dropped.
-fn finished(manifest: &Path, out: &Path) -> Result<Vec<ManifestEntry>> {
-    if !manifest.exists() {
-        return Ok(Vec::new());
-    }
-    let text = std::fs::read_to_string(manifest).with_context(|| format!("reading {}", manifest.display()))?;
-    Ok(text
-        .lines()
-        .filter_map(|l| serde_json::from_str::<ManifestEntry>(l).ok())
-        .filter(|e| [&e.forward, &e.backward, &e.occlusion, &e.confidence].iter().all(|p| out.join(p).is_file()))
-        .collect())
-}
-
 pub fn run(a: &DistillDataArgs) -> Result<()> {
     let cfg = a.solver.config()?;
     let init = a.init.resolve()?;
@@ -73,12 +59,12 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
     }
     let mine = shard(all, index, count);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let manifest = a.out.join(format!("manifest-{index:04}-of-{count:04}.jsonl"));
+    let manifest = a.out.join(manifest_name(index, count));
     let kept = if a.resume { finished(&manifest, &a.out)? } else { Vec::new() };
     // Rewrite the manifest whole with the entries that stand, then append to it.
     let mut text = String::new();
     for e in &kept {
-        text.push_str(&serde_json::to_string(e)?);
+        text.push_str(&manifest_line(e));
         text.push('\n');
     }
     atomic::write_bytes(&manifest, text.as_bytes())?;
@@ -92,7 +78,7 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
         bar.set_message(p.id.clone());
         match label(p, &cfg, &initialiser, &a.out) {
             Ok(entry) => {
-                writeln!(file, "{}", serde_json::to_string(&entry)?)?;
+                writeln!(file, "{}", manifest_line(&entry))?;
                 file.flush()?;
                 file.sync_data()?;
             }

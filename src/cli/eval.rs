@@ -179,9 +179,9 @@ fn pair_config(a: &EvalArgs, p: &Pair) -> Result<epiflow::solver::RefineConfig> 
     if a.solver.calib.as_deref() == Some("auto") {
         let mut s = a.solver.clone();
         s.calib = Some(auto_calib(p)?);
-        return s.config();
+        return Ok(s.config()?);
     }
-    a.solver.config()
+    Ok(a.solver.config()?)
 }
 
 pub fn run(a: &EvalArgs) -> Result<()> {

@@ -5,9 +5,9 @@
 
 use anyhow::{bail, Result};
 use clap::Args;
-use data_synth::photo::Photo;
-use data_synth::{generate_with_photos, Config};
-use std::sync::Arc;
+use data_synth::generate_with_photos;
+pub use epiflow::synth::{leaves_bank, MAX_INDEX};
+use epiflow::synth::SynthSettings;
 use epiflow::flow::Flow;
 use epiflow::eval::datasets;
 use epiflow::io::{self, atomic, flo};
@@ -77,37 +77,6 @@ fn depth_range(s: &str) -> Result<(f64, f64)> {
     Ok((a, b))
 }
 
-/// Loads every image in `dir` (sorted by name, so the stream is deterministic) as a photo texture.
-fn load_photos(dir: &Path) -> Result<Vec<Arc<Photo>>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| anyhow::anyhow!("--textures {}: {e}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| matches!(p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(), Some("png" | "jpg" | "jpeg" | "ppm" | "pgm")))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        bail!("--textures {}: no PNG, JPEG or PPM/PGM images in the folder", dir.display());
-    }
-    files
-        .iter()
-        .map(|f| {
-            let p = io::image::load_gray(f)?;
-            Photo::new(p.width, p.height, p.data).ok_or_else(|| anyhow::anyhow!("{}: too small or non-finite to be a texture", f.display()))
-        })
-        .map(|r| r.map(Arc::new))
-        .collect()
-}
-
-/// `count` dead-leaves tiles of the stream `seed`, for `flag` (`synth --leaves`, `distill
-/// --synth-leaves`): a clear error above `leaves::MAX_TILES` rather than gigabytes of tiles.
-pub fn leaves_bank(flag: &str, count: usize, seed: u64) -> Result<Vec<Arc<Photo>>> {
-    use data_synth::leaves::{bank, MAX_TILES};
-    if count > MAX_TILES {
-        bail!("{flag}: at most {MAX_TILES} tiles (each takes 5.6 MB)");
-    }
-    Ok(bank(count, seed, &Default::default()))
-}
-
 fn range(s: &str) -> Result<(usize, usize)> {
     let parse = |x: &str| x.trim().parse::<usize>().map_err(|_| anyhow::anyhow!("--objects: '{s}' is not K or MIN-MAX"));
     let r = match s.split_once('-') {
@@ -124,10 +93,6 @@ fn gray_png(path: &Path, w: usize, h: usize, data: Vec<u8>) -> Result<()> {
     let img = GrayImage::from_raw(w as u32, h as u32, data).ok_or_else(|| anyhow::anyhow!("image size"))?;
     Ok(io::image::write_png(path, &DynamicImage::ImageLuma8(img))?)
 }
-
-/// The largest pair index: folder names have six digits or more, and indices stay far from
-/// overflow in the generator's seeding.
-pub const MAX_INDEX: u64 = (1 << 48) - 1;
 
 /// The files of a pair folder besides [`datasets::SYNTH_FILES`].
 const EXTRA_FILES: [&str; 3] = ["extra/flow_backward.flo", "extra/occ_backward.png", "extra/labels.png"];
@@ -168,24 +133,22 @@ fn replace_dir(new: &Path, dir: &Path) -> Result<()> {
 }
 
 pub fn run(a: &SynthArgs) -> Result<()> {
-    if a.width < 16 || a.height < 16 || a.width > 8192 || a.height > 8192 {
-        bail!("--width and --height must be within 16..=8192");
-    }
-    if !(a.motion.is_finite() && a.motion >= 0.0) {
-        bail!("--motion must be a non-negative number");
-    }
-    let mut cfg = Config { nuisances: a.nuisances, ..Default::default() };
-    cfg.scene.width = a.width;
-    cfg.scene.height = a.height;
-    cfg.scene.objects = range(&a.objects)?;
-    cfg.scene.depth = depth_range(&a.depth)?;
-    cfg.scene.stereo = a.stereo;
-    let mut photos = match &a.textures {
-        Some(d) => load_photos(d)?,
-        None => Vec::new(),
+    let settings = SynthSettings {
+        width: a.width,
+        height: a.height,
+        objects: range(&a.objects)?,
+        motion: a.motion,
+        nuisances: a.nuisances,
+        depth: depth_range(&a.depth)?,
+        stereo: a.stereo,
+        textures: a.textures.clone(),
+        leaves: a.leaves,
     };
-    photos.extend(leaves_bank("--leaves", a.leaves, a.seed)?);
-    cfg.scene.scale_motion(a.motion);
+    // The library names its settings; here they are flags.
+    let (cfg, photos) = settings.config(a.seed).map_err(|e| match e {
+        epiflow::Error::Invalid(m) => anyhow::anyhow!("--{}", m.replace("width and height", "width and --height")),
+        e => e.into(),
+    })?;
     let end = a.start.checked_add(a.count).filter(|&e| e <= MAX_INDEX + 1).ok_or_else(|| anyhow::anyhow!("--start {} --count {} runs past the last pair index, {MAX_INDEX}", a.start, a.count))?;
     std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("--out {}: {e}", a.out.display()))?;
     let bar = super::verbosity::bar(a.count, "{bar:40} {pos}/{len} pairs, {elapsed} (eta {eta})");

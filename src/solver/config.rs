@@ -265,9 +265,12 @@ impl Default for RefineConfig {
 }
 
 /// A named set of the solver's settings.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
 pub enum Preset {
     /// The defaults: the best accuracy this solver gives on the benchmark groups.
+    #[default]
     Default,
     /// For video and bulk work: a coarser pyramid (0.7), 5 iterations a level (2 at the finest,
     /// 8 before it), no occlusion test (so no backward flow), no guided median, 6 preconditioner

@@ -10,6 +10,7 @@ pub mod minimize;
 pub mod precondition;
 pub mod problem;
 pub mod report;
+pub mod settings;
 pub mod start;
 pub mod state;
 pub mod vecops;

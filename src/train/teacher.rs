@@ -26,10 +26,10 @@ use crate::plane::{box_sum, Plane};
 use crate::solver::{refine_owned, RefineConfig};
 use crate::warp::Warped;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// One line of a distill-data manifest (paths relative to the manifest's folder, except the
-/// frames, which are where they were read).
+/// frames, which are where they were read). It holds no time or host: the same pairs and settings
+/// give the same manifest, byte for byte, however the work was spread.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ManifestEntry {
     /// The pair's id (its path under --pairs, with the frame names).
@@ -52,8 +52,6 @@ pub struct ManifestEntry {
     pub height: usize,
     /// Mean confidence.
     pub mean_confidence: f64,
-    /// Teacher seconds.
-    pub seconds: f64,
 }
 
 /// One unlabeled pair.
@@ -162,7 +160,6 @@ pub type Initialiser<'a> = &'a (dyn Fn(&Plane, &Plane) -> Result<Option<Flow>> +
 
 /// Runs the teacher on one pair and writes its outputs under `out` (each file whole).
 pub fn label(pair: &PairPaths, cfg: &RefineConfig, init: Initialiser, out: &Path) -> Result<ManifestEntry> {
-    let t0 = Instant::now();
     let first = io::image::load_gray(&pair.first)?;
     let second = io::image::load_gray(&pair.second)?;
     let mut cfg = cfg.clone();
@@ -190,8 +187,31 @@ pub fn label(pair: &PairPaths, cfg: &RefineConfig, init: Initialiser, out: &Path
         width: first.width,
         height: first.height,
         mean_confidence: conf.iter().map(|&c| c as f64).sum::<f64>() / conf.len() as f64,
-        seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// The manifest of shard `index` of `count`, under the output folder.
+pub fn manifest_name(index: usize, count: usize) -> String {
+    format!("manifest-{index:04}-of-{count:04}.jsonl")
+}
+
+/// The manifest line of an entry (its JSON, without the newline).
+pub fn manifest_line(entry: &ManifestEntry) -> String {
+    serde_json::to_string(entry).expect("a manifest entry is plain data")
+}
+
+/// The entries of a manifest that stand: valid lines whose four outputs exist under `out`. A torn
+/// last line (a run killed while writing it) is dropped, and its pair is labelled again.
+pub fn finished(manifest: &Path, out: &Path) -> Result<Vec<ManifestEntry>> {
+    if !manifest.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(manifest).map_err(|e| Error::io(manifest, e))?;
+    Ok(text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<ManifestEntry>(l).ok())
+        .filter(|e| [&e.forward, &e.backward, &e.occlusion, &e.confidence].iter().all(|p| out.join(p).is_file()))
+        .collect())
 }
 
 #[cfg(test)]
