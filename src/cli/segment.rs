@@ -6,12 +6,11 @@ use super::init_args::InitArgs;
 use super::solver_args::SolverArgs;
 use anyhow::{Context, Result};
 use clap::Args;
-use epiflow::energy::epipolar::EpipolarParams;
-use epiflow::energy::occlusion;
 use epiflow::io;
 use epiflow::io::outputs::{Kind, Outputs};
 use super::pair_args::load_pair;
-use epiflow::segment::{segment, SegmentParams};
+use epiflow::segment::frames::{segment_config, segment_frames, GivenFlow};
+use epiflow::segment::SegmentParams;
 use epiflow::solver;
 use image::{DynamicImage, GrayImage, RgbImage};
 use std::path::{Path, PathBuf};
@@ -73,21 +72,9 @@ pub struct SegmentArgs {
 const COLOURS: [[u8; 3]; 8] = [[230, 25, 75], [60, 180, 75], [0, 130, 200], [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230], [210, 245, 60]];
 
 pub fn run(a: &SegmentArgs) -> Result<()> {
-    if let Some(k) = a.motions {
-        anyhow::ensure!((1..=20).contains(&k), "--motions must be within 1..=20");
-    }
-    anyhow::ensure!(a.samples >= 16 && a.samples <= 4000, "--samples must be within 16..=4000");
-    anyhow::ensure!(a.lambda.is_finite() && a.lambda > 0.0, "--lambda must be positive");
-    anyhow::ensure!(a.motion_cost.is_finite() && a.motion_cost >= 0.0, "--motion-cost must be finite and ≥ 0");
-    anyhow::ensure!(a.boundary.is_finite() && a.boundary >= 0.0, "--boundary must be finite and ≥ 0");
-    anyhow::ensure!(a.max_pixels >= 1024, "--max-pixels must be at least 1024");
-    anyhow::ensure!(a.interior_px.is_finite() && a.interior_px >= 0.0, "--interior-px must be finite and ≥ 0");
-    let mut cfg = a.solver.config()?;
-    cfg.backward = true; // the forward-backward check decides which pixels to segment
-    if a.solver.epipolar.is_none() {
-        // Segmentation looks for several motions: no camera F pulls the flow unless asked.
-        cfg.energy.epipolar = EpipolarParams::default();
-    }
+    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, max_pixels: a.max_pixels, interior_px: a.interior_px, ..Default::default() };
+    params.validate()?;
+    let cfg = segment_config(&a.solver.config()?, a.solver.epipolar.is_some());
     if a.flow.is_some() && a.init.given() {
         anyhow::bail!("--init and --model start a solve, and --flow segments a given flow without one: give one or the other");
     }
@@ -107,23 +94,11 @@ pub fn run(a: &SegmentArgs) -> Result<()> {
         solver::check_inputs(&first, &second, Some(&f)).with_context(|| what.to_string())?;
         Ok(f)
     };
-    let (forward, visible) = match &a.flow {
-        Some(p) => {
-            let fwd = read(p, "--flow")?;
-            let visible = match &a.flow_backward {
-                Some(b) => occlusion::visibility(&fwd, &read(b, "--flow-backward")?, cfg.occlusion, 1.0),
-                None => vec![1.0; fwd.pixels()],
-            };
-            (fwd, visible)
-        }
-        None => {
-            let init = a.init.resolve()?.flow(&first, &second)?;
-            let r = solver::refine_owned(&first, &second, &cfg, init)?;
-            (r.forward, r.visible)
-        }
-    };
-    let params = SegmentParams { samples: a.samples, lambda: a.lambda, motions: a.motions, motion_cost: a.motion_cost, boundary: a.boundary, max_pixels: a.max_pixels, interior_px: a.interior_px, ..Default::default() };
-    let s = segment(&forward, &visible, &first, &params)?;
+    let forward = a.flow.as_ref().map(|p| read(p, "--flow")).transpose()?;
+    let backward = a.flow_backward.as_ref().map(|p| read(p, "--flow-backward")).transpose()?;
+    let given = forward.as_ref().map(|forward| GivenFlow { forward, backward: backward.as_ref() });
+    let start = if given.is_some() { epiflow::Start::Zero } else { a.init.resolve()? };
+    let (_, s) = segment_frames(&first, &second, given, &cfg, &start, &params)?;
     let (w, h) = (first.width as u32, first.height as u32);
     let gray = GrayImage::from_raw(w, h, s.labels.clone()).context("label image size")?;
     outs.write(&a.out, &io::image::encode_png(&DynamicImage::ImageLuma8(gray))?)?;

@@ -62,6 +62,27 @@ fn with_tag(path: &Path, suffix: &str) -> PathBuf {
     }
 }
 
+/// Removes, in `root` and in every folder under it, the temporaries that runs which no longer
+/// exist left behind (see [`sweep`]): what a distributed run tidies when its workers were killed.
+pub fn sweep_tree(root: &Path) {
+    let Ok(entries) = fs::read_dir(root) else { return };
+    let mut targets = std::collections::BTreeSet::new();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let target = name.strip_prefix('.').and_then(|n| [TAG, OLD_TAG].iter().filter_map(|t| n.find(t)).min().map(|k| n[..k].to_string()));
+        match target {
+            Some(t) => {
+                targets.insert(root.join(t));
+            }
+            None if e.file_type().is_ok_and(|t| t.is_dir()) => sweep_tree(&e.path()),
+            None => {}
+        }
+    }
+    for t in targets {
+        sweep(&t);
+    }
+}
+
 /// Removes the temporaries of `path` (files or folders, new ones and old ones moved aside) that
 /// runs which no longer exist left behind. One of a process that still runs is left alone, and so is every one where it cannot
 /// be told whether its process runs (no `/proc`).
@@ -132,5 +153,26 @@ mod tests {
         assert!(!dead.exists(), "a dead run's temporary was kept");
         assert!(live.exists() && other.exists());
         fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Every folder of a tree is swept: the dead runs' temporaries go, a live one's and the
+    /// outputs stay.
+    #[test]
+    fn a_tree_is_swept_to_its_leaves() {
+        let root = std::env::temp_dir().join(format!("epiflow-sweep-tree-{}", std::process::id()));
+        let deep = root.join("a/b");
+        fs::create_dir_all(&deep).unwrap();
+        let dead = |dir: &Path, name: &str| with_tag(&dir.join(name), &format!("{TAG}{}", 1u32 << 30));
+        let (d1, d2) = (dead(&root, "x.flo"), dead(&deep, "occ.png"));
+        let gone_dir = with_tag(&root.join("000001"), &format!("{TAG}{}", 1u32 << 30));
+        let live = with_tag(&deep.join("y.flo"), &format!("{TAG}{}", std::os::unix::process::parent_id()));
+        fs::create_dir_all(&gone_dir).unwrap();
+        for p in [&d1, &d2, &live, &deep.join("kept.flo")] {
+            fs::write(p, b"x").unwrap();
+        }
+        sweep_tree(&root);
+        assert!(!d1.exists() && !d2.exists() && !gone_dir.exists(), "a dead run's temporary was kept");
+        assert!(live.exists() && deep.join("kept.flo").exists());
+        fs::remove_dir_all(&root).unwrap();
     }
 }

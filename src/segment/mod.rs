@@ -28,6 +28,7 @@
 //! decide both in one energy.
 
 pub mod expansion;
+pub mod frames;
 pub mod grid;
 pub mod interior;
 pub mod maxflow;

@@ -158,23 +158,49 @@ pub fn confidence_with(first: &Plane, second: &Plane, fwd: &Flow, bwd: &Flow, rh
 /// The solver's initial flow for a pair (None: zero).
 pub type Initialiser<'a> = &'a (dyn Fn(&Plane, &Plane) -> Result<Option<Flow>> + Sync);
 
+/// The teacher's labels for one pair: what `distill-data` writes.
+#[derive(Clone, Debug)]
+pub struct Labels {
+    /// Forward flow.
+    pub forward: Flow,
+    /// Backward flow.
+    pub backward: Flow,
+    /// Occlusion of each pixel of the first frame, 0 or 1 (the paper's forward-backward test).
+    pub occlusion: Vec<f32>,
+    /// Confidence of each forward vector, in [0, 1] ([`confidence`]).
+    pub confidence: Vec<f32>,
+}
+
+impl Labels {
+    /// The mean confidence.
+    pub fn mean_confidence(&self) -> f64 {
+        self.confidence.iter().map(|&c| c as f64).sum::<f64>() / self.confidence.len() as f64
+    }
+}
+
+/// Runs the teacher on two frames: `cfg` with the backward flow solved, from `init`'s start.
+pub fn teach(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Initialiser) -> Result<Labels> {
+    let mut cfg = cfg.clone();
+    cfg.backward = true;
+    let start = init(first, second)?;
+    let r = refine_owned(first, second, &cfg, start)?;
+    let confidence = confidence(first, second, &r.forward, &r.backward);
+    let occlusion: Vec<f32> = visibility(&r.forward, &r.backward, OcclusionCheck::PAPER, 1.0).iter().map(|v| 1.0 - v).collect();
+    Ok(Labels { forward: r.forward, backward: r.backward, occlusion, confidence })
+}
+
 /// Runs the teacher on one pair and writes its outputs under `out` (each file whole).
 pub fn label(pair: &PairPaths, cfg: &RefineConfig, init: Initialiser, out: &Path) -> Result<ManifestEntry> {
     let first = io::image::load_gray(&pair.first)?;
     let second = io::image::load_gray(&pair.second)?;
-    let mut cfg = cfg.clone();
-    cfg.backward = true;
-    let start = init(&first, &second)?;
-    let r = refine_owned(&first, &second, &cfg, start)?;
-    let conf = confidence(&first, &second, &r.forward, &r.backward);
-    let occ: Vec<f32> = visibility(&r.forward, &r.backward, OcclusionCheck::PAPER, 1.0).iter().map(|v| 1.0 - v).collect();
+    let labels = teach(&first, &second, cfg, init)?;
     let dir = out.join(&pair.dir);
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let rel = |name: &str| pair.dir.join(name);
-    io::write_flow(&out.join(rel("forward.flo")), &r.forward)?;
-    io::write_flow(&out.join(rel("backward.flo")), &r.backward)?;
-    io::image::write_gray_png(&out.join(rel("occ.png")), &Plane::from_vec(first.width, first.height, occ))?;
-    io::image::write_gray_png(&out.join(rel("confidence.png")), &Plane::from_vec(first.width, first.height, conf.clone()))?;
+    io::write_flow(&out.join(rel("forward.flo")), &labels.forward)?;
+    io::write_flow(&out.join(rel("backward.flo")), &labels.backward)?;
+    io::image::write_gray_png(&out.join(rel("occ.png")), &Plane::from_vec(first.width, first.height, labels.occlusion.clone()))?;
+    io::image::write_gray_png(&out.join(rel("confidence.png")), &Plane::from_vec(first.width, first.height, labels.confidence.clone()))?;
     let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
     Ok(ManifestEntry {
         id: pair.id.clone(),
@@ -186,7 +212,7 @@ pub fn label(pair: &PairPaths, cfg: &RefineConfig, init: Initialiser, out: &Path
         confidence: rel("confidence.png"),
         width: first.width,
         height: first.height,
-        mean_confidence: conf.iter().map(|&c| c as f64).sum::<f64>() / conf.len() as f64,
+        mean_confidence: labels.mean_confidence(),
     })
 }
 
