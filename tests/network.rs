@@ -208,7 +208,7 @@ fn distill_data_shards_resume_and_idempotence() {
     label(&d.join("a"), "1/2", false);
     let ids = manifest_ids(&d.join("a"));
     assert_eq!(ids, ["000000/frame1__frame2", "000001/frame1__frame2", "000002/frame1__frame2"]);
-    // One shard of one gives the same files, bit for bit (the manifests' names and timings aside).
+    // One shard of one gives the same files, bit for bit (the manifests' names aside).
     label(&d.join("b"), "0/1", false);
     let strip = |v: Vec<(PathBuf, Vec<u8>)>| v.into_iter().filter(|(p, _)| p.extension().is_none_or(|e| e != "jsonl")).collect::<Vec<_>>();
     let (fa, fb) = (strip(files(&d.join("a"))), strip(files(&d.join("b"))));
@@ -223,8 +223,14 @@ fn distill_data_shards_resume_and_idempotence() {
     assert!(err.contains("1 pairs to label, 2 already done"), "{err}");
     assert_eq!(manifest_ids(&d.join("b")).len(), 3);
     assert!(strip(files(&d.join("b"))) == fb, "resumed outputs differ");
+    assert_eq!(std::fs::read_to_string(&m).unwrap(), text, "the resumed manifest differs");
     let err = label(&d.join("b"), "0/1", true);
     assert!(err.contains("0 pairs to label, 3 already done"), "{err}");
+    // The first pair's files lost: it is labelled again, and the manifest is put back in order.
+    std::fs::remove_file(d.join("b/000000/frame1/confidence.png")).unwrap();
+    let err = label(&d.join("b"), "0/1", true);
+    assert!(err.contains("1 pairs to label, 2 already done"), "{err}");
+    assert_eq!(std::fs::read_to_string(&m).unwrap(), text, "the manifest is not in the pairs' order");
     // Bad shard specs and folders are refused.
     for bad in ["2/2", "x/3", "1"] {
         let out = bin().args(["distill-data", "--pairs"]).arg(d.join("pairs")).arg("--out").arg(d.join("c")).args(["--shard", bad]).output().unwrap();

@@ -71,6 +71,9 @@ def _settings(preset: str, settings: dict) -> dict:
 
 def _array(a: Any) -> Any:
     # PIL images, lists and array-likes become arrays; an ndarray is passed as it is.
+    if isinstance(a, (str, bytes, os.PathLike)):
+        raise TypeError(f"expected an array, got the path {a!r}: read a frame with epiflow.read_image(path), "
+                        "a flow with epiflow.read_flow(path)")
     return a if isinstance(a, np.ndarray) else np.asarray(a)
 
 
@@ -302,7 +305,8 @@ class Synth(Sequence[SynthPair]):
             raise IndexError("an endless stream (count=None) has no negative indices")
         d = self._stream.pair(self.start + i)
         meta = json.loads(d["meta"])
-        fs = [np.array(o["f"], dtype=np.float64).reshape(3, 3) for o in meta["objects"]]
+        # scene.json holds each F as nalgebra stores it, column by column.
+        fs = [np.array(o["f"], dtype=np.float64).reshape(3, 3, order="F") for o in meta["objects"]]
         return SynthPair(index=self.start + i, frame1=d["frame1"], frame2=d["frame2"], flow=d["flow"],
                          flow_backward=d["flow_backward"], occlusion=d["occlusion"],
                          occlusion_backward=d["occlusion_backward"], labels=d["labels"], F=fs[0], fundamentals=fs,

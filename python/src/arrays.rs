@@ -28,6 +28,9 @@ fn frame_shape(shape: &[usize], what: &str) -> PyResult<(usize, usize, usize)> {
 }
 
 fn dims(shape: &[usize]) -> String {
+    if shape.is_empty() {
+        return "a scalar".into();
+    }
     shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join("×")
 }
 
@@ -67,23 +70,25 @@ pub fn frame(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Plane> {
     let Ok(array) = obj.cast::<numpy::PyUntypedArray>() else {
         return Err(PyTypeError::new_err(format!("{what}: expected a numpy array ({FRAME_TYPES}), got {}", obj.get_type().name()?)));
     };
+    let (u8s, u16s, f32s, f64s) = (obj.cast::<PyArrayDyn<u8>>(), obj.cast::<PyArrayDyn<u16>>(), obj.cast::<PyArrayDyn<f32>>(), obj.cast::<PyArrayDyn<f64>>());
+    if u8s.is_err() && u16s.is_err() && f32s.is_err() && f64s.is_err() {
+        return Err(PyTypeError::new_err(format!("{what}: frames are {FRAME_TYPES}, this array is {}", array.dtype())));
+    }
     let (h, w, c) = frame_shape(array.shape(), what)?;
     let bad_size = || value(format!("{what}: the array's size does not match its shape"));
-    if let Ok(a) = obj.cast::<PyArrayDyn<u8>>() {
+    if let Ok(a) = u8s {
         let img = integer_image!(w, h, c, samples(a.readonly().as_array())).ok_or_else(bad_size)?;
         return Ok(to_gray(&img));
     }
-    if let Ok(a) = obj.cast::<PyArrayDyn<u16>>() {
+    if let Ok(a) = u16s {
         let img = integer_image!(w, h, c, samples(a.readonly().as_array())).ok_or_else(bad_size)?;
         return Ok(to_gray(&img));
     }
-    if let Ok(a) = obj.cast::<PyArrayDyn<f32>>() {
+    if let Ok(a) = f32s {
         return float_plane(w, h, c, samples(a.readonly().as_array()), what);
     }
-    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
-        return float_plane(w, h, c, a.readonly().as_array().iter().map(|&v| v as f32).collect(), what);
-    }
-    Err(PyTypeError::new_err(format!("{what}: frames are {FRAME_TYPES}, this array is {}", array.dtype())))
+    let a = f64s.expect("one of the four dtypes");
+    float_plane(w, h, c, a.readonly().as_array().iter().map(|&v| v as f32).collect(), what)
 }
 
 /// A flow array H×W×2 (float32 or float64, any memory order) as a flow.

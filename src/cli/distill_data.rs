@@ -68,7 +68,8 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
         text.push('\n');
     }
     atomic::write_bytes(&manifest, text.as_bytes())?;
-    let done: HashSet<String> = kept.into_iter().map(|e| e.id).collect();
+    let done: HashSet<String> = kept.iter().map(|e| e.id.clone()).collect();
+    let order: Vec<String> = mine.iter().map(|p| p.id.clone()).collect();
     let todo: Vec<_> = mine.into_iter().filter(|p| !done.contains(&p.id)).collect();
     say!("shard {index}/{count}: {} pairs to label, {} already done", todo.len(), done.len());
     let mut file = std::fs::OpenOptions::new().append(true).open(&manifest).with_context(|| format!("opening {}", manifest.display()))?;
@@ -90,6 +91,16 @@ pub fn run(a: &DistillDataArgs) -> Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
+    drop(file);
+    if !kept.is_empty() {
+        // A resumed run appended after the pairs it kept: the manifest is put back in the pairs'
+        // order, as one run from the start writes it (the same bytes however often it stopped).
+        let mut entries = finished(&manifest, &a.out)?;
+        let position: std::collections::HashMap<&str, usize> = order.iter().enumerate().map(|(k, id)| (id.as_str(), k)).collect();
+        entries.sort_by_key(|e| position.get(e.id.as_str()).copied().unwrap_or(usize::MAX));
+        let text: String = entries.iter().map(|e| manifest_line(e) + "\n").collect();
+        atomic::write_bytes(&manifest, text.as_bytes())?;
+    }
     say!("shard {index}/{count}: labelled {} pairs, {} failed; manifest {}", todo.len() - failed.len(), failed.len(), manifest.display());
     if !failed.is_empty() {
         bail!("{} pairs failed (they are retried by --resume): first {}: {}", failed.len(), failed[0].0, failed[0].1);

@@ -429,7 +429,14 @@ impl Settings {
     /// Settings from a JSON object of names and values (`{"smooth1": 0.02, "occlusion": "none"}`):
     /// the names are the command line's flags with `_` for `-`; an unknown name is refused.
     pub fn from_json(value: serde_json::Value) -> Result<Settings> {
-        serde_json::from_value(value).map_err(|e| Error::Invalid(format!("settings: {e}")))
+        serde_json::from_value(value.clone()).map_err(|e| {
+            // serde names the bad value, not always its setting: find the setting that fails alone.
+            let culprit = value.as_object().and_then(|o| o.iter().find(|(k, v)| serde_json::from_value::<Settings>(serde_json::json!({ *k: v })).is_err()).map(|(k, _)| k.clone()));
+            match culprit {
+                Some(k) if !e.to_string().contains(&format!("`{k}`")) => Error::Invalid(format!("settings: {k}: {e}")),
+                _ => Error::Invalid(format!("settings: {e}")),
+            }
+        })
     }
 }
 
@@ -450,8 +457,8 @@ mod tests {
         assert_eq!(Settings::default().config().unwrap(), RefineConfig::default());
         let e = Settings::from_json(serde_json::json!({"smoth1": 0.02})).unwrap_err().to_string();
         assert!(e.contains("unknown field `smoth1`"), "{e}");
-        let e = Settings::from_json(serde_json::json!({"epipolar": "sideways"})).unwrap_err().to_string();
-        assert!(e.contains("sideways"), "{e}");
+        let e = Settings::from_json(serde_json::json!({"smooth1": 0.02, "epipolar": "sideways"})).unwrap_err().to_string();
+        assert!(e.contains("epipolar: unknown variant `sideways`"), "{e}");
         assert!(Settings::from_json(serde_json::json!({"epipolar_weight": -1.0})).unwrap().config().is_err());
     }
 }
