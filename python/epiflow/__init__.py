@@ -7,7 +7,7 @@ gradients, started by a small network) as a Python module::
     import epiflow
     first, second = epiflow.read_image("frame1.png"), epiflow.read_image("frame2.png")
     uv = epiflow.flow(first, second)              # H×W×2 float32: uv[y, x] = (u, v)
-    picture = epiflow.flow_to_color(uv)           # H×W×3 uint8
+    epiflow.write_image("flow.png", epiflow.flow_to_color(uv))
 
 Pixel (x, y) of the first frame moves to (x + u, y + v) in the second, as with
 ``epiflow refine``; the same frames and settings give the same bytes as the command's ``.flo``.
@@ -44,6 +44,7 @@ __all__ = [
     "read_flow",
     "write_flow",
     "read_image",
+    "write_image",
     "flow_to_color",
     "segment",
     "Segmentation",
@@ -190,6 +191,15 @@ def read_image(path: PathLike) -> np.ndarray:
     H×W for grey, H×W×3 (or ×2, ×4 with alpha) for colour; uint8, or uint16 for 16-bit PNGs.
     """
     return _epiflow.read_image(os.fspath(path))
+
+
+def write_image(path: PathLike, image: Any) -> None:
+    """Writes an image array as a PNG: uint8 or uint16, H×W (grey) or H×W×3 (×2, ×4 with alpha).
+
+    The file is whole or absent. ``write_image("flow.png", flow_to_color(uv))`` saves a flow's
+    picture.
+    """
+    _epiflow.write_image(os.fspath(path), _array(image))
 
 
 def flow_to_color(flow: Any, max_flow: Optional[float] = None) -> np.ndarray:

@@ -91,6 +91,22 @@ pub fn frame(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Plane> {
     float_plane(w, h, c, a.readonly().as_array().iter().map(|&v| v as f32).collect(), what)
 }
 
+/// An 8- or 16-bit image array (H×W, or H×W×C with C of 1 to 4) as an image buffer, for writing.
+pub fn image(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<DynamicImage> {
+    let Ok(array) = obj.cast::<numpy::PyUntypedArray>() else {
+        return Err(PyTypeError::new_err(format!("{what}: expected a numpy array of uint8 or uint16, got {}", obj.get_type().name()?)));
+    };
+    let (h, w, c) = frame_shape(array.shape(), what)?;
+    let bad_size = || value(format!("{what}: the array's size does not match its shape"));
+    if let Ok(a) = obj.cast::<PyArrayDyn<u8>>() {
+        return integer_image!(w, h, c, samples(a.readonly().as_array())).ok_or_else(bad_size);
+    }
+    if let Ok(a) = obj.cast::<PyArrayDyn<u16>>() {
+        return integer_image!(w, h, c, samples(a.readonly().as_array())).ok_or_else(bad_size);
+    }
+    Err(PyTypeError::new_err(format!("{what}: a PNG holds uint8 or uint16 samples, this array is {} (for floats in [0, 1], scale by 255 and round)", array.dtype())))
+}
+
 /// A flow array H×W×2 (float32 or float64, any memory order) as a flow.
 pub fn flow(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Flow> {
     let Ok(array) = obj.cast::<numpy::PyUntypedArray>() else {

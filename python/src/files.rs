@@ -6,9 +6,12 @@ use numpy::{IntoPyArray, PyArray3};
 use pyo3::prelude::*;
 use std::path::PathBuf;
 
+/// A flow and its per-pixel validity, as arrays.
+type FlowAndValidity<'py> = (Bound<'py, PyArray3<f32>>, Bound<'py, numpy::PyArray2<bool>>);
+
 /// A flow file (.flo, KITTI .png, .npy) as H×W×2 float32, and its per-pixel validity.
 #[pyfunction]
-pub fn read_flow<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, numpy::PyArray2<bool>>)> {
+pub fn read_flow<'py>(py: Python<'py>, path: PathBuf) -> PyResult<FlowAndValidity<'py>> {
     let (f, valid) = py.detach(|| guarded(|| epiflow::io::read_flow(&path)))?;
     let (w, h) = (f.width, f.height);
     Ok((flow_array(py, &f), crate::arrays::plane_array(py, w, h, valid)))
@@ -32,6 +35,14 @@ pub fn unrepresentable(path: PathBuf, array: &Bound<'_, PyAny>) -> PyResult<usiz
 pub fn read_image<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny>> {
     let img = py.detach(|| guarded(|| epiflow::io::image::decode(&path)))?;
     Ok(image_array(py, &img))
+}
+
+/// Writes an 8- or 16-bit image array as a PNG, whole or not at all.
+#[pyfunction]
+pub fn write_image(py: Python<'_>, path: PathBuf, array: &Bound<'_, PyAny>) -> PyResult<()> {
+    epiflow::io::outputs::check_extension("image", &path, epiflow::io::outputs::Kind::Png).map_err(crate::errors::to_py)?;
+    let img = crate::arrays::image(array, "image")?;
+    py.detach(|| guarded(|| epiflow::io::image::write_png(&path, &img)))
 }
 
 /// The colour-wheel picture of a flow, H×W×3 uint8 (`max_flow`: the magnitude of full

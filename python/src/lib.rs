@@ -21,6 +21,7 @@ fn _epiflow(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(files::write_flow, m)?)?;
     m.add_function(wrap_pyfunction!(files::unrepresentable, m)?)?;
     m.add_function(wrap_pyfunction!(files::read_image, m)?)?;
+    m.add_function(wrap_pyfunction!(files::write_image, m)?)?;
     m.add_function(wrap_pyfunction!(files::flow_to_color, m)?)?;
     m.add_function(wrap_pyfunction!(teacher::discover, m)?)?;
     m.add_function(wrap_pyfunction!(teacher::finished, m)?)?;

@@ -20,7 +20,7 @@ def _binary() -> Path:
     return path
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def cli():
     """Runs the epiflow command; fails the test with its stderr if it fails."""
     binary = _binary()
@@ -33,7 +33,7 @@ def cli():
     return run
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def frames():
     """The example pair, as epiflow decodes it, and its paths."""
     import epiflow
@@ -42,7 +42,7 @@ def frames():
     return epiflow.read_image(first), epiflow.read_image(second), first, second
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def synth_pairs(tmp_path_factory, cli):
     """Six 256×192 synthetic pairs written by `epiflow synth` (seed 7, one moving object)."""
     root = tmp_path_factory.mktemp("synth") / "pairs"

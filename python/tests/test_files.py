@@ -47,6 +47,19 @@ def test_files_the_command_writes_read_back_as_the_command_reads_them(frames, cl
     assert a.dtype == np.uint8 and a.ndim == 2
 
 
+@pytest.mark.parametrize("shape, dtype", [((7, 9), np.uint8), ((7, 9, 3), np.uint8), ((7, 9, 4), np.uint16), ((7, 9, 2), np.uint8)])
+def test_images_round_trip_bit_exactly(tmp_path, shape, dtype):
+    x = np.random.default_rng(3).integers(0, np.iinfo(dtype).max, shape, endpoint=True).astype(dtype)
+    epiflow.write_image(tmp_path / "x.png", np.asfortranarray(x))
+    back = epiflow.read_image(tmp_path / "x.png")
+    assert back.dtype == dtype
+    np.testing.assert_array_equal(back, x)
+    with pytest.raises(TypeError, match="uint8 or uint16"):
+        epiflow.write_image(tmp_path / "y.png", x.astype(np.float32))
+    with pytest.raises(ValueError, match="y.jpg"):
+        epiflow.write_image(tmp_path / "y.jpg", x)
+
+
 def test_the_colour_wheel_is_white_at_rest_and_black_where_unknown():
     f = np.zeros((4, 5, 2), np.float32)
     f[0, 0] = (3.0, 0.0)

@@ -84,7 +84,7 @@ impl From<KernelArg> for Kernel {
 pub enum OptimizerArg {
     /// In-place f32 L-BFGS under argmin's executor.
     Inplace,
-    /// argmin's stock LBFGS + More–Thuente on Vec<f64>.
+    /// argmin's stock LBFGS + More–Thuente on `Vec<f64>`.
     Stock,
 }
 
