@@ -65,6 +65,35 @@ fn float_plane(w: usize, h: usize, c: usize, data: Vec<f32>, what: &str) -> PyRe
     Plane::new(w, h, luma).map_err(crate::errors::to_py)
 }
 
+/// Width and height of a frame array, checked against the frame limits of the command's files
+/// (`io::image::MAX_SIDE`, `MAX_PIXELS`) before anything is copied.
+pub fn frame_size(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(usize, usize)> {
+    use epiflow::io::image::{MAX_PIXELS, MAX_SIDE};
+    let Ok(array) = obj.cast::<numpy::PyUntypedArray>() else {
+        return Err(PyTypeError::new_err(format!("{what}: expected a numpy array ({FRAME_TYPES}), got {}", obj.get_type().name()?)));
+    };
+    let accepted = obj.cast::<PyArrayDyn<u8>>().is_ok() || obj.cast::<PyArrayDyn<u16>>().is_ok() || obj.cast::<PyArrayDyn<f32>>().is_ok() || obj.cast::<PyArrayDyn<f64>>().is_ok();
+    if !accepted {
+        return Err(PyTypeError::new_err(format!("{what}: frames are {FRAME_TYPES}, this array is {}", array.dtype())));
+    }
+    let (h, w, _) = frame_shape(array.shape(), what)?;
+    if w > MAX_SIDE as usize || h > MAX_SIDE as usize || (w as u64) * (h as u64) > MAX_PIXELS {
+        return Err(value(format!("{what}: a frame of {w}x{h} is too large: at most {MAX_SIDE} pixels a side and {MAX_PIXELS} pixels")));
+    }
+    Ok((w, h))
+}
+
+/// Two frames as luma planes, their sizes and the solve's memory checked first (`memory::check`
+/// against `cfg`'s bound), so that nothing is copied for a solve that would be refused.
+pub fn frames(first: &Bound<'_, PyAny>, second: &Bound<'_, PyAny>, cfg: &epiflow::RefineConfig) -> PyResult<(Plane, Plane)> {
+    let (a, b) = (frame_size(first, "first")?, frame_size(second, "second")?);
+    if a != b {
+        return Err(value(format!("frames differ in size: {}x{} and {}x{}", a.0, a.1, b.0, b.1)));
+    }
+    epiflow::solver::memory::check(a.0, a.1, cfg).map_err(crate::errors::to_py)?;
+    Ok((frame(first, "first")?, frame(second, "second")?))
+}
+
 /// A frame array (any of [`FRAME_TYPES`], C- or F-ordered) as the solver's luma plane in [0, 1].
 pub fn frame(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Plane> {
     let Ok(array) = obj.cast::<numpy::PyUntypedArray>() else {

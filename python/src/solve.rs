@@ -1,7 +1,7 @@
 //! `epiflow.flow` and `epiflow.segment`: two frames in, the solve's outputs out, with the GIL
 //! released while the solver runs.
 
-use crate::arrays::{flow_array, frame, plane_array};
+use crate::arrays::{flow_array, frames, plane_array};
 use crate::errors::guarded;
 use crate::settings::{config, on_threads, start};
 use epiflow::segment::frames::{segment_config, segment_frames, GivenFlow};
@@ -33,7 +33,7 @@ pub fn solve<'py>(
     let mut cfg = config(settings)?;
     // As `refine --backward/--occ` does: the outputs asked decide whether the backward flow is solved.
     cfg.backward = backward || occlusion || confidence;
-    let (a, b) = (frame(first, "first")?, frame(second, "second")?);
+    let (a, b) = frames(first, second, &cfg)?;
     let (start, init_name) = start(init, model)?;
     let want_confidence = confidence;
     let solved = py.detach(|| {
@@ -107,7 +107,7 @@ pub fn segment<'py>(
             other => return Err(crate::errors::value(format!("segment: unknown setting {other:?}"))),
         }
     }
-    let (a, b) = (frame(first, "first")?, frame(second, "second")?);
+    let (a, b) = frames(first, second, &cfg)?;
     let fwd = flow.filter(|f| !f.is_none()).map(|f| crate::arrays::flow(f, "flow")).transpose()?;
     let bwd = flow_backward.filter(|f| !f.is_none()).map(|f| crate::arrays::flow(f, "flow_backward")).transpose()?;
     if bwd.is_some() && fwd.is_none() {

@@ -2,7 +2,7 @@
 //! the pieces of a `distill-data` run that a distributed driver (`epiflow.distributed`) needs:
 //! the pairs under a folder, one pair labelled into the output tree, the manifest.
 
-use crate::arrays::{flow_array, frame, plane_array};
+use crate::arrays::{flow_array, frames, plane_array};
 use crate::errors::guarded;
 use crate::settings::{config, on_threads, start};
 use epiflow::estimator::Start;
@@ -32,7 +32,9 @@ impl Teacher {
     /// The labels of two frames: a dict of "forward", "backward", "occlusion" (bool),
     /// "confidence" and "mean_confidence".
     fn label_frames<'py>(&self, py: Python<'py>, first: &Bound<'py, PyAny>, second: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
-        let (a, b) = (frame(first, "first")?, frame(second, "second")?);
+        let mut with_backward = self.cfg.clone();
+        with_backward.backward = true;
+        let (a, b) = frames(first, second, &with_backward)?;
         let init = |f: &epiflow::plane::Plane, s: &epiflow::plane::Plane| self.start.flow(f, s);
         let labels = py.detach(|| {
             on_threads(self.threads, || {

@@ -105,6 +105,14 @@ def test_frames_that_do_not_fit_and_bad_settings_are_refused(frames):
         epiflow.flow(a, b, preset="slow")
     with pytest.raises(ValueError, match="memory"):
         epiflow.flow(a, b, max_memory="1M")
+    # Sizes and memory are checked from the shape, before a frame is copied: a 20000×20000
+    # view of one byte is refused without the 1.6 GB its luma plane would take.
+    huge = np.broadcast_to(np.uint8(7), (20000, 20000))
+    with pytest.raises(ValueError, match="too large: at most 16384 pixels a side"):
+        epiflow.flow(huge, huge)
+    big = np.broadcast_to(np.uint8(7), (8000, 8000))
+    with pytest.raises(ValueError, match="need about .* of memory"):
+        epiflow.flow(big, big, max_memory="1G")
     with pytest.raises(ValueError, match="a flow is H×W×2"):
         epiflow.flow(a, b, init=np.zeros((240, 320, 3), np.float32))
     with pytest.raises(ValueError, match="model"):
