@@ -26,13 +26,28 @@ pub enum Kind {
 /// Lattice side: the noise repeats every LATTICE cells (≥ 1500 texels at the shortest base period).
 const LATTICE: usize = 64;
 
+/// Octaves of the 1/f noise.
+const OCTAVES: usize = 6;
+
+/// Σ_o 2^{−o} over the octaves, in the order the sum was always taken.
+const NORM: f64 = {
+    let (mut n, mut amp, mut o) = (0.0, 1.0, 0);
+    while o < OCTAVES {
+        n += amp;
+        amp *= 0.5;
+        o += 1;
+    }
+    n
+};
+
 /// A texture: a random lattice and its parameters.
 #[derive(Clone, Debug)]
 pub struct Texture {
     kind: Kind,
-    lattice: Vec<f32>,
-    base_period: f64,
-    octaves: usize,
+    /// A fixed-size lattice: the masked indices of `value_noise` are then within it by type.
+    lattice: Box<[f32; LATTICE * LATTICE]>,
+    /// Per octave o, its frequency 2^o / base period.
+    freq: [f64; OCTAVES],
     angle: (f64, f64),
     period: f64,
     blobs: Vec<(f64, f64, f64, f64)>,
@@ -45,7 +60,12 @@ pub struct Texture {
 /// 4 pixels per period, 0 below 2 (the Nyquist limit), smooth in between.
 #[inline]
 fn band_limit(period: f64, footprint: f64) -> f64 {
-    let px = period / footprint.max(1e-9);
+    fade(period / footprint.max(1e-9))
+}
+
+/// [`band_limit`] of a component `px` pixels per period.
+#[inline]
+fn fade(px: f64) -> f64 {
     let t = ((px - 2.0) / 2.0).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
 }
@@ -77,14 +97,16 @@ impl Texture {
 
     /// A random texture of the given kind.
     pub fn new(kind: Kind, rng: &mut Rng) -> Self {
-        let lattice = (0..LATTICE * LATTICE).map(|_| rng.uniform() as f32).collect();
+        let lattice = Box::new(std::array::from_fn(|_| rng.uniform() as f32));
         let a = rng.uniform_in(0.0, std::f64::consts::PI);
         let blobs = (0..24).map(|_| (rng.uniform_in(0.0, 512.0), rng.uniform_in(0.0, 512.0), rng.uniform_in(6.0, 30.0), rng.uniform_in(-1.0, 1.0))).collect();
         Texture {
             kind,
             lattice,
-            base_period: rng.uniform_in(24.0, 64.0),
-            octaves: 6,
+            freq: {
+                let base_period = rng.uniform_in(24.0, 64.0);
+                std::array::from_fn(|o| (1.0 / base_period) * (1u32 << o) as f64)
+            },
             angle: (a.cos(), a.sin()),
             period: rng.uniform_in(8.0, 24.0),
             blobs,
@@ -111,18 +133,22 @@ impl Texture {
 
     /// 1/f noise: Σ_o 2^{−o} n(2^o s / P), normalised to about [−0.5, 0.5].
     fn fractal(&self, s: f64, t: f64, footprint: f64) -> f64 {
-        let (mut acc, mut amp, mut freq, mut norm) = (0.0, 1.0, 1.0 / self.base_period, 0.0);
-        for o in 0..self.octaves {
-            let keep = band_limit(1.0 / freq, footprint);
-            if keep > 0.0 {
-                // Offsets decorrelate octaves.
-                acc += keep * amp * self.value_noise(s * freq + 17.0 * o as f64, t * freq + 31.0 * o as f64);
+        let (mut acc, mut amp) = (0.0, 1.0);
+        // Pixels per period of octave 0, halved for each next one: the periods halve exactly,
+        // and so does their quotient by the footprint (one division instead of one an octave).
+        let mut px = (1.0 / self.freq[0]) / footprint.max(1e-9);
+        for (o, &freq) in self.freq.iter().enumerate() {
+            let keep = fade(px);
+            px *= 0.5;
+            if keep == 0.0 {
+                // The periods halve: every finer octave is cut too.
+                break;
             }
-            norm += amp;
+            // Offsets decorrelate octaves.
+            acc += keep * amp * self.value_noise(s * freq + 17.0 * o as f64, t * freq + 31.0 * o as f64);
             amp *= 0.5;
-            freq *= 2.0;
         }
-        acc / norm * 2.0
+        acc / NORM * 2.0
     }
 
     /// Intensity in [0, 1] at texture coordinates (s, t), for a pixel that covers `footprint`
