@@ -300,12 +300,14 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
     }
 }
 
-/// `rematch` returns one of its two solves: the first one, bit for bit, unless the re-matched
-/// one's data terms are lower by more than the 2 % tie margin, which the report shows; either
-/// way the run is deterministic; and `rematch_trigger` skips the second solve exactly when the
-/// pass moved fewer pixels than it asks. The scene moves fast (data_synth's motion ×3).
+/// `rematch` returns the re-matched solve whole when its data terms are lower by more than the
+/// 2 % tie margin, which the report shows, and otherwise the fusion of the two: each pixel's
+/// vector the first solve's (bit for bit, on at least the share the report gives it) or the
+/// second's. Either way the run is deterministic, and `rematch_trigger` skips the second solve
+/// exactly when the pass moved fewer pixels than it asks. The scene moves fast (data_synth's
+/// motion ×3).
 #[test]
-fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
+fn rematch_takes_the_second_solve_whole_on_a_clear_win_and_fuses_it_in_otherwise() {
     let (w, h) = (160, 120);
     let mut sc = synth_config(w, h, (1, 2));
     sc.scene.scale_motion(3.0);
@@ -320,12 +322,18 @@ fn rematch_keeps_the_first_solve_unless_the_second_is_clearly_better() {
         let m = r.report.rematch.clone().expect("a rematch report");
         assert!(m.solved_again, "scene {seed}: with the trigger at 0 the second solve always runs");
         let (e1, e2) = (m.energy_first.unwrap(), m.energy_rematched.unwrap());
-        println!("scene {seed}: pass moved {:.1} % of the pixels; rematch {} (data energy {e1:.5} first, {e2:.5} re-matched)", 100.0 * m.moved, if m.taken { "taken" } else { "kept the first" });
+        println!("scene {seed}: pass moved {:.1} % of the pixels; rematch {} (data energy {e1:.5} first, {e2:.5} re-matched)", 100.0 * m.moved, if m.taken { "taken whole" } else { "fused" });
         if m.taken {
             assert!(e2 < 0.98 * e1);
+            assert!(m.fusion.is_none(), "scene {seed}: a second solve taken whole is not fused");
         } else {
             assert!(e2 >= 0.98 * e1);
-            assert!(bit_identical(&r.forward.data, &plain.forward.data), "scene {seed}: the kept first solve differs from a plain refine");
+            let [first, second] = m.fusion.expect("a fusion when the second solve is not taken whole");
+            assert!((first + second - 1.0).abs() < 1e-9, "scene {seed}: shares {first} {second}");
+            let n = w * h;
+            let same = (0..n).filter(|&p| r.forward.data[p].to_bits() == plain.forward.data[p].to_bits() && r.forward.data[n + p].to_bits() == plain.forward.data[n + p].to_bits()).count();
+            assert!(same as f64 >= first * n as f64 - 0.5, "scene {seed}: {same} of {n} pixels are the first solve's, the report says {first}");
+            println!("scene {seed}: fused, {:.1} % of the pixels from the first solve", 100.0 * first);
         }
         // The trigger: just above the fraction the pass moved, the second solve does not run and
         // the first solve comes back bit for bit; at that fraction, it runs and gives the same

@@ -127,7 +127,11 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         Some(m) => format!(
             ", re-match moved {:.1} % of the pixels, second solve {}",
             100.0 * m.moved,
-            if m.taken { "kept" } else { "not kept" }
+            match m.fusion {
+                _ if m.taken => "kept".to_string(),
+                Some([_, taken]) => format!("fused in ({:.0} % of the pixels)", 100.0 * taken),
+                None => "not kept".to_string(),
+            }
         ),
     };
     let motions = match &r.report.motions {

@@ -139,6 +139,11 @@ pub trait Term: Send + Sync {
         self.curvature(level, flow, c);
         v
     }
+    /// Adds each pixel's share of the term's value at `flow` into `costs` (one per pixel, summing
+    /// to `eval`'s value), for the terms that are a sum over pixels of the pixel's own vector
+    /// (the pointwise data terms); the others add nothing. The fusion of candidate flows
+    /// (`solver::fusion`) compares candidates pixel by pixel with it.
+    fn add_pixel_costs(&self, _level: &Level, _flow: &Flow, _costs: &mut [f32]) {}
 }
 
 /// The total energy: the sum of its terms.
@@ -159,6 +164,15 @@ impl Energy {
     }
 
     /// The standard energy from `params`: photometric terms with non-zero weight, then smoothness.
+    /// Each pixel's data cost at `flow`: the sum of the terms' [`Term::add_pixel_costs`].
+    pub fn pixel_costs(&self, level: &Level, flow: &Flow) -> Vec<f32> {
+        let mut costs = vec![0.0f32; flow.pixels()];
+        for t in &self.terms {
+            t.add_pixel_costs(level, flow, &mut costs);
+        }
+        costs
+    }
+
     pub fn from_params(params: &EnergyParams, level: &Level) -> Self {
         let mut e = Energy::new();
         if params.intensity > 0.0 {

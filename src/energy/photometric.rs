@@ -120,6 +120,11 @@ where
         }
     }
 
+    /// Per pixel, by interpolation (the linearisation, when there is one, is not the energy).
+    fn add_pixel_costs(&self, level: &Level, flow: &Flow, costs: &mut [f32]) {
+        pixel_costs(level, &self.channels(level), self.data, flow, costs);
+    }
+
     /// The Gauss–Newton blocks (see [`curvature`]).
     fn curvature(&self, level: &Level, flow: &Flow, c: &mut Curvature) {
         curvature(level, &self.channels(level), self.data, flow, c);
@@ -254,6 +259,24 @@ fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl
         })
     });
     total * scale
+}
+
+/// Adds each pixel's value of the term, w/|Ω_v|·o·in·Σ_c ρ(r_c), into `costs`.
+pub(super) fn pixel_costs<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow, costs: &mut [f32]) {
+    with_sampler!(channels, |sample| pixel_costs_with(level, channels.reference, sample, data, flow, costs))
+}
+
+fn pixel_costs_with<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, costs: &mut [f32]) {
+    let Data { penalty, weight, zeta, .. } = data;
+    let s = (weight as f64 / level.visible_count) as f32;
+    let (u, v) = (flow.u(), flow.v());
+    let table = normalisation_table(level, zeta);
+    costs.par_chunks_mut(level.width()).enumerate().for_each(|(y, row)| {
+        for (x, c) in row.iter_mut().enumerate() {
+            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x, y);
+            *c += s * vis * value_and_slope(penalty, nrm, &ch).0;
+        }
+    });
 }
 
 /// Pixel (x, y): its weight (the visibility, 0 where x + V(x) leaves the frame), n(x), and per
@@ -458,6 +481,32 @@ mod tests {
             for zeta in [0.0, 0.05] {
                 assert!(check::one_pass_matches_two(&Intensity::normalised(1.0, penalty, zeta, kernel), 17), "intensity, {kernel:?}, ζ = {zeta}");
                 assert!(check::one_pass_matches_two(&GradientConstancy::normalised(1.0, penalty, zeta, kernel), 16), "gradient, {kernel:?}, ζ = {zeta}");
+            }
+        }
+    }
+
+    /// Each pixel's cost sums to the term's value (f32 costs against the f64 sum: a relative
+    /// 1e-5), for both terms and kernels, with occluded pixels and targets outside the frame.
+    #[test]
+    fn pixel_costs_sum_to_the_value() {
+        use crate::energy::{Level, Term};
+        use crate::flow::Flow;
+        let mut rng = data_synth::rng::Rng::new(12);
+        let (w, h) = (23, 17);
+        let (a, b) = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
+        let mut level = Level::new(&a, &b);
+        level.set_visible((0..w * h).map(|i| if i % 7 == 0 { 0.0 } else { 1.0 }).collect());
+        let flow = check::random_flow(&mut rng, w, h, 4.0);
+        let penalty = Charbonnier::new(0.01, 0.5);
+        for kernel in [Kernel::Bilinear, Kernel::Bicubic] {
+            let terms: [Box<dyn Term>; 2] = [Box::new(Intensity::normalised(0.5, penalty, 0.01, kernel)), Box::new(GradientConstancy::normalised(1.0, penalty, 0.01, kernel))];
+            for t in &terms {
+                let value = t.eval(&level, &flow, &mut Flow::zeros(w, h));
+                let mut costs = vec![0.0f32; w * h];
+                t.add_pixel_costs(&level, &flow, &mut costs);
+                let sum: f64 = costs.iter().map(|&c| c as f64).sum();
+                assert!((sum - value).abs() <= 1e-5 * value.abs(), "{} {kernel:?}: {sum} against {value}", t.name());
+                assert!(costs.iter().step_by(7).all(|&c| c == 0.0), "an occluded pixel has a cost");
             }
         }
     }

@@ -56,6 +56,15 @@ impl Smoothness {
         Smoothness { lambda1: p.smooth1, lambda2: p.smooth2, penalty: p.smooth_penalty, wx1, wy1, wx2, wy2 }
     }
 
+    /// The first-order pairs' prices: for the pair of pixel i and its right neighbour
+    /// (`right[i]`) or the one below (`down[i]`), the factor of ρ(Δc) per channel, λ₁/N·e^{−α₁|∂I|}
+    /// (0 where the neighbour is outside); and ρ. Σ over pairs and channels of factor·ρ(Δc) is the
+    /// term's first-order value.
+    pub fn first_order_pairs(&self) -> (Vec<f32>, Vec<f32>, Charbonnier) {
+        let k = self.lambda1 / self.wx1.len() as f32;
+        (self.wx1.iter().map(|w| k * w).collect(), self.wy1.iter().map(|w| k * w).collect(), self.penalty)
+    }
+
     /// Value and gradient contribution of one channel at pixel (x, y).
     #[inline]
     fn pixel(&self, c: &[f32], w: usize, h: usize, x: usize, y: usize) -> (f32, f32) {

@@ -195,11 +195,21 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
         energy.eval(&level, f, &mut Flow::zeros(f.width, f.height))
     };
     let (energy_first, energy_rematched) = (forward_energy(&solved.forward), forward_energy(&again.forward));
-    // Taken only on a clear win, as the fallback breaks ties (Urban3: 1.4 % lower, and worse,
+    // Taken whole only on a clear win, as the fallback breaks ties (Urban3: 1.4 % lower, and worse,
     // 0.41 → 0.78 px; market_5: 5.7 % lower).
     let taken = energy_rematched < (1.0 - ENERGY_TIE) * energy_first;
-    let report = RematchReport { moved, solved_again: true, taken, energy_first: Some(energy_first), energy_rematched: Some(energy_rematched), seconds: 0.0 };
-    finish(if taken { again } else { solved }, report)
+    let mut report = RematchReport { moved, solved_again: true, taken, energy_first: Some(energy_first), energy_rematched: Some(energy_rematched), ..Default::default() };
+    if taken {
+        return finish(again, report);
+    }
+    // Not a clear win for the whole image: the two flows are fused pixel by pixel. Where the
+    // second solve found what the first lost locally (Chairs, the stereo pair), those regions
+    // are taken; a clear win stays whole, since a fast object's textureless inside gives the
+    // data terms nothing to choose by, and a fusion would give it back to the first solve
+    // (market_5 13.5 → 18.4). The backward flow and the occlusion mask stay the first solve's.
+    let (fused, shares) = super::fusion::fuse_flows(&frames, &cfg.energy, [&solved.forward, &again.forward]);
+    report.fusion = Some([shares[0], shares[1]]);
+    finish(Refined { forward: fused, ..solved }, report)
 }
 
 /// One coarse-to-fine solve. An initial flow that the solve owns (the re-match's) is dropped once

@@ -2,6 +2,7 @@
 //! coarse-to-fine driver.
 
 pub mod coarse_to_fine;
+pub mod fusion;
 pub mod config;
 pub mod lbfgs;
 pub mod median;

@@ -114,7 +114,10 @@ pub struct RematchReport {
     pub energy_first: Option<f64>,
     /// The same for the re-matched solve.
     pub energy_rematched: Option<f64>,
-    /// Seconds of the re-match pass, the second solve and the judging.
+    /// When the re-matched solve was not taken whole: the share of the pixels the fusion
+    /// (`solver::fusion`) took from each candidate, the first solve's then the re-matched one's.
+    pub fusion: Option<[f64; 2]>,
+    /// Seconds of the re-match pass, the second solve and the judging (the fusion included).
     pub seconds: f64,
 }
 
