@@ -92,11 +92,7 @@ impl Potts {
         }
         // a x_p: a > 0 is paid on the sink side (s → p), a < 0 is −a paid on the source side.
         for (p, &a) in unary.iter().enumerate() {
-            if a > 0.0 {
-                graph.add_terminal(p, a, 0.0);
-            } else if a < 0.0 {
-                graph.add_terminal(p, 0.0, -a);
-            }
+            graph.add_unary(p, a);
         }
         graph.max_flow();
         let keep = graph.source_side();

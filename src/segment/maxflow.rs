@@ -65,6 +65,15 @@ impl Graph {
         self.netted += to_source.min(to_sink);
     }
 
+    /// Adds the cost a·x_p of a binary x_p (1: p on the sink side): a > 0 on s → p, −a on p → t.
+    pub fn add_unary(&mut self, p: usize, a: f64) {
+        if a > 0.0 {
+            self.add_terminal(p, a, 0.0);
+        } else if a < 0.0 {
+            self.add_terminal(p, 0.0, -a);
+        }
+    }
+
     /// Adds an edge p → q of capacity `pq` (paid when p is on the source side and q on the sink
     /// side) and q → p of capacity `qp`; both ≥ 0.
     pub fn add_edge(&mut self, p: usize, q: usize, pq: f64, qp: f64) {

@@ -105,11 +105,7 @@ fn fusion_move(candidates: &[Candidate], pairs: &Pairs, labels: &[u8], b: u8, gr
         graph.add_edge(p, q, (bb + cc - a - d).max(0.0), 0.0);
     }
     for (p, &a) in unary.iter().enumerate() {
-        if a > 0.0 {
-            graph.add_terminal(p, a, 0.0);
-        } else if a < 0.0 {
-            graph.add_terminal(p, 0.0, -a);
-        }
+        graph.add_unary(p, a);
     }
     graph.max_flow();
     labels.iter().zip(graph.source_side()).map(|(&l, keep)| if keep { l } else { b }).collect()
