@@ -207,7 +207,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // are taken; a clear win stays whole, since a fast object's textureless inside gives the
     // data terms nothing to choose by, and a fusion would give it back to the first solve
     // (market_5 13.5 → 18.4). The backward flow and the occlusion mask stay the first solve's.
-    let (fused, shares) = super::fusion::fuse_flows(&frames, &cfg.energy, [&solved.forward, &again.forward]);
+    let (fused, shares) = super::fusion::fuse_flows(&frames, &cfg.energy, &[&solved.forward, &again.forward]);
     report.fusion = Some([shares[0], shares[1]]);
     finish(Refined { forward: fused, ..solved }, report)
 }

@@ -29,11 +29,11 @@ use crate::segment::maxflow::Graph;
 /// every pixel counted (so that a candidate gains nothing by calling pixels occluded; a target
 /// outside the frame costs nothing), and its first-order smoothness. Returns the fused flow and
 /// each candidate's share of its pixels.
-pub fn fuse_flows(frames: &(Frame, Frame), params: &EnergyParams, flows: [&Flow; 2]) -> (Flow, Vec<f64>) {
+pub fn fuse_flows(frames: &(Frame, Frame), params: &EnergyParams, flows: &[&Flow]) -> (Flow, Vec<f64>) {
     let level = Level::new(&frames.0, &frames.1);
     let data = EnergyParams { smooth1: 0.0, smooth2: 0.0, linearize: false, epipolar: Default::default(), ..params.clone() };
     let energy = Energy::from_params(&data, &level);
-    let costs = flows.map(|f| energy.pixel_costs(&level, f));
+    let costs: Vec<Vec<f32>> = flows.iter().map(|f| energy.pixel_costs(&level, f)).collect();
     let (right, down, penalty) = Smoothness::new(&level, params).first_order_pairs();
     let pairs = Pairs { width: level.width(), right, down, penalty };
     let candidates: Vec<Candidate> = flows.iter().zip(&costs).map(|(&flow, costs)| Candidate { flow, costs }).collect();
@@ -229,7 +229,7 @@ mod tests {
         let (a, b) = (off(true), off(false));
         let frame = |d: &[f32]| Frame::new(crate::plane::Plane::new(w, h, d.to_vec()).unwrap());
         let frames = (frame(&s.frame1), frame(&s.frame2));
-        let (fused, shares) = fuse_flows(&frames, &crate::RefineConfig::default().energy, [&a, &b]);
+        let (fused, shares) = fuse_flows(&frames, &crate::RefineConfig::default().energy, &[&a, &b]);
         let visible: Vec<usize> = (0..w * h).filter(|&p| !s.occluded[p]).collect();
         let right = visible.iter().filter(|&&p| (fused.u()[p] - truth.u()[p]).abs() < 0.5 && (fused.v()[p] - truth.v()[p]).abs() < 0.5).count() as f64 / visible.len() as f64;
         println!("fusion: {:.1} % of the visible pixels within 0.5 px, shares {shares:?}", 100.0 * right);
