@@ -65,6 +65,16 @@ fn float_plane(w: usize, h: usize, c: usize, data: Vec<f32>, what: &str) -> PyRe
     Plane::new(w, h, luma).map_err(crate::errors::to_py)
 }
 
+/// Refuses a frame array of a dtype other than [`FRAME_TYPES`].
+fn accepted_dtype(obj: &Bound<'_, PyAny>, array: &Bound<'_, numpy::PyUntypedArray>, what: &str) -> PyResult<()> {
+    let accepted = obj.cast::<PyArrayDyn<u8>>().is_ok() || obj.cast::<PyArrayDyn<u16>>().is_ok() || obj.cast::<PyArrayDyn<f32>>().is_ok() || obj.cast::<PyArrayDyn<f64>>().is_ok();
+    if accepted {
+        Ok(())
+    } else {
+        Err(PyTypeError::new_err(format!("{what}: frames are {FRAME_TYPES}, this array is {}", array.dtype())))
+    }
+}
+
 /// Width and height of a frame array, checked against the frame limits of the command's files
 /// (`io::image::MAX_SIDE`, `MAX_PIXELS`) before anything is copied.
 pub fn frame_size(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(usize, usize)> {
@@ -72,10 +82,7 @@ pub fn frame_size(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(usize, usize)
     let Ok(array) = obj.cast::<numpy::PyUntypedArray>() else {
         return Err(PyTypeError::new_err(format!("{what}: expected a numpy array ({FRAME_TYPES}), got {}", obj.get_type().name()?)));
     };
-    let accepted = obj.cast::<PyArrayDyn<u8>>().is_ok() || obj.cast::<PyArrayDyn<u16>>().is_ok() || obj.cast::<PyArrayDyn<f32>>().is_ok() || obj.cast::<PyArrayDyn<f64>>().is_ok();
-    if !accepted {
-        return Err(PyTypeError::new_err(format!("{what}: frames are {FRAME_TYPES}, this array is {}", array.dtype())));
-    }
+    accepted_dtype(obj, array, what)?;
     let (h, w, _) = frame_shape(array.shape(), what)?;
     if w > MAX_SIDE as usize || h > MAX_SIDE as usize || (w as u64) * (h as u64) > MAX_PIXELS {
         return Err(value(format!("{what}: a frame of {w}x{h} is too large: at most {MAX_SIDE} pixels a side and {MAX_PIXELS} pixels")));
@@ -99,10 +106,8 @@ pub fn frame(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Plane> {
     let Ok(array) = obj.cast::<numpy::PyUntypedArray>() else {
         return Err(PyTypeError::new_err(format!("{what}: expected a numpy array ({FRAME_TYPES}), got {}", obj.get_type().name()?)));
     };
+    accepted_dtype(obj, array, what)?;
     let (u8s, u16s, f32s, f64s) = (obj.cast::<PyArrayDyn<u8>>(), obj.cast::<PyArrayDyn<u16>>(), obj.cast::<PyArrayDyn<f32>>(), obj.cast::<PyArrayDyn<f64>>());
-    if u8s.is_err() && u16s.is_err() && f32s.is_err() && f64s.is_err() {
-        return Err(PyTypeError::new_err(format!("{what}: frames are {FRAME_TYPES}, this array is {}", array.dtype())));
-    }
     let (h, w, c) = frame_shape(array.shape(), what)?;
     let bad_size = || value(format!("{what}: the array's size does not match its shape"));
     if let Ok(a) = u8s {

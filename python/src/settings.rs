@@ -117,3 +117,9 @@ pub fn on_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send)
         }
     }
 }
+
+/// Runs `f` with the GIL released, on a pool of `threads` workers (`on_threads`), its error and
+/// a panic raised as exceptions (`errors::guarded`): every call that solves goes through here.
+pub fn released<T: Send>(py: Python<'_>, threads: Option<usize>, f: impl FnOnce() -> epiflow::Result<T> + Send) -> PyResult<T> {
+    py.detach(|| on_threads(threads, || crate::errors::guarded(f)))?
+}

@@ -2,11 +2,10 @@
 //! released while the solver runs.
 
 use crate::arrays::{flow_array, frames, plane_array};
-use crate::errors::guarded;
-use crate::settings::{config, on_threads, start};
+use crate::settings::{config, released, start};
 use epiflow::segment::frames::{segment_config, segment_frames, GivenFlow};
 use epiflow::segment::SegmentParams;
-use epiflow::solver::{memory, refine_owned};
+use epiflow::solver::refine_owned;
 use epiflow::train::teacher::confidence;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -36,22 +35,16 @@ pub fn solve<'py>(
     let (a, b) = frames(first, second, &cfg)?;
     let (start, init_name) = start(init, model)?;
     let want_confidence = confidence;
-    let solved = py.detach(|| {
-        on_threads(threads, || {
-            guarded(|| {
-                epiflow::solver::check_inputs(&a, &b, None)?;
-                memory::check(a.width, a.height, &cfg)?;
-                let t0 = Instant::now();
-                let init = start.flow(&a, &b)?;
-                let init_seconds = t0.elapsed().as_secs_f64();
-                let mut r = refine_owned(&a, &b, &cfg, init)?;
-                r.report.seconds += init_seconds;
-                let conf = want_confidence.then(|| self::confidence(&a, &b, &r.forward, &r.backward));
-                Ok((r, conf, init_seconds))
-            })
-        })
-    });
-    let (r, conf, init_seconds) = solved??;
+    // The sizes and the memory were checked by `frames`; `refine_owned` checks the rest.
+    let (r, conf, init_seconds) = released(py, threads, || {
+        let t0 = Instant::now();
+        let init = start.flow(&a, &b)?;
+        let init_seconds = t0.elapsed().as_secs_f64();
+        let mut r = refine_owned(&a, &b, &cfg, init)?;
+        r.report.seconds += init_seconds;
+        let conf = want_confidence.then(|| self::confidence(&a, &b, &r.forward, &r.backward));
+        Ok((r, conf, init_seconds))
+    })?;
     let out = PyDict::new(py);
     let (w, h) = (a.width, a.height);
     out.set_item("forward", flow_array(py, &r.forward))?;
@@ -117,17 +110,10 @@ pub fn segment<'py>(
         return Err(crate::errors::value("init and model start a solve, and flow segments a given flow without one: give one or the other"));
     }
     let (start, _) = if fwd.is_some() { (epiflow::Start::Zero, String::new()) } else { start(init, model)? };
-    let done = py.detach(|| {
-        on_threads(threads, || {
-            guarded(|| {
-                epiflow::solver::check_inputs(&a, &b, None)?;
-                memory::check(a.width, a.height, &cfg)?;
-                let given = fwd.as_ref().map(|forward| GivenFlow { forward, backward: bwd.as_ref() });
-                segment_frames(&a, &b, given, &cfg, &start, &p)
-            })
-        })
-    });
-    let (forward, s) = done??;
+    let (forward, s) = released(py, threads, || {
+        let given = fwd.as_ref().map(|forward| GivenFlow { forward, backward: bwd.as_ref() });
+        segment_frames(&a, &b, given, &cfg, &start, &p)
+    })?;
     let out = PyDict::new(py);
     let counts: Vec<usize> = (0..s.fundamentals.len()).map(|k| s.labels.iter().filter(|&&l| l as usize == k).count()).collect();
     out.set_item("labels", plane_array(py, a.width, a.height, s.labels))?;

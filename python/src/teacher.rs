@@ -4,7 +4,7 @@
 
 use crate::arrays::{flow_array, frames, plane_array};
 use crate::errors::guarded;
-use crate::settings::{config, on_threads, start};
+use crate::settings::{config, released, start};
 use epiflow::estimator::Start;
 use epiflow::train::teacher::{self, PairPaths};
 use epiflow::RefineConfig;
@@ -36,15 +36,7 @@ impl Teacher {
         with_backward.backward = true;
         let (a, b) = frames(first, second, &with_backward)?;
         let init = |f: &epiflow::plane::Plane, s: &epiflow::plane::Plane| self.start.flow(f, s);
-        let labels = py.detach(|| {
-            on_threads(self.threads, || {
-                guarded(|| {
-                    epiflow::solver::check_inputs(&a, &b, None)?;
-                    epiflow::solver::memory::check(a.width, a.height, &self.cfg)?;
-                    teacher::teach(&a, &b, &self.cfg, &init)
-                })
-            })
-        })??;
+        let labels = released(py, self.threads, || teacher::teach(&a, &b, &self.cfg, &init))?;
         let out = PyDict::new(py);
         out.set_item("forward", flow_array(py, &labels.forward))?;
         out.set_item("backward", flow_array(py, &labels.backward))?;
@@ -59,7 +51,7 @@ impl Teacher {
     fn label_pair(&self, py: Python<'_>, id: String, dir: PathBuf, first: PathBuf, second: PathBuf, out: PathBuf) -> PyResult<String> {
         let pair = PairPaths { id, dir, first, second };
         let init = |f: &epiflow::plane::Plane, s: &epiflow::plane::Plane| self.start.flow(f, s);
-        let entry = py.detach(|| on_threads(self.threads, || guarded(|| teacher::label(&pair, &self.cfg, &init, &out))))??;
+        let entry = released(py, self.threads, || teacher::label(&pair, &self.cfg, &init, &out))?;
         Ok(teacher::manifest_line(&entry))
     }
 }
