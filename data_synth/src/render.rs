@@ -48,6 +48,8 @@ struct Placed {
     density: f64,
     /// This frame's world → the other frame's camera, for this surface's points.
     to_other: Rigid,
+    /// The normal in the other camera's frame, `to_other.r · n`.
+    n_other: Vector3<f64>,
     /// Pixel bounding box (x0, y0, x1, y1) of the projected rectangle, when all its corners are
     /// in front of the camera: a ray outside it cannot hit the surface.
     bbox: Option<(f64, f64, f64, f64)>,
@@ -71,6 +73,15 @@ fn bbox(k: &Intrinsics, pose: &Rigid, o: Vector3<f64>, a: Vector3<f64>, b: Vecto
         bb = (bb.0.min(x), bb.1.min(y), bb.2.max(x), bb.3.max(y));
     }
     Some((bb.0 - 1.0, bb.1 - 1.0, bb.2 + 1.0, bb.3 + 1.0))
+}
+
+/// Whether the ray parameter λ = num / denom is surely ≤ 0 or ≥ `limit` (> 0), told without
+/// the division: most surfaces of a ray are behind it or beyond the nearest hit so far. Exact: a
+/// λ it passes is one the division's tests would also have rejected (the 1e-12 margin covers the
+/// product's rounding), so the hits are those of the plain tests bit for bit.
+#[inline]
+fn beyond(num: f64, denom: f64, limit: f64) -> bool {
+    (num > 0.0) != (denom > 0.0) || num == 0.0 || num.abs() >= limit * denom.abs() * (1.0 + 1e-12)
 }
 
 /// One frame's camera and surfaces, precomputed for casting.
@@ -110,7 +121,8 @@ impl View {
                 let rel = if frame == 0 { motion } else { motion.inverse() };
                 let to_other = other_pose.after(&rel);
                 let bbox = bbox(&scene.k, &pose, origin, a, b, s.half_a, s.half_b);
-                Some(Placed { index, origin, a, b, n, num, half_a: s.half_a, half_b: s.half_b, density: s.texel_density, to_other, bbox })
+                let n_other = to_other.r * n;
+                Some(Placed { index, origin, a, b, n, num, half_a: s.half_a, half_b: s.half_b, density: s.texel_density, to_other, n_other, bbox })
             })
             .collect();
         View { k: scene.k, pose, centre, to_world: inv, surfaces }
@@ -123,13 +135,13 @@ impl View {
     pub fn cast(&self, x: f64, y: f64) -> Option<Hit> {
         // The ray has unit z in the camera frame, so λ is the camera depth.
         let d = self.to_world.r * self.k.ray(x, y);
-        let mut best: Option<(usize, f64, f64, f64)> = None;
+        let mut best: Option<(usize, f64, f64, f64, f64)> = None;
         for (k, s) in self.surfaces.iter().enumerate() {
             if s.outside(x, y) {
                 continue;
             }
             let denom = s.n.dot(&d);
-            if denom.abs() < 1e-12 {
+            if denom.abs() < 1e-12 || beyond(s.num, denom, best.map_or(f64::INFINITY, |b| b.1)) {
                 continue;
             }
             let lambda = s.num / denom;
@@ -139,15 +151,15 @@ impl View {
             let p = self.centre + d * lambda - s.origin;
             let (sa, sb) = (p.dot(&s.a), p.dot(&s.b));
             if sa.abs() <= s.half_a && sb.abs() <= s.half_b {
-                best = Some((k, lambda, sa, sb));
+                best = Some((k, lambda, sa, sb, denom));
             }
         }
-        let (k, lambda, sa, sb) = best?;
+        let (k, lambda, sa, sb, denom) = best?;
         let s = &self.surfaces[k];
-        let footprint_here = s.density * lambda / (self.k.f * (s.n.dot(&d).abs() / d.norm()).max(MIN_COS));
+        let footprint_here = s.density * lambda / (self.k.f * (denom.abs() / d.norm()).max(MIN_COS));
         let po = s.to_other.apply(&(self.centre + d * lambda));
         let footprint = if po.z > 1e-9 {
-            let cos = ((s.to_other.r * s.n).dot(&po).abs() / po.norm()).max(MIN_COS);
+            let cos = (s.n_other.dot(&po).abs() / po.norm()).max(MIN_COS);
             footprint_here.max(s.density * po.z / (self.k.f * cos))
         } else {
             footprint_here
@@ -166,7 +178,7 @@ impl View {
                 return false;
             }
             let denom = s.n.dot(&d);
-            if denom.abs() < 1e-12 {
+            if denom.abs() < 1e-12 || beyond(s.num, denom, limit) {
                 return false;
             }
             let lambda = s.num / denom;

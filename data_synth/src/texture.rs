@@ -176,7 +176,13 @@ impl Texture {
                 let mut v = 0.5 * n;
                 let (sw, tw) = (s.rem_euclid(512.0), t.rem_euclid(512.0));
                 for &(bx, by, r, a) in &self.blobs {
-                    let d2 = ((sw - bx).powi(2) + (tw - by).powi(2)) / (r * r);
+                    let dist2 = (sw - bx).powi(2) + (tw - by).powi(2);
+                    // Most blobs are far: skip them without the division. The margin keeps the
+                    // skip exact (a skipped blob has d² ≥ 4 however the quotient rounds).
+                    if dist2 >= 4.000_000_001 * (r * r) {
+                        continue;
+                    }
+                    let d2 = dist2 / (r * r);
                     // A smooth bump of compact support, (1 − d²/4r²)⁴ (no exp); a blob smaller than
                     // 2 pixels fades out.
                     if d2 < 4.0 {

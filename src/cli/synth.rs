@@ -11,6 +11,7 @@ use epiflow::synth::SynthSettings;
 use epiflow::flow::Flow;
 use epiflow::eval::datasets;
 use epiflow::io::{self, atomic, flo};
+use epiflow::io::atomic::TempFolder;
 use epiflow::plane::Plane;
 use image::{DynamicImage, GrayImage};
 use rayon::prelude::*;
@@ -89,9 +90,10 @@ fn range(s: &str) -> Result<(usize, usize)> {
     Ok(r)
 }
 
-fn gray_png(path: &Path, w: usize, h: usize, data: Vec<u8>) -> Result<()> {
+/// The 8-bit gray PNG of a mask or label image.
+fn gray_png(w: usize, h: usize, data: Vec<u8>) -> Result<Vec<u8>> {
     let img = GrayImage::from_raw(w as u32, h as u32, data).ok_or_else(|| anyhow::anyhow!("image size"))?;
-    Ok(io::image::write_png(path, &DynamicImage::ImageLuma8(img))?)
+    Ok(io::image::encode_png(&DynamicImage::ImageLuma8(img))?)
 }
 
 /// The files of a pair folder besides [`datasets::SYNTH_FILES`].
@@ -102,33 +104,19 @@ fn complete(dir: &Path) -> bool {
     datasets::SYNTH_FILES.iter().chain(&EXTRA_FILES).all(|f| dir.join(f).is_file())
 }
 
-/// Writes one pair's files into the new folder `dir`.
-fn write_pair(dir: &Path, s: &data_synth::Sample, w: usize, h: usize) -> Result<()> {
-    std::fs::create_dir_all(dir.join("extra"))?;
-    io::image::write_gray_png(&dir.join("frame1.png"), &Plane::new(w, h, s.frame1.clone())?)?;
-    io::image::write_gray_png(&dir.join("frame2.png"), &Plane::new(w, h, s.frame2.clone())?)?;
-    flo::write(&dir.join("flow.flo"), &Flow::new(w, h, s.forward.clone())?)?;
-    flo::write(&dir.join("extra/flow_backward.flo"), &Flow::new(w, h, s.backward.clone())?)?;
-    gray_png(&dir.join("occ.png"), w, h, s.occluded.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
-    gray_png(&dir.join("extra/occ_backward.png"), w, h, s.occluded_backward.iter().map(|&o| if o { 255 } else { 0 }).collect())?;
-    gray_png(&dir.join("extra/labels.png"), w, h, s.labels.clone())?;
-    atomic::write_bytes(&dir.join("scene.json"), serde_json::to_string_pretty(&s.meta)?.as_bytes())?;
+/// Writes one pair's files into its temporary folder (unsynced: [`TempFolder::commit`] syncs).
+fn write_pair(dir: &mut TempFolder, s: data_synth::Sample, w: usize, h: usize) -> Result<()> {
+    let mask = |m: &[bool]| m.iter().map(|&o| if o { 255 } else { 0 }).collect::<Vec<u8>>();
+    dir.write("frame1.png", &io::image::encode_gray_png(&Plane::new(w, h, s.frame1)?)?)?;
+    dir.write("frame2.png", &io::image::encode_gray_png(&Plane::new(w, h, s.frame2)?)?)?;
+    dir.write("flow.flo", &flo::encode(&Flow::new(w, h, s.forward)?))?;
+    dir.write("extra/flow_backward.flo", &flo::encode(&Flow::new(w, h, s.backward)?))?;
+    dir.write("occ.png", &gray_png(w, h, mask(&s.occluded))?)?;
+    dir.write("extra/occ_backward.png", &gray_png(w, h, mask(&s.occluded_backward))?)?;
+    dir.write("extra/labels.png", &gray_png(w, h, s.labels)?)?;
+    dir.write("scene.json", serde_json::to_string_pretty(&s.meta)?.as_bytes())?;
     let pair = serde_json::json!({"frame1": "frame1.png", "frame2": "frame2.png", "gt": "flow.flo", "noc": "occ.png", "noc_kind": "occ"});
-    atomic::write_bytes(&dir.join("pair.json"), serde_json::to_string_pretty(&pair)?.as_bytes())?;
-    Ok(())
-}
-
-/// Renames the folder `new` to `dir`, replacing a folder already there (moved aside first, then
-/// removed, so that `dir` is at every moment either the old pair or the new one).
-fn replace_dir(new: &Path, dir: &Path) -> Result<()> {
-    if dir.exists() {
-        let old = atomic::aside_path(dir);
-        std::fs::rename(dir, &old).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-        std::fs::rename(new, dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-        let _ = std::fs::remove_dir_all(&old);
-    } else {
-        std::fs::rename(new, dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    }
+    dir.write("pair.json", serde_json::to_string_pretty(&pair)?.as_bytes())?;
     Ok(())
 }
 
@@ -153,26 +141,52 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("--out {}: {e}", a.out.display()))?;
     let bar = super::verbosity::bar(a.count, "{bar:40} {pos}/{len} pairs, {elapsed} (eta {eta})");
     let kept = std::sync::atomic::AtomicU64::new(0);
-    (a.start..end).into_par_iter().try_for_each(|i| -> Result<()> {
-        let dir = a.out.join(format!("{i:06}"));
-        atomic::sweep(&dir);
-        if a.resume && complete(&dir) {
-            kept.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            bar.inc(1);
-            return Ok(());
-        }
-        let s = generate_with_photos(&cfg, a.seed, i, &photos);
-        // Written under a hidden temporary name and renamed when whole: a stopped run leaves
-        // no half pair for `eval` to score (the next run removes the temporary).
-        let tmp = atomic::temp_path(&dir);
-        let written = write_pair(&tmp, &s, a.width, a.height).and_then(|()| replace_dir(&tmp, &dir));
-        if written.is_err() {
-            let _ = std::fs::remove_dir_all(&tmp);
-        }
-        written?;
-        bar.inc(1);
-        Ok(())
-    })?;
+    // A stopped run's hidden temporaries are removed once, here, not per pair.
+    atomic::sweep_folder(&a.out);
+    // The pairs are rendered and encoded on the thread pool; one more thread syncs each finished
+    // folder and renames it into place, so that no core waits for the disk. A folder is renamed
+    // only once whole (a stopped run leaves no half pair for `eval` to score). The queue is
+    // bounded: rendering runs at most a few pairs ahead of the disk.
+    let (send, receive) = std::sync::mpsc::sync_channel::<TempFolder>(2 * rayon::current_num_threads());
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let committed = std::thread::scope(|scope| -> Result<()> {
+        let committer = scope.spawn(|| -> Result<()> {
+            let mut first_error = None;
+            for folder in receive {
+                // After an error, the folders still queued are dropped (removed), not committed.
+                if first_error.is_none() {
+                    match folder.commit() {
+                        Ok(()) => bar.inc(1),
+                        Err(e) => {
+                            failed.store(true, std::sync::atomic::Ordering::Relaxed);
+                            first_error = Some(e);
+                        }
+                    }
+                }
+            }
+            first_error.map_or(Ok(()), |e| Err(e.into()))
+        });
+        let rendered = (a.start..end).into_par_iter().try_for_each_with(send, |send, i| -> Result<()> {
+            if failed.load(std::sync::atomic::Ordering::Relaxed) {
+                bail!("stopped after a write error");
+            }
+            let dir = a.out.join(format!("{i:06}"));
+            if a.resume && complete(&dir) {
+                kept.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                bar.inc(1);
+                return Ok(());
+            }
+            let s = generate_with_photos(&cfg, a.seed, i, &photos);
+            let mut folder = TempFolder::new(&dir)?;
+            write_pair(&mut folder, s, a.width, a.height)?;
+            send.send(folder).map_err(|_| anyhow::anyhow!("stopped after a write error"))?;
+            Ok(())
+        });
+        // The committer's error is the cause; the renderers' "stopped" follows from it.
+        let committed = committer.join().map_err(|_| anyhow::anyhow!("the folder committer panicked"))?;
+        committed.and(rendered)
+    });
+    committed?;
     bar.finish_and_clear();
     let kept = kept.into_inner();
     say!("wrote {} pairs to {}{}", a.count - kept, a.out.display(), if kept > 0 { format!(" ({kept} complete ones kept)") } else { String::new() });

@@ -62,6 +62,91 @@ fn with_tag(path: &Path, suffix: &str) -> PathBuf {
     }
 }
 
+/// A folder written whole: its files go unsynced into a hidden temporary sibling of the target
+/// ([`temp_path`]), and [`TempFolder::commit`] syncs them all, then renames the folder into place.
+/// Filling and committing are separate so that a producer can hand the syncs to another thread
+/// and go on computing while the disk catches up. Dropped uncommitted, the temporary is removed.
+pub struct TempFolder {
+    tmp: PathBuf,
+    target: PathBuf,
+    files: Vec<PathBuf>,
+    committed: bool,
+}
+
+impl TempFolder {
+    /// An empty temporary folder for `target` (a stale one of this process is replaced).
+    pub fn new(target: &Path) -> Result<Self> {
+        let tmp = temp_path(target);
+        if tmp.exists() {
+            fs::remove_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        }
+        fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        Ok(TempFolder { tmp, target: target.to_path_buf(), files: Vec::new(), committed: false })
+    }
+
+    /// Writes `bytes` as the file `name` (a relative path; its folders are made) of the folder.
+    pub fn write(&mut self, name: &str, bytes: &[u8]) -> Result<()> {
+        let path = self.tmp.join(name);
+        if let Some(parent) = path.parent() {
+            fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+        }
+        fs::write(&path, bytes).map_err(|e| Error::io(self.target.join(name), e))?;
+        self.files.push(path);
+        Ok(())
+    }
+
+    /// Syncs every file and folder written, then renames the folder to its target. A folder
+    /// already there is moved aside first and removed after, so the target is at every moment
+    /// either the old folder or the new one.
+    pub fn commit(mut self) -> Result<()> {
+        let mut folders = std::collections::BTreeSet::new();
+        for f in &self.files {
+            File::open(f).and_then(|h| h.sync_all()).map_err(|e| Error::io(f, e))?;
+            folders.extend(f.parent().map(Path::to_path_buf));
+        }
+        for d in &folders {
+            // A folder's entries are durable once the folder itself is synced (POSIX); where a
+            // folder cannot be opened for it (not on Linux), the rename still orders the writes.
+            if let Ok(h) = File::open(d) {
+                let _ = h.sync_all();
+            }
+        }
+        let target = &self.target;
+        if target.exists() {
+            let old = aside_path(target);
+            fs::rename(target, &old).map_err(|e| Error::io(target, e))?;
+            fs::rename(&self.tmp, target).map_err(|e| Error::io(target, e))?;
+            let _ = fs::remove_dir_all(&old);
+        } else {
+            fs::rename(&self.tmp, target).map_err(|e| Error::io(target, e))?;
+        }
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for TempFolder {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+/// Removes the temporaries in the folder `root` itself (not below it) that runs which no longer
+/// exist left behind, reading the folder once.
+pub fn sweep_folder(root: &Path) {
+    let Ok(entries) = fs::read_dir(root) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let pid = name.strip_prefix('.').and_then(|n| [TAG, OLD_TAG].iter().find_map(|t| n.find(t).map(|k| &n[k + t.len()..]))).and_then(|p| p.parse::<u32>().ok());
+        if pid.is_some_and(|p| p != std::process::id() && process_gone(p)) {
+            let p = e.path();
+            let _ = if p.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) };
+        }
+    }
+}
+
 /// Removes, in `root` and in every folder under it, the temporaries that runs which no longer
 /// exist left behind (see [`sweep`]): what a distributed run tidies when its workers were killed.
 pub fn sweep_tree(root: &Path) {
@@ -117,6 +202,34 @@ fn process_gone(_pid: u32) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A folder appears whole or not at all: dropped uncommitted it leaves nothing, committed it
+    /// replaces the old folder with exactly the new files.
+    #[test]
+    fn temp_folder_is_whole_or_absent() {
+        let dir = std::env::temp_dir().join(format!("epiflow-folder-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        let target = dir.join("pair");
+        {
+            let mut f = TempFolder::new(&target).unwrap();
+            f.write("a.bin", b"first").unwrap();
+        }
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 0, "an uncommitted folder was left");
+        let mut f = TempFolder::new(&target).unwrap();
+        f.write("a.bin", b"old").unwrap();
+        f.write("sub/b.bin", b"old b").unwrap();
+        f.commit().unwrap();
+        let mut f = TempFolder::new(&target).unwrap();
+        f.write("a.bin", b"new").unwrap();
+        assert_eq!(fs::read(target.join("a.bin")).unwrap(), b"old", "the old folder changed before the commit");
+        f.commit().unwrap();
+        assert_eq!(fs::read(target.join("a.bin")).unwrap(), b"new");
+        assert!(!target.join("sub").exists(), "the old folder's files survived the replacement");
+        let names: Vec<_> = fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("pair")], "temporaries left beside the folder");
+        fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn failed_write_leaves_no_file() {
