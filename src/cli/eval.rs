@@ -7,7 +7,7 @@ use super::solver_args::SolverArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use epiflow::eval::datasets::{self, Pair};
-use epiflow::eval::metrics::{median, score, sparsification, Scores, Sparsification};
+use epiflow::eval::metrics::{frame_split, median, score, sparsification, Scores, Sparsification};
 use epiflow::io::outputs::{Kind, Outputs};
 use epiflow::io::{atomic, flo};
 use epiflow::solver;
@@ -82,6 +82,9 @@ struct Row {
     height: usize,
     all: Option<Scores>,
     noc: Option<Scores>,
+    /// The valid pixels whose true target leaves the frame, and those whose target stays in it.
+    out_of_frame: Option<Scores>,
+    in_frame: Option<Scores>,
     seconds: f64,
     /// Scores of the solver's starting flow (the network's, after adaptation if any).
     init: Option<Scores>,
@@ -251,6 +254,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             _ => None,
         };
         let (all, noc) = score(&flow, &l.gt, &l.valid, l.noc.as_deref());
+        let (out, inside) = frame_split(&l.gt, &l.valid);
+        let (out_of_frame, in_frame) = (score(&flow, &l.gt, &out, None).0, score(&flow, &l.gt, &inside, None).0);
         if let Some(d) = &a.out_dir {
             flo::write(&d.join(format!("{}.flo", p.stem())), &flow)?;
             if a.viz {
@@ -261,7 +266,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             }
         }
         times.insert(p.stem(), seconds);
-        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, seconds, init: init_scores, init_seconds, rematch, confidence });
+        rows.push(Row { id: p.id.clone(), group: p.group(), width: l.first.width, height: l.first.height, all, noc, out_of_frame, in_frame, seconds, init: init_scores, init_seconds, rematch, confidence });
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -289,6 +294,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     rows.iter().for_each(|r| groups.entry(r.group.clone()).or_default().push(r));
     println!("\n| group | pairs | mean EPE | mean EPE-noc | mean Fl-all % | median s | start: mean EPE | start: median s |\n|---|---|---|---|---|---|---|---|");
     let mut summary = BTreeMap::new();
+    let mut frame_rows = Vec::new();
     for (g, rs) in &groups {
         let mean = |f: &dyn Fn(&Row) -> Option<f64>| -> Option<f64> {
             let v: Vec<f64> = rs.iter().filter_map(|r| f(r)).collect();
@@ -300,9 +306,21 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let med = median(&rs.iter().map(|r| r.seconds).collect::<Vec<_>>()).unwrap_or(f64::NAN);
         let init_epe = mean(&|r| r.init.map(|s| s.epe));
         let imed = median(&rs.iter().map(|r| r.init_seconds).collect::<Vec<_>>()).unwrap_or(f64::NAN);
+        // Pooled over the group's pixels (a pair with a few out-of-frame pixels weighs little).
+        let pooled = |f: fn(&Row) -> Option<Scores>| {
+            let (sum, n) = rs.iter().filter_map(|r| f(r)).fold((0.0, 0), |(s, n), x| (s + x.epe * x.count as f64, n + x.count));
+            (n > 0).then(|| sum / n as f64)
+        };
+        let (epe_out, epe_in) = (pooled(|r| r.out_of_frame), pooled(|r| r.in_frame));
+        let out_share = {
+            let (o, v) = rs.iter().fold((0, 0), |(o, v), r| (o + r.out_of_frame.map_or(0, |s| s.count), v + r.all.map_or(0, |s| s.count)));
+            (v > 0).then(|| 100.0 * o as f64 / v as f64)
+        };
         println!("| {g} | {} | {} | {} | {} | {med:.3} | {} | {imed:.3} |", rs.len(), fmt(epe), fmt(noc), fmt(fl), fmt(init_epe));
-        summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med, "start_epe": init_epe, "start_median_seconds": imed}));
+        summary.insert(g.clone(), serde_json::json!({"pairs": rs.len(), "epe": epe, "epe_noc": noc, "fl": fl, "median_seconds": med, "start_epe": init_epe, "start_median_seconds": imed, "epe_out_of_frame": epe_out, "epe_in_frame": epe_in, "out_of_frame_percent": out_share}));
+        frame_rows.push(format!("| {g} | {} | {} | {} |", fmt(out_share), fmt(epe_out), fmt(epe_in)));
     }
+    println!("\n| group | % of valid pixels whose target leaves the frame | their EPE (pooled) | EPE of the rest (pooled) |\n|---|---|---|---|\n{}", frame_rows.join("\n"));
     // What the re-match did over the run: its cost is the second solves, its gain the kept ones.
     let reports: Vec<&solver::RematchReport> = rows.iter().filter_map(|r| r.rematch.as_ref()).collect();
     if !reports.is_empty() {

@@ -55,6 +55,22 @@ pub fn score(pred: &Flow, gt: &Flow, valid: &[bool], noc: Option<&[bool]>) -> (O
     (all.finish(), if noc.is_some() { nocc.finish() } else { None })
 }
 
+/// The valid pixels whose true target `(x + u_gt, y + v_gt)` lies outside the frame (no data
+/// term can see them: their flow is extrapolation) and those whose target stays in it.
+pub fn frame_split(gt: &Flow, valid: &[bool]) -> (Vec<bool>, Vec<bool>) {
+    let (w, h) = (gt.width, gt.height);
+    let (gu, gv) = (gt.u(), gt.v());
+    let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
+    let out: Vec<bool> = (0..w * h)
+        .map(|i| {
+            let (x, y) = ((i % w) as f64 + gu[i] as f64, (i / w) as f64 + gv[i] as f64);
+            valid[i] && !(x >= 0.0 && x <= xmax && y >= 0.0 && y <= ymax)
+        })
+        .collect();
+    let inside = valid.iter().zip(&out).map(|(&v, &o)| v && !o).collect();
+    (out, inside)
+}
+
 /// How well a per-pixel confidence ranks the errors (the sparsification curves of Ilg et al.,
 /// "Uncertainty estimates and multi-hypotheses networks for optical flow", ECCV 2018): the mean
 /// EPE of the pixels left after removing the fraction f of them, least confident first, against
@@ -158,6 +174,24 @@ pub fn median(values: &[f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 5×4 flow moving everything 1.5 px right: the two right columns' targets leave the frame
+    /// (x + 1.5 > 4 from x = 3 on), one invalid pixel is in neither set.
+    #[test]
+    fn frame_split_finds_the_targets_that_leave() {
+        let gt = Flow::constant(5, 4, 1.5, 0.0);
+        let mut valid = vec![true; 20];
+        valid[4] = false;
+        let (out, inside) = frame_split(&gt, &valid);
+        for i in 0..20 {
+            assert_eq!(out[i], valid[i] && i % 5 >= 3, "pixel {i}");
+            assert_eq!(inside[i], valid[i] && i % 5 < 3, "pixel {i}");
+        }
+        // Onto the last row exactly stays in (row 0 + 3); past it leaves (rows 1–3).
+        let edge = Flow::constant(5, 4, 0.0, 3.0);
+        let (out, _) = frame_split(&edge, &[true; 20]);
+        assert!(out.iter().enumerate().all(|(i, &o)| o == (i / 5 >= 1)), "{out:?}");
+    }
 
     #[test]
     fn median_of_odd_and_even_counts() {
