@@ -272,10 +272,11 @@ pub enum Preset {
     /// The defaults: the best accuracy this solver gives on the benchmark groups.
     #[default]
     Default,
-    /// For video and bulk work: a coarser pyramid (0.7), 5 iterations a level (2 at the finest,
+    /// For video and bulk work: a coarser pyramid (0.8), 5 iterations a level (2 at the finest,
     /// 8 before it), no occlusion test (so no backward flow), no guided median, 6 preconditioner
-    /// sweeps; the re-match stays. About a quarter of the default's time; its accuracy per group
-    /// is in the README.
+    /// sweeps; the re-match stays. About a quarter of the default's time, and more accurate than
+    /// DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo pair, 0.7 on
+    /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
 }
 
@@ -287,7 +288,7 @@ impl RefineConfig {
             Preset::Default => d,
             Preset::Fast => RefineConfig {
                 occlusion: OcclusionCheck::None,
-                scale_factor: 0.7,
+                scale_factor: 0.8,
                 iterations: 5,
                 finest_iterations: 2,
                 penultimate_iterations: 8,
