@@ -165,12 +165,12 @@ fn initial_flow_is_used_when_right_and_rejected_when_wrong() {
 
 /// Each preset recovers the exact flow of data_synth scenes within its bound: the mean EPE over
 /// four 192×144 scenes (seed 77, 0–3 moving objects) from the built-in network's start, which is
-/// at 2.9 px alone. Measured: default 0.365, fast 0.578 (the bounds leave about 20 %).
+/// at 2.9 px alone. Measured: default 0.365, fast 0.578, accurate 0.344 (the bounds leave about 20 %).
 #[test]
 fn each_preset_recovers_synthetic_flows_within_its_bound() {
     let (w, h) = (192, 144);
     let cfg = common::synth_config(w, h, (0, 3));
-    for (preset, bound) in [(epiflow::Preset::Default, 0.45), (epiflow::Preset::Fast, 0.70)] {
+    for (preset, bound) in [(epiflow::Preset::Default, 0.45), (epiflow::Preset::Fast, 0.70), (epiflow::Preset::Accurate, 0.41)] {
         let est = epiflow::Estimator::with(epiflow::RefineConfig::preset(preset), epiflow::Start::network().unwrap()).unwrap();
         let mut sum = 0.0;
         for i in 0..4 {

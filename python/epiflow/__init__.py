@@ -61,7 +61,7 @@ PathLike = Union[str, "os.PathLike[str]"]
 #: Where a solve starts: ``None`` or ``"net"`` (the network), ``"zero"``, a flow file, or an
 #: H×W×2 flow array of the frames' size.
 Init = Union[None, str, "os.PathLike[str]", np.ndarray]
-Preset = Literal["default", "fast"]
+Preset = Literal["default", "fast", "accurate"]
 
 
 def _settings(preset: str, settings: dict) -> dict:

@@ -278,6 +278,11 @@ pub enum Preset {
     /// DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo pair, 0.7 on
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
+    /// For pseudo-labels, where time matters less: the defaults with two warping stages a level
+    /// (the occlusion masks recomputed between them). About twice the default's time; better on
+    /// the large motions (Chairs, Sintel, the stereo pair), level on Middlebury, worse on KITTI
+    /// 2012; its accuracy per group is in the README.
+    Accurate,
 }
 
 impl RefineConfig {
@@ -296,6 +301,7 @@ impl RefineConfig {
                 precondition_iterations: 6,
                 ..d
             },
+            Preset::Accurate => RefineConfig { stages: 2, ..d },
         }
     }
 
