@@ -163,7 +163,6 @@ impl Energy {
         self.terms.push(term);
     }
 
-    /// The standard energy from `params`: photometric terms with non-zero weight, then smoothness.
     /// Each pixel's data cost at `flow`: the sum of the terms' [`Term::add_pixel_costs`].
     pub fn pixel_costs(&self, level: &Level, flow: &Flow) -> Vec<f32> {
         let mut costs = vec![0.0f32; flow.pixels()];
@@ -173,6 +172,7 @@ impl Energy {
         costs
     }
 
+    /// The standard energy from `params`: photometric terms with non-zero weight, then smoothness.
     pub fn from_params(params: &EnergyParams, level: &Level) -> Self {
         let mut e = Energy::new();
         if params.intensity > 0.0 {

@@ -115,7 +115,11 @@ impl TempFolder {
         if target.exists() {
             let old = aside_path(target);
             fs::rename(target, &old).map_err(|e| Error::io(target, e))?;
-            fs::rename(&self.tmp, target).map_err(|e| Error::io(target, e))?;
+            if let Err(e) = fs::rename(&self.tmp, target) {
+                // The old folder goes back: the target is never left absent by a failed commit.
+                let _ = fs::rename(&old, target);
+                return Err(Error::io(target, e));
+            }
             let _ = fs::remove_dir_all(&old);
         } else {
             fs::rename(&self.tmp, target).map_err(|e| Error::io(target, e))?;
@@ -133,39 +137,40 @@ impl Drop for TempFolder {
     }
 }
 
+/// The process id in a temporary's name `.NAME<tag><PID>` (either tag), if it is one.
+fn temporary_pid(name: &str) -> Option<u32> {
+    let n = name.strip_prefix('.')?;
+    let (k, tag) = [TAG, OLD_TAG].iter().filter_map(|t| n.find(t).map(|k| (k, t))).min()?;
+    n[k + tag.len()..].parse().ok()
+}
+
+/// Removes the temporaries in the folder `root` itself that runs which no longer exist left
+/// behind (see [`sweep`]), reading the folder once; with `deep`, in every folder under it too.
+fn sweep_entries(root: &Path, deep: bool) {
+    let Ok(entries) = fs::read_dir(root) else { return };
+    for e in entries.flatten() {
+        let p = e.path();
+        match temporary_pid(&e.file_name().to_string_lossy()) {
+            Some(pid) if pid != std::process::id() && process_gone(pid) => {
+                let _ = if p.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) };
+            }
+            Some(_) => {}
+            None if deep && e.file_type().is_ok_and(|t| t.is_dir()) => sweep_entries(&p, true),
+            None => {}
+        }
+    }
+}
+
 /// Removes the temporaries in the folder `root` itself (not below it) that runs which no longer
 /// exist left behind, reading the folder once.
 pub fn sweep_folder(root: &Path) {
-    let Ok(entries) = fs::read_dir(root) else { return };
-    for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        let pid = name.strip_prefix('.').and_then(|n| [TAG, OLD_TAG].iter().find_map(|t| n.find(t).map(|k| &n[k + t.len()..]))).and_then(|p| p.parse::<u32>().ok());
-        if pid.is_some_and(|p| p != std::process::id() && process_gone(p)) {
-            let p = e.path();
-            let _ = if p.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) };
-        }
-    }
+    sweep_entries(root, false);
 }
 
 /// Removes, in `root` and in every folder under it, the temporaries that runs which no longer
 /// exist left behind (see [`sweep`]): what a distributed run tidies when its workers were killed.
 pub fn sweep_tree(root: &Path) {
-    let Ok(entries) = fs::read_dir(root) else { return };
-    let mut targets = std::collections::BTreeSet::new();
-    for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        let target = name.strip_prefix('.').and_then(|n| [TAG, OLD_TAG].iter().filter_map(|t| n.find(t)).min().map(|k| n[..k].to_string()));
-        match target {
-            Some(t) => {
-                targets.insert(root.join(t));
-            }
-            None if e.file_type().is_ok_and(|t| t.is_dir()) => sweep_tree(&e.path()),
-            None => {}
-        }
-    }
-    for t in targets {
-        sweep(&t);
-    }
+    sweep_entries(root, true);
 }
 
 /// Removes the temporaries of `path` (files or folders, new ones and old ones moved aside) that
