@@ -139,7 +139,7 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     let mut again = cfg.clone();
     (again.init_levels, again.init_fallback, again.rematch) = (MOTIONS_LEVELS, false, false);
     again.energy.epipolar.motions = Some(Arc::new(motions));
-    let mut refined = descend(first, second, &again, Some(Cow::Borrowed(&solved.forward)))?;
+    let mut refined = descend(first, second, &again, Some(Cow::Borrowed(&solved.forward)), None)?;
     let seconds = t0.elapsed().as_secs_f64();
     (refined.report.rigid, refined.report.rectified, refined.report.rematch) = (solved.report.rigid, solved.report.rectified, solved.report.rematch.clone());
     refined.report.motions = Some(MotionsReport { motions: count, seconds, solved_again: true });
@@ -151,7 +151,7 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
 pub const MOTIONS_LEVELS: usize = 3;
 
 fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
-    let solved = descend(first, second, cfg, init)?;
+    let solved = descend(first, second, cfg, init, None)?;
     if !cfg.rematch {
         return Ok(solved);
     }
@@ -175,10 +175,11 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
         return finish(solved, RematchReport { moved, ..Default::default() });
     }
     let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, progress: cfg.progress.phase("second solve"), ..cfg.clone() };
+    let backward_start = (cfg.rematch_backward && cfg.solves_backward()).then(|| backward_start(first, second, &start, &solved.backward, cfg)).flatten();
     // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the
     // peak is the first solve's plus the flows it returned (1184×888: 286 B/px, 315 with the
     // full-size start held and the finest frames copied).
-    let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)))?;
+    let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start)?;
     let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
     // Both flows are scored on the pixels visible under both: a fast object's correct flow
     // occludes what it moves over, and counting those pixels would favour the flow that missed
@@ -212,10 +213,27 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     finish(Refined { forward: fused, ..solved }, report)
 }
 
+/// The backward flow the second solve starts from, when it is not the negated forward start:
+/// the same pass run on the first solve's backward flow, where that agrees with the pass's
+/// forward flow on more pixels under the occlusion test. A fast object that the first solve
+/// lost is lost in both directions, and the negated forward flow puts the object's backward
+/// vectors where the object was, not where it went; the pass brings the object back in the
+/// backward flow as in the forward one (Sintel market_5, final: 12.48 → 11.37 px). Where the
+/// negated start agrees better, it stays (Flying Chairs 0000000, where the pass's backward flow
+/// gives 5.03 px against 4.33).
+fn backward_start(first: &Plane, second: &Plane, forward: &Flow, first_backward: &Flow, cfg: &RefineConfig) -> Option<Flow> {
+    let searched = matching::rematch(second, first, first_backward);
+    let mut negated = forward.clone();
+    negated.data.iter_mut().for_each(|x| *x = -*x);
+    let agreeing = |backward: &Flow| visibility(forward, backward, cfg.occlusion, 1.0).iter().map(|&v| v as f64).sum::<f64>();
+    (agreeing(&searched) > agreeing(&negated)).then_some(searched)
+}
+
 /// One coarse-to-fine solve. An initial flow that the solve owns (the re-match's) is dropped once
 /// it is resized to the coarsest level: at full size it would be held through the finest level's
-/// solve, where the memory peaks. A borrowed one (the caller's) is only read.
-fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
+/// solve, where the memory peaks. A borrowed one (the caller's) is only read. The backward flow
+/// starts from `init`'s negation, or from `init_backward` when given (with `init`).
+fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>) -> Result<Refined> {
     cfg.validate()?;
     check_inputs(first, second, init.as_deref())?;
     let t0 = Instant::now();
@@ -244,6 +262,7 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     (p1.levels[0], p2.levels[0]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
     let (cw, ch) = sizes[count - 1];
     let init = init.map(|f| f.resized(cw, ch));
+    let init_backward = init_backward.filter(|_| init.is_some()).map(|b| b.resized(cw, ch));
     // The flows that enter the coarsest level: the initial flow's (−init backward), or zero.
     // With an initial flow, a second path from zero runs beside it up to the first level of at
     // least `init_fallback_scale` (the coarsest if 0); there the lower energy wins.
@@ -251,8 +270,11 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         let zero = || (Flow::zeros(cw, ch), Flow::zeros(cw, ch));
         let paths = match &init {
             Some(c) => {
-                let mut b = c.clone();
-                b.data.iter_mut().for_each(|x| *x = -*x);
+                let b = init_backward.clone().unwrap_or_else(|| {
+                    let mut b = c.clone();
+                    b.data.iter_mut().for_each(|x| *x = -*x);
+                    b
+                });
                 (c.clone(), b)
             }
             None => zero(),
@@ -663,5 +685,41 @@ mod tests {
         assert_ne!(e(&zero), e(&shifted));
         assert_eq!(zero_path_wins(&frames, (&shifted.0, &shifted.1), (&zero.0, &zero.1), &cfg, 1.0), e(&zero) < e(&shifted));
         assert_eq!(zero_path_wins(&frames, (&zero.0, &zero.1), (&shifted.0, &shifted.1), &cfg, 1.0), e(&shifted) < e(&zero));
+    }
+
+    /// The second solve's backward start, on data_synth scenes (320×240, a moving camera and
+    /// objects) with their exact forward and backward flows. With the motion doubled (seed 2), the
+    /// negated forward flow contradicts the forward flow on 57 % of the pixels (measured) and the
+    /// pass on the exact backward flow on 34 %: the pass is taken. With the default motion (seed
+    /// 3), the negation contradicts it on 0.5 % and the pass, which adds its own noise, on 2.8 %:
+    /// the negation stays. So does a frame against itself with zero flow, where the two tie.
+    #[test]
+    fn the_searched_backward_start_is_taken_only_where_it_agrees_better() {
+        let (w, h) = (320, 240);
+        let cfg = RefineConfig::default();
+        let start = |motion: f64, seed: u64| {
+            let mut c = data_synth::Config::default();
+            (c.scene.width, c.scene.height) = (w, h);
+            c.scene.scale_motion(motion);
+            let s = data_synth::generate(&c, seed, 0);
+            let plane = |d: &[f32]| crate::plane::Plane::new(w, h, d.to_vec()).unwrap();
+            let (fwd, bwd) = (Flow::new(w, h, s.forward.clone()).unwrap(), Flow::new(w, h, s.backward.clone()).unwrap());
+            let mut negated = fwd.clone();
+            negated.data.iter_mut().for_each(|x| *x = -*x);
+            let contradicting = |back: &Flow| occluded_fraction(&visibility(&fwd, back, cfg.occlusion, 1.0));
+            let taken = backward_start(&plane(&s.frame1), &plane(&s.frame2), &fwd, &bwd, &cfg);
+            let searched = contradicting(&matching::rematch(&plane(&s.frame2), &plane(&s.frame1), &bwd));
+            (taken.map(|b| contradicting(&b)), searched, contradicting(&negated))
+        };
+        let (taken, searched, negated) = start(2.0, 2);
+        assert!(searched < negated - 0.1, "searched {searched}, negated {negated}");
+        assert_eq!(taken, Some(searched));
+        let (taken, searched, negated) = start(1.0, 3);
+        assert!(negated < searched, "searched {searched}, negated {negated}");
+        assert_eq!(taken, None);
+        let mut rng = Rng::new(5);
+        let a = check::random_frame(&mut rng, w, h).image;
+        let zero = Flow::zeros(w, h);
+        assert!(backward_start(&a, &a, &zero, &zero, &cfg).is_none());
     }
 }

@@ -123,6 +123,13 @@ pub struct RefineConfig {
     /// under 6 %.
     #[serde(default = "tenth")]
     pub rematch_trigger: f32,
+    /// The second solve of `rematch` starts its backward flow from the same pass run on the first
+    /// solve's backward flow, where that agrees with the pass's forward flow on more pixels than
+    /// the negated forward flow does (else from the negation). Measured on the 32 real pairs:
+    /// Sintel clean 3.803 → 3.230, final 10.644 → 9.764, Chairs 2.439 → 2.471. Off in
+    /// `Preset::Accurate`, whose two stages a level lost by it (Sintel clean 3.673 → 4.029).
+    #[serde(default = "yes")]
+    pub rematch_backward: bool,
     /// Bytes the solve may take at its peak ([`super::memory::estimate`]); a larger frame is
     /// refused before anything is allocated. `None`: the memory available when the solve starts.
     #[serde(default)]
@@ -258,6 +265,7 @@ impl Default for RefineConfig {
             rematch: true,
             rematch_levels: 8,
             rematch_trigger: 0.1,
+            rematch_backward: true,
             max_memory: None,
             progress: Progress::default(),
         }
@@ -301,7 +309,7 @@ impl RefineConfig {
                 precondition_iterations: 6,
                 ..d
             },
-            Preset::Accurate => RefineConfig { stages: 2, ..d },
+            Preset::Accurate => RefineConfig { stages: 2, rematch_backward: false, ..d },
         }
     }
 

@@ -268,6 +268,11 @@ pub struct Settings {
     /// the pixels by more than 3 px (0 = always; default 0.1).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_trigger: Option<f32>,
+    /// Whether the second solve of the re-match may start its backward flow from the same pass
+    /// run on the first solve's backward flow, where that agrees better with the forward flow
+    /// than its negation (default true; false in --preset accurate).
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub rematch_backward: Option<bool>,
     /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
     /// frames are decoded (default: the memory available).
     #[cfg_attr(feature = "cli", arg(long, value_parser = crate::solver::memory::parse_size, value_name = "SIZE", help_heading = "Pyramid and solver"))]
@@ -327,6 +332,7 @@ impl Settings {
         set!(c.init_fallback_scale, self.init_fallback_scale);
         set!(c.rematch_levels, self.rematch_levels);
         set!(c.rematch_trigger, self.rematch_trigger);
+        set!(c.rematch_backward, self.rematch_backward);
         c.rematch = !self.no_rematch;
         if self.levels.is_some() {
             c.levels = self.levels;
