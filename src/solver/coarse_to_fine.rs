@@ -176,6 +176,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     }
     let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, progress: cfg.progress.phase("second solve"), ..cfg.clone() };
     let backward_start = (cfg.rematch_backward && cfg.solves_backward()).then(|| backward_start(first, second, &start, &solved.backward, cfg)).flatten();
+    let backward_searched = backward_start.is_some();
     // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the
     // peak is the first solve's plus the flows it returned (1184×888: 286 B/px, 315 with the
     // full-size start held and the finest frames copied).
@@ -199,7 +200,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // Taken whole only on a clear win, as the fallback breaks ties (Urban3: 1.4 % lower, and worse,
     // 0.41 → 0.78 px; market_5: 5.7 % lower).
     let taken = energy_rematched < (1.0 - ENERGY_TIE) * energy_first;
-    let mut report = RematchReport { moved, solved_again: true, taken, energy_first: Some(energy_first), energy_rematched: Some(energy_rematched), ..Default::default() };
+    let mut report = RematchReport { moved, solved_again: true, taken, backward_searched, energy_first: Some(energy_first), energy_rematched: Some(energy_rematched), ..Default::default() };
     if taken {
         return finish(again, report);
     }

@@ -286,10 +286,11 @@ pub enum Preset {
     /// DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo pair, 0.7 on
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
-    /// For pseudo-labels, where time matters less: the defaults with two warping stages a level
-    /// (the occlusion masks recomputed between them). About twice the default's time; better on
-    /// the large motions (Chairs, Sintel, the stereo pair), level on Middlebury, worse on KITTI
-    /// 2012; its accuracy per group is in the README.
+    /// The defaults with two warping stages a level (the occlusion masks recomputed between
+    /// them), and the second solve's backward flow started from the negated forward flow (see
+    /// `rematch_backward`). About twice the default's time; better on Flying Chairs and the stereo
+    /// pair, level on Middlebury and Yosemite, worse on Sintel and KITTI 2012; its accuracy per
+    /// group is in the README.
     Accurate,
 }
 

@@ -109,6 +109,9 @@ pub struct RematchReport {
     pub solved_again: bool,
     /// Whether the re-matched solve was kept.
     pub taken: bool,
+    /// Whether the second solve's backward flow started from the pass run on the first solve's
+    /// backward flow (`RefineConfig::rematch_backward`), not from the negated forward start.
+    pub backward_searched: bool,
     /// Data energy of the first solve's forward flow at full resolution, on the pixels visible
     /// under both solves (when the second solve ran).
     pub energy_first: Option<f64>,
