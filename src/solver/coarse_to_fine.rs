@@ -216,7 +216,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
 
 /// The backward flow the second solve starts from, when it is not the negated forward start:
 /// the same pass run on the first solve's backward flow, where that agrees with the pass's
-/// forward flow on more pixels under the occlusion test. A fast object that the first solve
+/// forward flow on clearly more pixels under the occlusion test ([`AGREEMENT_MARGIN`]). A fast object that the first solve
 /// lost is lost in both directions, and the negated forward flow puts the object's backward
 /// vectors where the object was, not where it went; the pass brings the object back in the
 /// backward flow as in the forward one (Sintel market_5, final: 12.48 → 11.37 px). Where the
@@ -227,8 +227,15 @@ fn backward_start(first: &Plane, second: &Plane, forward: &Flow, first_backward:
     let mut negated = forward.clone();
     negated.data.iter_mut().for_each(|x| *x = -*x);
     let agreeing = |backward: &Flow| visibility(forward, backward, cfg.occlusion, 1.0).iter().map(|&v| v as f64).sum::<f64>();
-    (agreeing(&searched) > agreeing(&negated)).then_some(searched)
+    (agreeing(&searched) > agreeing(&negated) + AGREEMENT_MARGIN * forward.pixels() as f64).then_some(searched)
 }
+
+/// How many more of the pixels (a fraction) the searched backward start must agree on than the
+/// negated one, as [`ENERGY_TIE`] asks of a clear win in energy. Measured on the 32 pairs: the
+/// searched start won by 5.7–22 % of the pixels on the pairs it helps (all of Sintel's), and by
+/// 0.7 % and 1.3 % on Flying Chairs 0000003 and 0000007, which it made worse (0.876 → 0.899,
+/// 1.705 → 1.945 px).
+const AGREEMENT_MARGIN: f64 = 0.02;
 
 /// One coarse-to-fine solve. An initial flow that the solve owns (the re-match's) is dropped once
 /// it is resized to the coarsest level: at full size it would be held through the finest level's
