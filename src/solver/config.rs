@@ -124,9 +124,9 @@ pub struct RefineConfig {
     #[serde(default = "tenth")]
     pub rematch_trigger: f32,
     /// The second solve of `rematch` starts its backward flow from the same pass run on the first
-    /// solve's backward flow, where that agrees with the pass's forward flow on more pixels than
-    /// the negated forward flow does (else from the negation). Measured on the 32 real pairs:
-    /// Sintel clean 3.803 → 3.230, final 10.644 → 9.764, Chairs 2.439 → 2.471. Off in
+    /// solve's backward flow, where that agrees with the pass's forward flow on clearly more pixels
+    /// than the negated forward flow does (else from the negation). Measured on the 32 real pairs:
+    /// Sintel clean 3.803 → 3.230, final 10.644 → 9.764, Chairs 2.439 → 2.441. Off in
     /// `Preset::Accurate`, whose two stages a level lost by it (Sintel clean 3.673 → 4.029).
     #[serde(default = "yes")]
     pub rematch_backward: bool,
