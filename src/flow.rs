@@ -45,6 +45,12 @@ impl Flow {
         Flow { width, height, data }
     }
 
+    /// The field with every vector reversed: −V, the backward flow a forward flow gives where the
+    /// motion is locally a translation.
+    pub fn negated(&self) -> Self {
+        Flow { width: self.width, height: self.height, data: self.data.iter().map(|&x| -x).collect() }
+    }
+
     /// Number of pixels.
     pub fn pixels(&self) -> usize {
         self.width * self.height

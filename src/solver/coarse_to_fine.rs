@@ -224,8 +224,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
 /// gives 5.03 px against 4.33).
 fn backward_start(first: &Plane, second: &Plane, forward: &Flow, first_backward: &Flow, cfg: &RefineConfig) -> Option<Flow> {
     let searched = matching::rematch(second, first, first_backward);
-    let mut negated = forward.clone();
-    negated.data.iter_mut().for_each(|x| *x = -*x);
+    let negated = forward.negated();
     let agreeing = |backward: &Flow| visibility(forward, backward, cfg.occlusion, 1.0).iter().map(|&v| v as f64).sum::<f64>();
     (agreeing(&searched) > agreeing(&negated) + AGREEMENT_MARGIN * forward.pixels() as f64).then_some(searched)
 }
@@ -271,19 +270,15 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     let (cw, ch) = sizes[count - 1];
     let init = init.map(|f| f.resized(cw, ch));
     let init_backward = init_backward.filter(|_| init.is_some()).map(|b| b.resized(cw, ch));
-    // The flows that enter the coarsest level: the initial flow's (−init backward), or zero.
+    // The flows that enter the coarsest level: the initial flow's (backward `init_backward`, or
+    // −init), or zero.
     // With an initial flow, a second path from zero runs beside it up to the first level of at
     // least `init_fallback_scale` (the coarsest if 0); there the lower energy wins.
     let entering = || {
         let zero = || (Flow::zeros(cw, ch), Flow::zeros(cw, ch));
         let paths = match &init {
             Some(c) => {
-                let b = init_backward.clone().unwrap_or_else(|| {
-                    let mut b = c.clone();
-                    b.data.iter_mut().for_each(|x| *x = -*x);
-                    b
-                });
-                (c.clone(), b)
+                (c.clone(), init_backward.clone().unwrap_or_else(|| c.negated()))
             }
             None => zero(),
         };
@@ -712,8 +707,7 @@ mod tests {
             let s = data_synth::generate(&c, seed, 0);
             let plane = |d: &[f32]| crate::plane::Plane::new(w, h, d.to_vec()).unwrap();
             let (fwd, bwd) = (Flow::new(w, h, s.forward.clone()).unwrap(), Flow::new(w, h, s.backward.clone()).unwrap());
-            let mut negated = fwd.clone();
-            negated.data.iter_mut().for_each(|x| *x = -*x);
+            let negated = fwd.negated();
             let contradicting = |back: &Flow| occluded_fraction(&visibility(&fwd, back, cfg.occlusion, 1.0));
             let taken = backward_start(&plane(&s.frame1), &plane(&s.frame2), &fwd, &bwd, &cfg);
             let searched = contradicting(&matching::rematch(&plane(&s.frame2), &plane(&s.frame1), &bwd));
