@@ -136,9 +136,15 @@ impl Stencil {
     pub fn cubic(&self) -> Cubic {
         let (kx, dkx) = keys(self.fx);
         let (ky, dky) = keys(self.fy);
-        // The top-left tap (x0 − 1, y0 − 1) is (x0 − 1 + PAD, y0 − 1 + PAD) in the padded planes.
+        Cubic { corner: self.cubic_corner(), kx, dkx, ky, dky }
+    }
+
+    /// Index of the top-left bicubic tap in the padded planes ([`CubicPlanes`]): the tap
+    /// (x0 − 1, y0 − 1) is (x0 − 1 + PAD, y0 − 1 + PAD) there.
+    #[inline(always)]
+    fn cubic_corner(&self) -> usize {
         let (x, y) = (self.x0 as usize + PAD - 1, self.y0 as usize + PAD - 1);
-        Cubic { corner: y * (self.stride + 2 * PAD) + x, kx, dkx, ky, dky }
+        y * (self.stride + 2 * PAD) + x
     }
 }
 
@@ -213,6 +219,98 @@ impl Cubic {
             }
         }
         out
+    }
+}
+
+/// [`Stencil::locate_clamped`] and [`Cubic::sample`] of a run of up to `N` points at once, each
+/// point's numbers the same to the bit as the two functions give it: the points are located and
+/// their weights computed lane by lane, so that those loops vectorise across the points; the
+/// taps are read and their rows combined point by point, as whole 4·C-wide vectors; the columns
+/// are then combined across the points again. The single-point sampler does the first and the
+/// last part one point at a time, in scalar arithmetic.
+pub struct CubicRun<const C: usize, const N: usize> {
+    /// Whether each point lies in the frame.
+    pub inside: [bool; N],
+    /// Per channel: the value, ∂/∂x and ∂/∂y at each point.
+    pub samples: [[[f32; N]; 3]; C],
+    fx: [f32; N],
+    fy: [f32; N],
+    corner: [usize; N],
+    kx: [[f32; N]; 4],
+    dkx: [[f32; N]; 4],
+    ky: [[f32; N]; 4],
+    dky: [[f32; N]; 4],
+    /// Per tap column and channel: Σ_j k_j(fy) I[j, i] and Σ_j k_j'(fy) I[j, i] at each point.
+    columns: [[[f32; N]; C]; 4],
+    columns_dy: [[[f32; N]; C]; 4],
+}
+
+impl<const C: usize, const N: usize> Default for CubicRun<C, N> {
+    fn default() -> Self {
+        CubicRun {
+            inside: [false; N],
+            samples: [[[0.0; N]; 3]; C],
+            fx: [0.0; N],
+            fy: [0.0; N],
+            corner: [0; N],
+            kx: [[0.0; N]; 4],
+            dkx: [[0.0; N]; 4],
+            ky: [[0.0; N]; 4],
+            dky: [[0.0; N]; 4],
+            columns: [[[0.0; N]; C]; 4],
+            columns_dy: [[[0.0; N]; C]; 4],
+        }
+    }
+}
+
+impl<const C: usize, const N: usize> CubicRun<C, N> {
+    /// Samples `planes` (of a `w × h` frame) at the first `n` of the points (`xs`, `ys`). The
+    /// lanes from `n` on are computed from whatever the arrays hold there and never read.
+    #[inline(always)]
+    pub fn sample(&mut self, planes: &CubicPlanes<C>, (w, h): (usize, usize), xs: &[f32; N], ys: &[f32; N], n: usize) {
+        for k in 0..N {
+            let (inside, st) = Stencil::locate_clamped(w, h, xs[k], ys[k]);
+            self.inside[k] = inside;
+            (self.fx[k], self.fy[k]) = (st.fx, st.fy);
+            self.corner[k] = st.cubic_corner();
+        }
+        for k in 0..N {
+            let ((kx, dkx), (ky, dky)) = (keys(self.fx[k]), keys(self.fy[k]));
+            for i in 0..4 {
+                (self.kx[i][k], self.dkx[i][k], self.ky[i][k], self.dky[i][k]) = (kx[i], dkx[i], ky[i], dky[i]);
+            }
+        }
+        let stride = planes.stride;
+        for k in 0..n {
+            let (mut col, mut col_dy) = ([[0.0f32; C]; 4], [[0.0f32; C]; 4]);
+            for j in 0..4 {
+                let row = &planes.data[self.corner[k] + j * stride..][..4];
+                let (a, b) = (self.ky[j][k], self.dky[j][k]);
+                for i in 0..4 {
+                    for c in 0..C {
+                        col[i][c] += a * row[i][c];
+                        col_dy[i][c] += b * row[i][c];
+                    }
+                }
+            }
+            for i in 0..4 {
+                for c in 0..C {
+                    self.columns[i][c][k] = col[i][c];
+                    self.columns_dy[i][c][k] = col_dy[i][c];
+                }
+            }
+        }
+        for c in 0..C {
+            for k in 0..N {
+                let mut o = (0.0f32, 0.0f32, 0.0f32);
+                for i in 0..4 {
+                    o.0 += self.kx[i][k] * self.columns[i][c][k];
+                    o.1 += self.dkx[i][k] * self.columns[i][c][k];
+                    o.2 += self.kx[i][k] * self.columns_dy[i][c][k];
+                }
+                (self.samples[c][0][k], self.samples[c][1][k], self.samples[c][2][k]) = o;
+            }
+        }
     }
 }
 

@@ -62,14 +62,22 @@ impl Charbonnier {
         }
     }
 
+    /// (ρ(x), ρ'(x)) of the classic Charbonnier, q = ½, whatever `q` holds: √(x² + ε²) and
+    /// x/√(x² + ε²). What [`Charbonnier::value_derivative`] gives when q = ½, without the branch,
+    /// for loops that should vectorise.
+    #[inline(always)]
+    pub fn classic_value_derivative(&self, x: f32) -> (f32, f32) {
+        let r = (x * x + self.eps * self.eps).sqrt();
+        (r, x / r)
+    }
+
     /// (ρ(x), ρ'(x)) together (one power evaluation).
     #[inline]
     pub fn value_derivative(&self, x: f32) -> (f32, f32) {
-        let s = x * x + self.eps * self.eps;
         if self.q == 0.5 {
-            let r = s.sqrt();
-            (r, x / r)
+            self.classic_value_derivative(x)
         } else {
+            let s = x * x + self.eps * self.eps;
             let p = s.powf(self.q - 1.0);
             (p * s, 2.0 * self.q * x * p)
         }

@@ -12,7 +12,7 @@ use super::{sum_rows, sum_rows_with, Curvature, Level, Term};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::warp::{CubicPlanes, Kernel, Stencil};
+use crate::warp::{CubicPlanes, CubicRun, Kernel, Stencil};
 
 /// n(x) of the data normalisation at pixel i (1 when ζ = 0), from the frame's table when it
 /// holds this ζ (`Frame::normalisation`), else computed.
@@ -236,29 +236,155 @@ fn row_in_runs(w: usize, mut pixel: impl FnMut(usize) -> f32) -> f64 {
 
 /// Evaluates the pointwise term over `channels`.
 ///
-/// Each row goes in runs without branches, so that the loop vectorises: a pixel that does not
-/// contribute (occluded, or its target outside the frame) is sampled at the clamped target and
-/// weighted 0, which adds exactly 0 — the value is the one of summing contributing pixels only.
+/// Each row goes in runs of [`RUN`] pixels without branches: the run is sampled
+/// ([`RunSamples::fill_row`]), then its penalties and slopes go across its pixels as vectors
+/// ([`RunSlopes`]), which on a 584×388 level took the bicubic gradient term's evaluation from
+/// 5.05 to 4.31 ms (medians of five alternated runs of `precondition_bench`). A pixel that does
+/// not contribute (occluded, or its target outside the frame) is sampled at the clamped target
+/// and weighted 0, which adds exactly 0 — the value is the one of summing contributing pixels
+/// only. Every pixel's numbers are those of the pixel-by-pixel formulas to the bit (a test holds
+/// it), so the run form changes no flow.
 pub(super) fn eval<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
-    with_sampler!(channels, |sample| eval_runs(level, channels.reference, sample, data, flow, grad))
-}
-
-fn eval_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, grad: &mut Flow) -> f64 {
-    let Data { penalty, weight, zeta, .. } = data;
+    let Data { weight, zeta, .. } = data;
     let scale = weight as f64 / level.visible_count;
     let s = scale as f32;
     let (u, v) = (flow.u(), flow.v());
     let table = normalisation_table(level, zeta);
     let total = sum_rows(grad, |y, gu, gv| {
-        row_in_runs(level.width(), |x| {
-            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x, y);
-            let (pixel_value, du, dv) = value_and_slope(penalty, nrm, &ch);
-            gu[x] += s * vis * du;
-            gv[x] += s * vis * dv;
-            vis * pixel_value
+        row_by_runs(level, channels, data, table, (u, v), y, |x0, n, run, slopes| {
+            for (k, (gu, gv)) in gu[x0..x0 + n].iter_mut().zip(&mut gv[x0..x0 + n]).enumerate() {
+                *gu += s * run.vis[k] * slopes.du[k];
+                *gv += s * run.vis[k] * slopes.dv[k];
+            }
         })
     });
     total * scale
+}
+
+/// Σ_x o(x)·in(x)·Σ_c ρ(r_c) over row y, run by run: each run is sampled, its slopes computed,
+/// and handed to `each(x0, n, samples, slopes)` for the caller's outputs; the values are added
+/// in f64 pixel by pixel, in order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn row_by_runs<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, table: Option<&[f32]>, uv: (&[f32], &[f32]), y: usize, mut each: impl FnMut(usize, usize, &RunSamples<C>, &RunSlopes)) -> f64 {
+    let w = level.width();
+    let mut acc = 0.0f64;
+    let (mut run, mut slopes) = (RunSamples::<C>::new(), RunSlopes::new());
+    let mut x0 = 0;
+    while x0 < w {
+        let n = RUN.min(w - x0);
+        run.fill_row(level, channels, table, data.zeta, uv, (x0, n, y));
+        slopes.compute(data.penalty, &run);
+        each(x0, n, &run, &slopes);
+        for k in 0..n {
+            acc += (run.vis[k] * slopes.value[k]) as f64;
+        }
+        x0 += n;
+    }
+    acc
+}
+
+/// One run's samples ([`samples_at`] of [`RUN`] pixels), channel-major, so that the penalty and
+/// the gradient, which cost a square root and a division a channel, go over the pixels as whole
+/// vectors: the sampling gathers pixel by pixel, the rest of the pixel's work does not need to.
+struct RunSamples<const C: usize> {
+    /// The pixels' weights (visibility, 0 where the target leaves the frame).
+    vis: [f32; RUN],
+    /// n(x).
+    nrm: [f32; RUN],
+    /// Per channel: the residual, ∂S/∂x and ∂S/∂y of each pixel.
+    channels: [[[f32; RUN]; 3]; C],
+    /// The targets x + V(x), for the bicubic kernel.
+    xs: [f32; RUN],
+    ys: [f32; RUN],
+    /// The bicubic kernel's scratch.
+    cubic: CubicRun<C, RUN>,
+}
+
+impl<const C: usize> RunSamples<C> {
+    fn new() -> Self {
+        RunSamples { vis: [0.0; RUN], nrm: [0.0; RUN], channels: [[[0.0; RUN]; 3]; C], xs: [0.0; RUN], ys: [0.0; RUN], cubic: Default::default() }
+    }
+
+    /// [`samples_at`] of the `n` pixels from (x0, y) on (the lanes past `n` keep what they held:
+    /// they are computed with the rest and never read). The bicubic kernel samples the run at
+    /// once ([`CubicRun`]), with each pixel's numbers those of [`Cubic::sample`](crate::warp::Cubic::sample).
+    #[inline(always)]
+    fn fill_row(&mut self, level: &Level, channels: &Channels<C>, table: Option<&[f32]>, zeta: f32, (u, v): (&[f32], &[f32]), (x0, n, y): (usize, usize, usize)) {
+        let reference = channels.reference;
+        match channels.warped {
+            Warped::Bilinear(planes) => {
+                let sample = |st: &Stencil| planes.map(|p| st.sample(&p.data));
+                for k in 0..n {
+                    let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x0 + k, y);
+                    self.vis[k] = vis;
+                    self.nrm[k] = nrm;
+                    for (c, (r, sx, sy)) in ch.into_iter().enumerate() {
+                        self.channels[c][0][k] = r;
+                        self.channels[c][1][k] = sx;
+                        self.channels[c][2][k] = sy;
+                    }
+                }
+            }
+            Warped::Bicubic(planes) => {
+                let i0 = y * level.width() + x0;
+                for k in 0..n {
+                    self.xs[k] = (x0 + k) as f32 + u[i0 + k];
+                    self.ys[k] = y as f32 + v[i0 + k];
+                }
+                self.cubic.sample(planes, (level.width(), level.height()), &self.xs, &self.ys, n);
+                for k in 0..n {
+                    let i = i0 + k;
+                    let nrm = normalisation(level, table, zeta, i);
+                    self.vis[k] = if self.cubic.inside[k] { level.visible[i] } else { 0.0 };
+                    self.nrm[k] = nrm;
+                    for (c, r) in reference.iter().enumerate() {
+                        self.channels[c][0][k] = nrm * (self.cubic.samples[c][0][k] - r.data[i]);
+                        self.channels[c][1][k] = self.cubic.samples[c][1][k];
+                        self.channels[c][2][k] = self.cubic.samples[c][2][k];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`value_and_slope`] of every pixel of a run, with the same operations in the same order, so
+/// that each pixel's three numbers are the same to the bit.
+struct RunSlopes {
+    value: [f32; RUN],
+    du: [f32; RUN],
+    dv: [f32; RUN],
+}
+
+impl RunSlopes {
+    fn new() -> Self {
+        RunSlopes { value: [0.0; RUN], du: [0.0; RUN], dv: [0.0; RUN] }
+    }
+
+    #[inline(always)]
+    fn compute<const C: usize>(&mut self, penalty: Charbonnier, run: &RunSamples<C>) {
+        (self.value, self.du, self.dv) = ([0.0; RUN], [0.0; RUN], [0.0; RUN]);
+        // The classic Charbonnier's loop has no call in it and vectorises; another exponent
+        // takes a `powf` a channel either way.
+        if penalty.q == 0.5 {
+            self.add(run, |r| penalty.classic_value_derivative(r));
+        } else {
+            self.add(run, |r| penalty.value_derivative(r));
+        }
+    }
+
+    #[inline(always)]
+    fn add<const C: usize>(&mut self, run: &RunSamples<C>, rho: impl Fn(f32) -> (f32, f32)) {
+        for [residual, sx, sy] in &run.channels {
+            for k in 0..RUN {
+                let (r, d) = rho(residual[k]);
+                self.value[k] += r;
+                self.du[k] += run.nrm[k] * d * sx[k];
+                self.dv[k] += run.nrm[k] * d * sy[k];
+            }
+        }
+    }
 }
 
 /// Adds each pixel's value of the term, w/|Ω_v|·o·in·Σ_c ρ(r_c), into `costs`.
@@ -438,10 +564,6 @@ fn curvature_with<const C: usize>(level: &Level, reference: [&Plane; C], sample:
 /// blocks are theirs to the bit. The solver's first evaluation of each solve is at the flow whose
 /// blocks build its preconditioner; the bicubic samples are most of the cost of either.
 pub(super) fn eval_with_curvature<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow, grad: &mut Flow, c: &mut Curvature) -> f64 {
-    with_sampler!(channels, |sample| eval_curvature_runs(level, channels.reference, sample, data, flow, grad, c))
-}
-
-fn eval_curvature_runs<const C: usize>(level: &Level, reference: [&Plane; C], sample: impl Fn(&Stencil) -> [(f32, f32, f32); C] + Sync, data: Data, flow: &Flow, grad: &mut Flow, c: &mut Curvature) -> f64 {
     let Data { penalty, weight, zeta, .. } = data;
     let w = level.width();
     let scale = weight as f64 / level.visible_count;
@@ -451,13 +573,14 @@ fn eval_curvature_runs<const C: usize>(level: &Level, reference: [&Plane; C], sa
     let (duu, dvv) = c.diag.planes_mut();
     let blocks = duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w));
     let total = sum_rows_with(grad, blocks, |y, gu, gv, ((duu, dvv), duv)| {
-        row_in_runs(w, |x| {
-            let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x, y);
-            let (pixel_value, du, dv) = value_and_slope(penalty, nrm, &ch);
-            add_blocks(penalty, s, vis, nrm, &ch, (&mut duu[x], &mut duv[x], &mut dvv[x]));
-            gu[x] += s * vis * du;
-            gv[x] += s * vis * dv;
-            vis * pixel_value
+        row_by_runs(level, channels, data, table, (u, v), y, |x0, n, run, slopes| {
+            for k in 0..n {
+                let (x, vis) = (x0 + k, run.vis[k]);
+                let ch: [(f32, f32, f32); C] = std::array::from_fn(|c| (run.channels[c][0][k], run.channels[c][1][k], run.channels[c][2][k]));
+                add_blocks(penalty, s, vis, run.nrm[k], &ch, (&mut duu[x], &mut duv[x], &mut dvv[x]));
+                gu[x] += s * vis * slopes.du[k];
+                gv[x] += s * vis * slopes.dv[k];
+            }
         })
     });
     total * scale
@@ -481,6 +604,79 @@ mod tests {
             for zeta in [0.0, 0.05] {
                 assert!(check::one_pass_matches_two(&Intensity::normalised(1.0, penalty, zeta, kernel), 17), "intensity, {kernel:?}, ζ = {zeta}");
                 assert!(check::one_pass_matches_two(&GradientConstancy::normalised(1.0, penalty, zeta, kernel), 16), "gradient, {kernel:?}, ζ = {zeta}");
+            }
+        }
+    }
+
+    /// The evaluation, and the one pass that adds the Hessian model, go over runs of pixels, the
+    /// penalty (and the bicubic kernel's weights and row sums) across the run's pixels; each
+    /// pixel's numbers must be those of the pixel-by-pixel formulas ([`super::samples_at`],
+    /// [`super::value_and_slope`], [`super::curvature`]) to the bit. On rows of three runs
+    /// (the last one short), with occluded pixels, targets outside the frame and a non-finite one,
+    /// for both kernels, ζ on and off, and both penalties (q = ½ has its own loop).
+    #[test]
+    fn evaluation_in_runs_is_the_pixel_by_pixel_one() {
+        use super::{samples_at, value_and_slope, Channels, Compared, Data, Warped, RUN};
+        use crate::energy::{Curvature, Level};
+        use crate::flow::Flow;
+        use crate::warp::Stencil;
+        let mut rng = data_synth::rng::Rng::new(31);
+        let (w, h) = (2 * RUN + 21, 5);
+        let (a, b) = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
+        let mut level = Level::new(&a, &b);
+        level.set_visible((0..w * h).map(|i| if i % 5 == 0 { 0.0 } else { 1.0 }).collect());
+        let mut flow = check::random_flow(&mut rng, w, h, 12.0);
+        flow.data[3 * w + 70] = f32::NAN;
+        // What the evaluation was before it went by runs: pixel by pixel, the values summed in f64.
+        fn pixelwise<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow) -> (f64, Vec<u32>) {
+            let sample = |st: &Stencil| match channels.warped {
+                Warped::Bilinear(planes) => planes.map(|p| st.sample(&p.data)),
+                Warped::Bicubic(planes) => st.cubic().sample(planes),
+            };
+            let (w, h) = (level.width(), level.height());
+            let s = (data.weight as f64 / level.visible_count) as f32;
+            let table = super::normalisation_table(level, data.zeta);
+            let mut grad = Flow::zeros(w, h);
+            let mut total = 0.0f64;
+            for y in 0..h {
+                for x in 0..w {
+                    let (vis, nrm, ch) = samples_at(level, channels.reference, &sample, table, data.zeta, (flow.u(), flow.v()), x, y);
+                    let (value, du, dv) = value_and_slope(data.penalty, nrm, &ch);
+                    grad.data[y * w + x] += s * vis * du;
+                    grad.data[w * h + y * w + x] += s * vis * dv;
+                    total += (vis * value) as f64;
+                }
+            }
+            (total * (data.weight as f64 / level.visible_count), grad.data.iter().map(|g| g.to_bits()).collect())
+        }
+        fn compare<'a, const C: usize>(level: &Level<'a>, flow: &Flow, data: Data)
+        where
+            Channels<'a, C>: Compared<'a>,
+        {
+            let channels = Channels::<C>::of(level, data.kernel);
+            let mut grad = Flow::zeros(flow.width, flow.height);
+            let value = super::eval(level, &channels, data, flow, &mut grad);
+            let (expected, expected_grad) = pixelwise(level, &channels, data, flow);
+            assert_eq!(value.to_bits(), expected.to_bits(), "C = {C}, {data:?}: {value} against {expected}");
+            assert!(grad.data.iter().map(|g| g.to_bits()).eq(expected_grad.iter().copied()), "C = {C}, {data:?}: the gradients differ");
+            // The one-pass evaluation with the Hessian model goes by runs too; its model must be
+            // the pixel-by-pixel `curvature`'s.
+            let (mut c1, mut c2) = (Curvature::zeros(flow.width, flow.height), Curvature::zeros(flow.width, flow.height));
+            super::curvature(level, &channels, data, flow, &mut c1);
+            let mut grad = Flow::zeros(flow.width, flow.height);
+            let value = super::eval_with_curvature(level, &channels, data, flow, &mut grad, &mut c2);
+            assert_eq!(value.to_bits(), expected.to_bits(), "C = {C}, {data:?}, with the model");
+            assert!(grad.data.iter().map(|g| g.to_bits()).eq(expected_grad), "C = {C}, {data:?}: the gradients with the model differ");
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert!(bits(&c1.diag.data) == bits(&c2.diag.data) && bits(&c1.cross) == bits(&c2.cross), "C = {C}, {data:?}: the models differ");
+        }
+        for kernel in [Kernel::Bilinear, Kernel::Bicubic] {
+            for zeta in [0.0, 0.01] {
+                for penalty in [Charbonnier::new(0.001, 0.5), Charbonnier::new(0.01, 0.45)] {
+                    let data = Data { penalty, weight: 0.7, zeta, kernel };
+                    compare::<1>(&level, &flow, data);
+                    compare::<2>(&level, &flow, data);
+                }
             }
         }
     }
