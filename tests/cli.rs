@@ -125,6 +125,9 @@ fn refine_writes_every_output_and_bad_input_is_refused() {
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--epipolar".as_ref(), "auto".as_ref(), "--sampson-cut".as_ref(), "nan".as_ref()], "--sampson-cut");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--rematch-trigger".as_ref(), "1.5".as_ref()], "rematch_trigger");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--rematch-trigger".as_ref(), "nan".as_ref()], "rematch_trigger");
+    for scale in ["0", "1.5", "nan"] {
+        fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--rematch-iteration-scale".as_ref(), scale.as_ref()], "rematch_iteration_scale");
+    }
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--linearize".as_ref(), "--linearizations".as_ref(), "0".as_ref()], "linearizations");
     fails_with(&["refine".as_ref(), "--pair".as_ref(), a.as_os_str(), b.as_os_str(), "--linearize-min-scale".as_ref(), "nan".as_ref()], "linearize min scale");
     // Occlusion thresholds that would mask every pixel, and a colour scale that is no scale.

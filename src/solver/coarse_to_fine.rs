@@ -174,7 +174,14 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     if moved < cfg.rematch_trigger as f64 {
         return finish(solved, RematchReport { moved, ..Default::default() });
     }
-    let again_cfg = RefineConfig { init_levels: cfg.rematch_levels, rematch: false, progress: cfg.progress.phase("second solve"), ..cfg.clone() };
+    let again_cfg = RefineConfig {
+        init_levels: cfg.rematch_levels,
+        rematch: false,
+        iterations: cfg.rematch_iterations(cfg.iterations),
+        penultimate_iterations: cfg.rematch_iterations(cfg.penultimate_iterations),
+        progress: cfg.progress.phase("second solve"),
+        ..cfg.clone()
+    };
     let backward_start = (cfg.rematch_backward && cfg.solves_backward()).then(|| backward_start(first, second, &start, &solved.backward, cfg)).flatten();
     let backward_searched = backward_start.is_some();
     // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the

@@ -130,6 +130,17 @@ pub struct RefineConfig {
     /// `Preset::Accurate`, whose two stages a level lost by it (Sintel clean 3.673 → 4.029).
     #[serde(default = "yes")]
     pub rematch_backward: bool,
+    /// The second solve of `rematch` runs this fraction of the first solve's iterations on each
+    /// level but its finest (`iterations`, `penultimate_iterations`; rounded, at least 1), in
+    /// (0, 1]. It starts from the pass's flow, on levels the first solve has already shaped, and
+    /// fewer iterations reach nearly the same flow. 0.7 by measurement on the 32 real pairs at
+    /// bad5cef (mean EPE Middlebury / Chairs / Sintel clean / final / KITTI 2012 / stereo): at 1,
+    /// 0.240 / 2.441 / 3.230 / 9.764 / 0.451 / 1.461; at 0.7, 0.242 / 2.457 / 3.283 / 9.657 /
+    /// 0.449 / 1.442. At 0.3 and 0.4 the whole-image judge takes Middlebury's Urban3 whole
+    /// (0.37 → 1.24 px); 0.5 and 0.6 keep it with its energy ratio within 0.2 % of the judge's
+    /// 2 % tie, 0.7 with 1.2 % lower energy, short of the tie by a margin of 0.8 %.
+    #[serde(default = "seven_tenths")]
+    pub rematch_iteration_scale: f32,
     /// Bytes the solve may take at its peak ([`super::memory::estimate`]); a larger frame is
     /// refused before anything is allocated. `None`: the memory available when the solve starts.
     #[serde(default)]
@@ -210,6 +221,10 @@ fn tenth() -> f32 {
     0.1
 }
 
+fn seven_tenths() -> f32 {
+    0.7
+}
+
 fn three() -> usize {
     3
 }
@@ -266,6 +281,7 @@ impl Default for RefineConfig {
             rematch_levels: 8,
             rematch_trigger: 0.1,
             rematch_backward: true,
+            rematch_iteration_scale: seven_tenths(),
             max_memory: None,
             progress: Progress::default(),
         }
@@ -308,10 +324,17 @@ impl RefineConfig {
                 penultimate_iterations: 8,
                 guided_median: super::median::GuidedMedian { radius: 0, ..d.guided_median },
                 precondition_iterations: 6,
+                rematch_iteration_scale: 1.0,
                 ..d
             },
-            Preset::Accurate => RefineConfig { stages: 2, rematch_backward: false, ..d },
+            Preset::Accurate => RefineConfig { stages: 2, rematch_backward: false, rematch_iteration_scale: 1.0, ..d },
         }
+    }
+
+    /// The second solve's iterations on a level where the first solve runs `first`
+    /// (`rematch_iteration_scale`).
+    pub fn rematch_iterations(&self, first: u64) -> u64 {
+        ((first as f64 * self.rematch_iteration_scale as f64).round() as u64).max(1)
     }
 
     /// Whether the backward flow is solved: it is when asked for, and whenever the occlusion
@@ -359,6 +382,9 @@ impl RefineConfig {
         if self.stages == 0 || self.memory == 0 || self.backward_every == 0 || self.rematch_levels == 0 {
             return Err(Error::Invalid("stages, memory, backward_every and rematch_levels must be positive".into()));
         }
+        if !(self.rematch_iteration_scale > 0.0 && self.rematch_iteration_scale <= 1.0) {
+            return Err(Error::Invalid(format!("rematch_iteration_scale is a fraction of the first solve's iterations, in (0, 1], got {}", self.rematch_iteration_scale)));
+        }
         if !(0.0..=1.0).contains(&self.rematch_trigger) {
             return Err(Error::Invalid(format!("rematch_trigger is a fraction of the pixels, in [0, 1], got {}", self.rematch_trigger)));
         }
@@ -402,5 +428,27 @@ impl RefineConfig {
             return Err(Error::Invalid("max memory must be positive".into()));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The second solve's iterations are the first's scaled and rounded, never 0; the presets
+    /// that keep the whole budget (fast, accurate) give the first solve's own.
+    #[test]
+    fn the_second_solve_runs_a_fraction_of_the_iterations() {
+        let d = RefineConfig::default();
+        assert_eq!((d.rematch_iterations(d.iterations), d.rematch_iterations(d.penultimate_iterations)), (7, 14));
+        let few = RefineConfig { rematch_iteration_scale: 0.1, ..d.clone() };
+        assert_eq!((few.rematch_iterations(1), few.rematch_iterations(4), few.rematch_iterations(16)), (1, 1, 2));
+        for p in [Preset::Fast, Preset::Accurate] {
+            let c = RefineConfig::preset(p);
+            assert_eq!((c.rematch_iterations(c.iterations), c.rematch_iterations(c.penultimate_iterations)), (c.iterations, c.penultimate_iterations), "{p:?}");
+        }
+        for bad in [0.0, -0.5, 1.01, f32::NAN] {
+            assert!(RefineConfig { rematch_iteration_scale: bad, ..d.clone() }.validate().is_err(), "{bad}");
+        }
     }
 }

@@ -254,8 +254,8 @@ pub struct Settings {
     /// Do not re-match: by default, after the solve, one pass of inverse search at half
     /// resolution starts from its flow, and where it moved at least --rematch-trigger of the
     /// pixels by more than 3 px the finest levels are solved again from its result and the flow
-    /// of clearly lower data energy is kept (large motions; about 1.85× the time on such pairs,
-    /// about 3 % on the others).
+    /// of clearly lower data energy is kept, or the two are fused (large motions; about 1.9× the
+    /// time on such pairs, about 2.5 % on the others).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Pyramid and solver"))]
     pub no_rematch: bool,
     /// Re-match (the default; kept so that older command lines still run).
@@ -273,6 +273,10 @@ pub struct Settings {
     /// than its negation (default true; false in --preset accurate).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_backward: Option<bool>,
+    /// The fraction of the first solve's iterations that the second solve of the re-match runs
+    /// on each level but its finest, in (0, 1] (default 0.7; 1 in --preset fast and accurate).
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub rematch_iteration_scale: Option<f32>,
     /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
     /// frames are decoded (default: the memory available).
     #[cfg_attr(feature = "cli", arg(long, value_parser = crate::solver::memory::parse_size, value_name = "SIZE", help_heading = "Pyramid and solver"))]
@@ -333,6 +337,7 @@ impl Settings {
         set!(c.rematch_levels, self.rematch_levels);
         set!(c.rematch_trigger, self.rematch_trigger);
         set!(c.rematch_backward, self.rematch_backward);
+        set!(c.rematch_iteration_scale, self.rematch_iteration_scale);
         c.rematch = !self.no_rematch;
         if self.levels.is_some() {
             c.levels = self.levels;
