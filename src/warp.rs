@@ -67,6 +67,14 @@ pub fn sample(img: &Plane, x: f32, y: f32) -> Sample {
     Sample { value, dx, dy, inside: inside_x && inside_y }
 }
 
+/// (value, ∂/∂x, ∂/∂y) of the bilinear cell with corners (I00, I10, I01, I11) at offsets (fx, fy).
+#[inline(always)]
+fn bilinear([i00, i10, i01, i11]: [f32; 4], fx: f32, fy: f32) -> (f32, f32, f32) {
+    let top = i00 + fx * (i10 - i00);
+    let bot = i01 + fx * (i11 - i01);
+    (top + fy * (bot - top), (1.0 - fy) * (i10 - i00) + fy * (i11 - i01), bot - top)
+}
+
 /// The bilinear stencil of an in-frame point, shared by every plane of the same size: the
 /// photometric terms locate x + V(x) once and sample several channels with it.
 #[derive(Clone, Copy, Debug)]
@@ -125,10 +133,7 @@ impl Stencil {
     #[inline]
     pub fn sample(&self, data: &[f32]) -> (f32, f32, f32) {
         let (r0, r1) = (self.index, self.index + self.stride);
-        let (i00, i10, i01, i11) = (data[r0], data[r0 + 1], data[r1], data[r1 + 1]);
-        let top = i00 + self.fx * (i10 - i00);
-        let bot = i01 + self.fx * (i11 - i01);
-        (top + self.fy * (bot - top), (1.0 - self.fy) * (i10 - i00) + self.fy * (i11 - i01), bot - top)
+        bilinear([data[r0], data[r0 + 1], data[r1], data[r1 + 1]], self.fx, self.fy)
     }
 
     /// The bicubic weights of this stencil, shared by every channel sampled with it.
@@ -309,6 +314,52 @@ impl<const C: usize, const N: usize> CubicRun<C, N> {
                     o.2 += self.kx[i][k] * self.columns_dy[i][c][k];
                 }
                 (self.samples[c][0][k], self.samples[c][1][k], self.samples[c][2][k]) = o;
+            }
+        }
+    }
+}
+
+/// [`Stencil::locate_clamped`] and [`Stencil::sample`] of a run of up to `N` points, for C planes
+/// of one size, each point's numbers the same to the bit: the points are located lane by lane
+/// (vectorised across them), their four taps read point by point, and the interpolation done
+/// across the points again.
+pub struct BilinearRun<const C: usize, const N: usize> {
+    /// Whether each point lies in the frame.
+    pub inside: [bool; N],
+    /// Per channel: the value, ∂/∂x and ∂/∂y at each point.
+    pub samples: [[[f32; N]; 3]; C],
+    fx: [f32; N],
+    fy: [f32; N],
+    index: [usize; N],
+    /// Per channel and corner (I00, I10, I01, I11): the tap of each point.
+    taps: [[[f32; N]; 4]; C],
+}
+
+impl<const C: usize, const N: usize> Default for BilinearRun<C, N> {
+    fn default() -> Self {
+        BilinearRun { inside: [false; N], samples: [[[0.0; N]; 3]; C], fx: [0.0; N], fy: [0.0; N], index: [0; N], taps: [[[0.0; N]; 4]; C] }
+    }
+}
+
+impl<const C: usize, const N: usize> BilinearRun<C, N> {
+    /// Samples `planes` (each `w × h`) at the first `n` of the points (`xs`, `ys`). The lanes
+    /// from `n` on are computed from whatever the arrays hold there and never read.
+    #[inline(always)]
+    pub fn sample(&mut self, planes: [&Plane; C], (w, h): (usize, usize), xs: &[f32; N], ys: &[f32; N], n: usize) {
+        for k in 0..N {
+            let (inside, st) = Stencil::locate_clamped(w, h, xs[k], ys[k]);
+            self.inside[k] = inside;
+            (self.fx[k], self.fy[k], self.index[k]) = (st.fx, st.fy, st.index);
+        }
+        for (plane, taps) in planes.iter().zip(&mut self.taps) {
+            for k in 0..n {
+                let (r0, r1) = (self.index[k], self.index[k] + w);
+                (taps[0][k], taps[1][k], taps[2][k], taps[3][k]) = (plane.data[r0], plane.data[r0 + 1], plane.data[r1], plane.data[r1 + 1]);
+            }
+        }
+        for (taps, out) in self.taps.iter().zip(&mut self.samples) {
+            for k in 0..N {
+                (out[0][k], out[1][k], out[2][k]) = bilinear([taps[0][k], taps[1][k], taps[2][k], taps[3][k]], self.fx[k], self.fy[k]);
             }
         }
     }

@@ -12,7 +12,7 @@ use super::{sum_rows, sum_rows_with, Curvature, Level, Term};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::warp::{CubicPlanes, CubicRun, Kernel, Stencil};
+use crate::warp::{BilinearRun, CubicPlanes, CubicRun, Kernel, Stencil};
 
 /// n(x) of the data normalisation at pixel i (1 when ζ = 0), from the frame's table when it
 /// holds this ζ (`Frame::normalisation`), else computed.
@@ -297,53 +297,48 @@ struct RunSamples<const C: usize> {
     /// The targets x + V(x), for the bicubic kernel.
     xs: [f32; RUN],
     ys: [f32; RUN],
-    /// The bicubic kernel's scratch.
+    /// The kernels' scratch.
+    bilinear: BilinearRun<C, RUN>,
     cubic: CubicRun<C, RUN>,
 }
 
 impl<const C: usize> RunSamples<C> {
     fn new() -> Self {
-        RunSamples { vis: [0.0; RUN], nrm: [0.0; RUN], channels: [[[0.0; RUN]; 3]; C], xs: [0.0; RUN], ys: [0.0; RUN], cubic: Default::default() }
+        RunSamples { vis: [0.0; RUN], nrm: [0.0; RUN], channels: [[[0.0; RUN]; 3]; C], xs: [0.0; RUN], ys: [0.0; RUN], bilinear: Default::default(), cubic: Default::default() }
     }
 
     /// [`samples_at`] of the `n` pixels from (x0, y) on (the lanes past `n` keep what they held:
-    /// they are computed with the rest and never read). The bicubic kernel samples the run at
-    /// once ([`CubicRun`]), with each pixel's numbers those of [`Cubic::sample`](crate::warp::Cubic::sample).
+    /// they are computed with the rest and never read). Each kernel samples the run at once
+    /// ([`BilinearRun`], [`CubicRun`]), with each pixel's numbers those of its single-point
+    /// sampler.
     #[inline(always)]
     fn fill_row(&mut self, level: &Level, channels: &Channels<C>, table: Option<&[f32]>, zeta: f32, (u, v): (&[f32], &[f32]), (x0, n, y): (usize, usize, usize)) {
         let reference = channels.reference;
-        match channels.warped {
+        let i0 = y * level.width() + x0;
+        for k in 0..n {
+            self.xs[k] = (x0 + k) as f32 + u[i0 + k];
+            self.ys[k] = y as f32 + v[i0 + k];
+        }
+        let size = (level.width(), level.height());
+        let (inside, samples) = match channels.warped {
             Warped::Bilinear(planes) => {
-                let sample = |st: &Stencil| planes.map(|p| st.sample(&p.data));
-                for k in 0..n {
-                    let (vis, nrm, ch) = samples_at(level, reference, &sample, table, zeta, (u, v), x0 + k, y);
-                    self.vis[k] = vis;
-                    self.nrm[k] = nrm;
-                    for (c, (r, sx, sy)) in ch.into_iter().enumerate() {
-                        self.channels[c][0][k] = r;
-                        self.channels[c][1][k] = sx;
-                        self.channels[c][2][k] = sy;
-                    }
-                }
+                self.bilinear.sample(planes, size, &self.xs, &self.ys, n);
+                (&self.bilinear.inside, &self.bilinear.samples)
             }
             Warped::Bicubic(planes) => {
-                let i0 = y * level.width() + x0;
-                for k in 0..n {
-                    self.xs[k] = (x0 + k) as f32 + u[i0 + k];
-                    self.ys[k] = y as f32 + v[i0 + k];
-                }
-                self.cubic.sample(planes, (level.width(), level.height()), &self.xs, &self.ys, n);
-                for k in 0..n {
-                    let i = i0 + k;
-                    let nrm = normalisation(level, table, zeta, i);
-                    self.vis[k] = if self.cubic.inside[k] { level.visible[i] } else { 0.0 };
-                    self.nrm[k] = nrm;
-                    for (c, r) in reference.iter().enumerate() {
-                        self.channels[c][0][k] = nrm * (self.cubic.samples[c][0][k] - r.data[i]);
-                        self.channels[c][1][k] = self.cubic.samples[c][1][k];
-                        self.channels[c][2][k] = self.cubic.samples[c][2][k];
-                    }
-                }
+                self.cubic.sample(planes, size, &self.xs, &self.ys, n);
+                (&self.cubic.inside, &self.cubic.samples)
+            }
+        };
+        for k in 0..n {
+            let i = i0 + k;
+            let nrm = normalisation(level, table, zeta, i);
+            self.vis[k] = if inside[k] { level.visible[i] } else { 0.0 };
+            self.nrm[k] = nrm;
+            for (c, r) in reference.iter().enumerate() {
+                self.channels[c][0][k] = nrm * (samples[c][0][k] - r.data[i]);
+                self.channels[c][1][k] = samples[c][1][k];
+                self.channels[c][2][k] = samples[c][2][k];
             }
         }
     }
