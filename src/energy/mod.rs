@@ -293,6 +293,19 @@ where
     I: IndexedParallelIterator<Item = E>,
     F: Fn(usize, &mut [f32], &mut [f32], E) -> f64 + Sync,
 {
+    sum_rows_in(grad, extra, || (), |(), y, gu, gv, e| row(y, gu, gv, e))
+}
+
+/// [`sum_rows_with`] with a scratch value that `scratch` makes once per task of rows (not once
+/// per row), handed to `row` with each of the task's rows: what a row needs for its work (the
+/// photometric terms' run buffers, some 20 KB) is then neither made nor cleared per row. `row`
+/// must not let a row's result depend on what an earlier row left in it.
+pub(crate) fn sum_rows_in<S, E, I, F>(grad: &mut Flow, extra: I, scratch: impl Fn() -> S + Sync + Send, row: F) -> f64
+where
+    E: Send,
+    I: IndexedParallelIterator<Item = E>,
+    F: Fn(&mut S, usize, &mut [f32], &mut [f32], E) -> f64 + Sync,
+{
     let w = grad.width;
     let (gu, gv) = grad.planes_mut();
     let parts: Vec<f64> = gu
@@ -301,7 +314,7 @@ where
         .zip(extra)
         .enumerate()
         .with_min_len(rows_per_task(w))
-        .map(|(y, ((a, b), e))| row(y, a, b, e))
+        .map_init(scratch, |s, (y, ((a, b), e))| row(s, y, a, b, e))
         .collect();
     parts.iter().sum()
 }

@@ -8,7 +8,7 @@
 //! S_c(x + V(x)) and its ∇ come from the term's interpolation kernel (`warp::Kernel`).
 
 use super::penalty::Charbonnier;
-use super::{sum_rows, sum_rows_with, Curvature, Level, Term};
+use super::{sum_rows, sum_rows_in, Curvature, Level, Term};
 use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::plane::Plane;
@@ -250,8 +250,9 @@ pub(super) fn eval<const C: usize>(level: &Level, channels: &Channels<C>, data: 
     let s = scale as f32;
     let (u, v) = (flow.u(), flow.v());
     let table = normalisation_table(level, zeta);
-    let total = sum_rows(grad, |y, gu, gv| {
-        row_by_runs(level, channels, data, table, (u, v), y, |x0, n, run, slopes| {
+    let rows = rayon::iter::repeat_n((), level.height());
+    let total = sum_rows_in(grad, rows, RunScratch::new, |scratch, y, gu, gv, ()| {
+        row_by_runs(level, channels, data, table, (u, v), y, scratch, |x0, n, run, slopes| {
             for (k, (gu, gv)) in gu[x0..x0 + n].iter_mut().zip(&mut gv[x0..x0 + n]).enumerate() {
                 *gu += s * run.vis[k] * slopes.du[k];
                 *gv += s * run.vis[k] * slopes.dv[k];
@@ -266,22 +267,33 @@ pub(super) fn eval<const C: usize>(level: &Level, channels: &Channels<C>, data: 
 /// in f64 pixel by pixel, in order.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row_by_runs<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, table: Option<&[f32]>, uv: (&[f32], &[f32]), y: usize, mut each: impl FnMut(usize, usize, &RunSamples<C>, &RunSlopes)) -> f64 {
+fn row_by_runs<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, table: Option<&[f32]>, uv: (&[f32], &[f32]), y: usize, scratch: &mut RunScratch<C>, mut each: impl FnMut(usize, usize, &RunSamples<C>, &RunSlopes)) -> f64 {
     let w = level.width();
     let mut acc = 0.0f64;
-    let (mut run, mut slopes) = (RunSamples::<C>::new(), RunSlopes::new());
+    let (run, slopes) = (&mut scratch.0.0, &mut scratch.0.1);
     let mut x0 = 0;
     while x0 < w {
         let n = RUN.min(w - x0);
         run.fill_row(level, channels, table, data.zeta, uv, (x0, n, y));
-        slopes.compute(data.penalty, &run);
-        each(x0, n, &run, &slopes);
+        slopes.compute(data.penalty, run);
+        each(x0, n, run, slopes);
         for k in 0..n {
             acc += (run.vis[k] * slopes.value[k]) as f64;
         }
         x0 += n;
     }
     acc
+}
+
+/// A task's buffers for [`row_by_runs`], made once per task of rows (on the heap: some 20 KB).
+/// What a run leaves in them is overwritten before it is read, but for the lanes past a short
+/// run's end, whose results are never read.
+struct RunScratch<const C: usize>(Box<(RunSamples<C>, RunSlopes)>);
+
+impl<const C: usize> RunScratch<C> {
+    fn new() -> Self {
+        RunScratch(Box::new((RunSamples::new(), RunSlopes::new())))
+    }
 }
 
 /// One run's samples ([`samples_at`] of [`RUN`] pixels), channel-major, so that the penalty and
@@ -567,8 +579,8 @@ pub(super) fn eval_with_curvature<const C: usize>(level: &Level, channels: &Chan
     let table = normalisation_table(level, zeta);
     let (duu, dvv) = c.diag.planes_mut();
     let blocks = duu.par_chunks_mut(w).zip(dvv.par_chunks_mut(w)).zip(c.cross.par_chunks_mut(w));
-    let total = sum_rows_with(grad, blocks, |y, gu, gv, ((duu, dvv), duv)| {
-        row_by_runs(level, channels, data, table, (u, v), y, |x0, n, run, slopes| {
+    let total = sum_rows_in(grad, blocks, RunScratch::new, |scratch, y, gu, gv, ((duu, dvv), duv)| {
+        row_by_runs(level, channels, data, table, (u, v), y, scratch, |x0, n, run, slopes| {
             for k in 0..n {
                 let (x, vis) = (x0 + k, run.vis[k]);
                 let ch: [(f32, f32, f32); C] = std::array::from_fn(|c| (run.channels[c][0][k], run.channels[c][1][k], run.channels[c][2][k]));
