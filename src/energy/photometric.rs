@@ -306,7 +306,7 @@ struct RunSamples<const C: usize> {
     nrm: [f32; RUN],
     /// Per channel: the residual, ∂S/∂x and ∂S/∂y of each pixel.
     channels: [[[f32; RUN]; 3]; C],
-    /// The targets x + V(x), for the bicubic kernel.
+    /// The targets x + V(x), which the kernels locate.
     xs: [f32; RUN],
     ys: [f32; RUN],
     /// The kernels' scratch.
@@ -636,10 +636,9 @@ mod tests {
         flow.data[3 * w + 70] = f32::NAN;
         // What the evaluation was before it went by runs: pixel by pixel, the values summed in f64.
         fn pixelwise<const C: usize>(level: &Level, channels: &Channels<C>, data: Data, flow: &Flow) -> (f64, Vec<u32>) {
-            let sample = |st: &Stencil| match channels.warped {
-                Warped::Bilinear(planes) => planes.map(|p| st.sample(&p.data)),
-                Warped::Bicubic(planes) => st.cubic().sample(planes),
-            };
+            with_sampler!(channels, |sample| pixelwise_with(level, channels, &sample, data, flow))
+        }
+        fn pixelwise_with<const C: usize>(level: &Level, channels: &Channels<C>, sample: &impl Fn(&Stencil) -> [(f32, f32, f32); C], data: Data, flow: &Flow) -> (f64, Vec<u32>) {
             let (w, h) = (level.width(), level.height());
             let s = (data.weight as f64 / level.visible_count) as f32;
             let table = super::normalisation_table(level, data.zeta);
@@ -647,7 +646,7 @@ mod tests {
             let mut total = 0.0f64;
             for y in 0..h {
                 for x in 0..w {
-                    let (vis, nrm, ch) = samples_at(level, channels.reference, &sample, table, data.zeta, (flow.u(), flow.v()), x, y);
+                    let (vis, nrm, ch) = samples_at(level, channels.reference, sample, table, data.zeta, (flow.u(), flow.v()), x, y);
                     let (value, du, dv) = value_and_slope(data.penalty, nrm, &ch);
                     grad.data[y * w + x] += s * vis * du;
                     grad.data[w * h + y * w + x] += s * vis * dv;

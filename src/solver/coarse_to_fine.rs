@@ -284,9 +284,7 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     let entering = || {
         let zero = || (Flow::zeros(cw, ch), Flow::zeros(cw, ch));
         let paths = match &init {
-            Some(c) => {
-                (c.clone(), init_backward.clone().unwrap_or_else(|| c.negated()))
-            }
+            Some(c) => (c.clone(), init_backward.clone().unwrap_or_else(|| c.negated())),
             None => zero(),
         };
         (paths, (init.is_some() && cfg.init_fallback).then(zero))
