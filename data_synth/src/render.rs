@@ -13,6 +13,7 @@
 use crate::camera::{Intrinsics, Rigid};
 use crate::scene::Scene;
 use nalgebra::Vector3;
+use wide::f64x4;
 use rayon::prelude::*;
 
 /// A ray hit: surface index, depth along the camera's z axis, and texture coordinates.
@@ -84,6 +85,17 @@ fn beyond(num: f64, denom: f64, limit: f64) -> bool {
     (num > 0.0) != (denom > 0.0) || num == 0.0 || num.abs() >= limit * denom.abs() * (1.0 + 1e-12)
 }
 
+/// A ray's nearest surface: its index in the view, the ray parameter, the hit's coordinates
+/// along the surface's axes, n·d, and the ray's world direction d.
+struct Near {
+    k: usize,
+    lambda: f64,
+    sa: f64,
+    sb: f64,
+    denom: f64,
+    d: Vector3<f64>,
+}
+
 /// One frame's camera and surfaces, precomputed for casting.
 pub struct View {
     k: Intrinsics,
@@ -133,8 +145,55 @@ impl View {
     /// Its footprint is the larger of the point's footprints in the two views, so a scene point
     /// gets the same band-limited texture in both frames and brightness constancy holds exactly.
     pub fn cast(&self, x: f64, y: f64) -> Option<Hit> {
-        // The ray has unit z in the camera frame, so λ is the camera depth.
-        let d = self.to_world.r * self.k.ray(x, y);
+        let near = [self.nearest(x, y, self.direction(self.k.ray(x, y))), None, None, None];
+        let [footprint, ..] = self.footprints(&near);
+        near[0].as_ref().map(|n| self.hit(n, footprint))
+    }
+
+    /// [`View::cast`] of the four pixels (x₀ + l, y), l < 4, to the bit, the rays' and the
+    /// footprints' divisions and square roots taken across the four as vectors.
+    fn cast4(&self, x0: f64, y: f64) -> [Option<Hit>; 4] {
+        let xs = f64x4::new([x0, x0 + 1.0, x0 + 2.0, x0 + 3.0]);
+        // `Intrinsics::ray`'s arithmetic, lane by lane.
+        let rx = ((xs - f64x4::splat(self.k.cx)) / f64x4::splat(self.k.f)).to_array();
+        let ry = (y - self.k.cy) / self.k.f;
+        let near: [Option<Near>; 4] = std::array::from_fn(|l| self.nearest(x0 + l as f64, y, self.direction(Vector3::new(rx[l], ry, 1.0))));
+        let footprint = self.footprints(&near);
+        std::array::from_fn(|l| near[l].as_ref().map(|n| self.hit(n, footprint[l])))
+    }
+
+    /// The texels that one pixel covers at each hit, the larger of its two views' (lanes
+    /// without a hit give a stand-in): density · depth / (f · cos θ), θ between the ray and the
+    /// surface's normal, cos θ ≥ [`MIN_COS`]; in the other view only where the point is in
+    /// front of its camera.
+    fn footprints(&self, near: &[Option<Near>; 4]) -> [f64; 4] {
+        let lane = |f: &dyn Fn(&Near, &Placed) -> f64| f64x4::new(std::array::from_fn(|l| near[l].as_ref().map_or(1.0, |n| f(n, &self.surfaces[n.k]))));
+        // The hit in the other camera's frame.
+        let po: [Vector3<f64>; 4] = std::array::from_fn(|l| {
+            near[l].as_ref().map_or(Vector3::new(0.0, 0.0, 1.0), |n| self.surfaces[n.k].to_other.apply(&(self.centre + n.d * n.lambda)))
+        });
+        let other = |f: &dyn Fn(&Vector3<f64>) -> f64| f64x4::new(std::array::from_fn(|l| f(&po[l])));
+        let density = lane(&|_, s| s.density);
+        let (f, min_cos) = (f64x4::splat(self.k.f), f64x4::splat(MIN_COS));
+        let cos_here = (lane(&|n, _| n.denom.abs()) / lane(&|n, _| n.d.norm_squared()).sqrt()).max(min_cos);
+        let here = density * lane(&|n, _| n.lambda) / (f * cos_here);
+        let facing = f64x4::new(std::array::from_fn(|l| near[l].as_ref().map_or(1.0, |n| self.surfaces[n.k].n_other.dot(&po[l]).abs())));
+        let cos_there = (facing / other(&|p| p.norm_squared()).sqrt()).max(min_cos);
+        let there = density * other(&|p| p.z) / (f * cos_there);
+        let (here, both) = (here.to_array(), here.max(there).to_array());
+        std::array::from_fn(|l| if po[l].z > 1e-9 { both[l] } else { here[l] })
+    }
+
+    /// The ray through a pixel whose camera-frame direction is `ray`, in the world: its unit z
+    /// in the camera frame makes λ the camera depth.
+    #[inline]
+    fn direction(&self, ray: Vector3<f64>) -> Vector3<f64> {
+        self.to_world.r * ray
+    }
+
+    /// The nearest surface that the ray through (x, y) of world direction `d` hits.
+    #[inline]
+    fn nearest(&self, x: f64, y: f64, d: Vector3<f64>) -> Option<Near> {
         let mut best: Option<(usize, f64, f64, f64, f64)> = None;
         for (k, s) in self.surfaces.iter().enumerate() {
             if s.outside(x, y) {
@@ -154,17 +213,13 @@ impl View {
                 best = Some((k, lambda, sa, sb, denom));
             }
         }
-        let (k, lambda, sa, sb, denom) = best?;
-        let s = &self.surfaces[k];
-        let footprint_here = s.density * lambda / (self.k.f * (denom.abs() / d.norm()).max(MIN_COS));
-        let po = s.to_other.apply(&(self.centre + d * lambda));
-        let footprint = if po.z > 1e-9 {
-            let cos = (s.n_other.dot(&po).abs() / po.norm()).max(MIN_COS);
-            footprint_here.max(s.density * po.z / (self.k.f * cos))
-        } else {
-            footprint_here
-        };
-        Some(Hit { surface: s.index, depth: lambda, st: (sa * s.density, sb * s.density), footprint })
+        best.map(|(k, lambda, sa, sb, denom)| Near { k, lambda, sa, sb, denom, d })
+    }
+
+    #[inline]
+    fn hit(&self, n: &Near, footprint: f64) -> Hit {
+        let s = &self.surfaces[n.k];
+        Hit { surface: s.index, depth: n.lambda, st: (n.sa * s.density, n.sb * s.density), footprint }
     }
 
     /// Whether a surface other than `own` crosses the ray through (x, y) in front of `depth`
@@ -200,8 +255,13 @@ impl View {
 pub fn hit_map(view: &View, width: usize, height: usize) -> Vec<Option<Hit>> {
     let mut out = vec![None; width * height];
     out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            *o = view.cast(x as f64, y as f64);
+        let mut quads = row.chunks_exact_mut(4);
+        for (q, quad) in (&mut quads).enumerate() {
+            quad.copy_from_slice(&view.cast4((4 * q) as f64, y as f64));
+        }
+        let x0 = width / 4 * 4;
+        for (x, o) in quads.into_remainder().iter_mut().enumerate() {
+            *o = view.cast((x0 + x) as f64, y as f64);
         }
     });
     out
@@ -219,16 +279,18 @@ pub fn shade_at(scene: &Scene, view: &View, x: f64, y: f64) -> f32 {
 /// Renders a frame (intensities in [0, 1]) from its hit map, supersampling `ss × ss` where a
 /// 3×3 neighbourhood sees more than one surface.
 pub fn render(scene: &Scene, view: &View, hits: &[Option<Hit>], width: usize, height: usize, ss: usize) -> Vec<f32> {
-    let id = |i: usize| hits[i].map_or(usize::MAX, |h| h.surface);
+    // The surface seen at each pixel, compact: the edge test reads nine of them per pixel.
+    let ids: Vec<u32> = hits.par_iter().map(|h| h.map_or(u32::MAX, |h| u32::try_from(h.surface).unwrap_or(u32::MAX - 1))).collect();
     let mut out = vec![0.0f32; width * height];
     out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        let rows = &ids[y.saturating_sub(1) * width..((y + 2).min(height)) * width];
+        let here = &ids[y * width..(y + 1) * width];
         for (x, o) in row.iter_mut().enumerate() {
-            let i = y * width + x;
-            let c = id(i);
-            let (x0, x1, y0, y1) = (x.saturating_sub(1), (x + 1).min(width - 1), y.saturating_sub(1), (y + 1).min(height - 1));
-            let edge = (y0..=y1).any(|yy| (x0..=x1).any(|xx| id(yy * width + xx) != c));
+            let (x0, x1) = (x.saturating_sub(1), (x + 1).min(width - 1));
+            let c = here[x];
+            let edge = rows.chunks_exact(width).any(|r| r[x0..=x1].iter().any(|&id| id != c));
             *o = if !edge || ss <= 1 {
-                shade(scene, hits[i])
+                shade(scene, hits[y * width + x])
             } else {
                 let mut acc = 0.0f32;
                 for j in 0..ss {
@@ -293,4 +355,47 @@ pub fn truth(scene: &Scene, view: &View, hits: &[Option<Hit>], other: &View, for
         labels[i] = l;
     }
     Truth { flow, occluded, labels, surfaces }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use crate::scene::SceneParams;
+
+    fn same(a: Option<Hit>, b: Option<Hit>) -> bool {
+        match (a, b) {
+            (None, None) => true,
+            (Some(a), Some(b)) => {
+                a.surface == b.surface
+                    && a.depth.to_bits() == b.depth.to_bits()
+                    && a.st.0.to_bits() == b.st.0.to_bits()
+                    && a.st.1.to_bits() == b.st.1.to_bits()
+                    && a.footprint.to_bits() == b.footprint.to_bits()
+            }
+            _ => false,
+        }
+    }
+
+    #[test]
+    fn four_rays_at_once_are_four_casts_to_the_bit() {
+        let p = SceneParams { width: 96, height: 64, ..SceneParams::default() };
+        let mut hits = 0;
+        for seed in 0..6 {
+            let scene = Scene::random(&p, &mut Rng::new(seed));
+            for frame in 0..2 {
+                let view = View::new(&scene, frame);
+                // Sub-pixel starts as well as the pixel centres that the hit map casts.
+                for (y, x0) in [(0.0, 0.0), (17.0, 40.0), (31.5, 7.25), (63.0, 92.0), (-5.0, -3.0)] {
+                    let four = view.cast4(x0, y);
+                    for (l, h) in four.into_iter().enumerate() {
+                        let one = view.cast(x0 + l as f64, y);
+                        assert!(same(h, one), "seed {seed} frame {frame} ({}, {y}): {h:?} against {one:?}", x0 + l as f64);
+                        hits += one.is_some() as usize;
+                    }
+                }
+            }
+        }
+        assert!(hits > 100, "{hits} hits");
+    }
 }
