@@ -45,7 +45,7 @@ const NORM: f64 = {
 #[derive(Clone, Debug)]
 pub struct Texture {
     kind: Kind,
-    /// A fixed-size lattice: the masked indices of `value_noise` are then within it by type.
+    /// A fixed-size lattice: the noise's masked indices are then within it by type.
     lattice: Box<[f32; LATTICE * LATTICE]>,
     /// Per octave o, its frequency 2^o / base period and its offsets, as vector lanes.
     octaves: OctaveLanes,
