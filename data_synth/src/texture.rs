@@ -83,7 +83,7 @@ fn fast_floor(x: f64) -> i64 {
 const LANES: usize = OCTAVES.div_ceil(4) * 4;
 
 /// The octaves' frequencies and lattice offsets, a lane an octave; the lanes past the last
-/// octave repeat it and are not added.
+/// octave repeat it, read no lattice and are not added.
 #[derive(Clone, Debug)]
 struct OctaveLanes {
     /// The period of octave 0, 1 / its frequency.
@@ -138,7 +138,8 @@ impl OctaveLanes {
             let mask = LATTICE as i64 - 1;
             let (fs, ft) = (fs.to_array(), ft.to_array());
             let mut corner = [[0.0f64; 4]; 4];
-            for l in 0..4 {
+            // The spare lanes past the last octave read nothing (their corners stay 0).
+            for l in 0..4.min(OCTAVES - 4 * v) {
                 let (i, j) = (fs[l] as i64 & mask, ft[l] as i64 & mask);
                 let (i1, j1) = ((i + 1) & mask, (j + 1) & mask);
                 let at = |a: i64, b: i64| lattice[b as usize * LATTICE + a as usize] as f64;
