@@ -8,7 +8,9 @@
 //! Cost: each frame's surfaces are moved into place once ([`View`]); one ray per pixel gives a hit
 //! map that both the renderer and the ground truth reuse; only pixels next to a change of surface
 //! are supersampled (ss × ss), since the textures are band-limited and need no anti-aliasing
-//! inside a surface.
+//! inside a surface. Rays go four at a time (a quad of the hit map, a pixel's sub-pixel rays, four
+//! visibility tests), across the surfaces side by side as `f64x4` lanes; lane by lane the tests
+//! and their numbers are those of one ray, to the bit.
 
 use crate::camera::{Intrinsics, Rigid};
 use crate::scene::Scene;
@@ -56,10 +58,46 @@ struct Placed {
     bbox: Option<(f64, f64, f64, f64)>,
 }
 
+/// Four rays through one camera centre: their pixels and world directions, a lane a ray.
+#[derive(Clone, Copy)]
+struct Rays4 {
+    x: f64x4,
+    y: f64x4,
+    d: [f64x4; 3],
+}
+
 impl Placed {
+    /// Which of the four rays can hit the surface at all, as lane bits: those whose pixel lies
+    /// in its pixel box (every ray when it has none).
     #[inline]
-    fn outside(&self, x: f64, y: f64) -> bool {
-        self.bbox.is_some_and(|b| x < b.0 || y < b.1 || x > b.2 || y > b.3)
+    fn inside(&self, rays: &Rays4) -> u32 {
+        let Some(b) = self.bbox else { return 0b1111 };
+        (rays.x.simd_ge(f64x4::splat(b.0)) & rays.y.simd_ge(f64x4::splat(b.1)) & rays.x.simd_le(f64x4::splat(b.2)) & rays.y.simd_le(f64x4::splat(b.3))).to_bitmask()
+    }
+
+    /// Where four rays from `centre` meet the rectangle nearer than `limit` (> 0) along each: the
+    /// lanes that hit it (a mask), the ray parameter λ, the coordinates along a and b, and n·d.
+    ///
+    /// Lane by lane these are the tests of a single ray in the same order with the same
+    /// operations (so the same numbers to the bit): n·d not within 1e-12 of 0; λ = num / n·d
+    /// neither ≤ 1e-6 nor ≥ `limit`, told first without the division (most surfaces of a ray
+    /// are behind it or beyond the nearest hit so far; the 1e-12 margin covers the product's
+    /// rounding, so no λ the division would keep is dropped); the point within the half
+    /// extents. The surface's `num` is not 0 (its plane does not pass through the camera).
+    #[inline]
+    fn meet(&self, centre: &Vector3<f64>, rays: &Rays4, limit: f64x4) -> (f64x4, f64x4, f64x4, f64x4, f64x4) {
+        let splat = f64x4::splat;
+        let [dx, dy, dz] = rays.d;
+        let denom = splat(self.n.x) * dx + splat(self.n.y) * dy + splat(self.n.z) * dz;
+        let facing = if self.num > 0.0 { denom.simd_gt(f64x4::ZERO) } else { denom.simd_le(f64x4::ZERO) };
+        let near = splat(self.num.abs()).simd_lt(limit * denom.abs() * splat(1.0 + 1e-12));
+        let lambda = splat(self.num) / denom;
+        let ahead = lambda.simd_gt(splat(1e-6)) & lambda.simd_lt(limit);
+        let p = [(splat(centre.x) + dx * lambda) - splat(self.origin.x), (splat(centre.y) + dy * lambda) - splat(self.origin.y), (splat(centre.z) + dz * lambda) - splat(self.origin.z)];
+        let along = |v: &Vector3<f64>| splat(v.x) * p[0] + splat(v.y) * p[1] + splat(v.z) * p[2];
+        let (sa, sb) = (along(&self.a), along(&self.b));
+        let within = sa.abs().simd_le(splat(self.half_a)) & sb.abs().simd_le(splat(self.half_b));
+        (denom.abs().simd_ge(splat(1e-12)) & facing & near & ahead & within, lambda, sa, sb, denom)
     }
 }
 
@@ -74,15 +112,6 @@ fn bbox(k: &Intrinsics, pose: &Rigid, o: Vector3<f64>, a: Vector3<f64>, b: Vecto
         bb = (bb.0.min(x), bb.1.min(y), bb.2.max(x), bb.3.max(y));
     }
     Some((bb.0 - 1.0, bb.1 - 1.0, bb.2 + 1.0, bb.3 + 1.0))
-}
-
-/// Whether the ray parameter λ = num / denom is surely ≤ 0 or ≥ `limit` (> 0), told without
-/// the division: most surfaces of a ray are behind it or beyond the nearest hit so far. Exact: a
-/// λ it passes is one the division's tests would also have rejected (the 1e-12 margin covers the
-/// product's rounding), so the hits are those of the plain tests bit for bit.
-#[inline]
-fn beyond(num: f64, denom: f64, limit: f64) -> bool {
-    (num > 0.0) != (denom > 0.0) || num == 0.0 || num.abs() >= limit * denom.abs() * (1.0 + 1e-12)
 }
 
 /// A ray's nearest surface: its index in the view, the ray parameter, the hit's coordinates
@@ -145,21 +174,26 @@ impl View {
     /// Its footprint is the larger of the point's footprints in the two views, so a scene point
     /// gets the same band-limited texture in both frames and brightness constancy holds exactly.
     pub fn cast(&self, x: f64, y: f64) -> Option<Hit> {
-        let near = [self.nearest(x, y, self.direction(self.k.ray(x, y))), None, None, None];
-        let [footprint, ..] = self.footprints(&near);
-        near[0].as_ref().map(|n| self.hit(n, footprint))
+        self.cast_points([(x, y); 4])[0]
     }
 
-    /// [`View::cast`] of the four pixels (x₀ + l, y), l < 4, to the bit, the rays' and the
-    /// footprints' divisions and square roots taken across the four as vectors.
-    fn cast4(&self, x0: f64, y: f64) -> [Option<Hit>; 4] {
-        let xs = f64x4::new([x0, x0 + 1.0, x0 + 2.0, x0 + 3.0]);
-        // `Intrinsics::ray`'s arithmetic, lane by lane.
-        let rx = ((xs - f64x4::splat(self.k.cx)) / f64x4::splat(self.k.f)).to_array();
-        let ry = (y - self.k.cy) / self.k.f;
-        let near: [Option<Near>; 4] = std::array::from_fn(|l| self.nearest(x0 + l as f64, y, self.direction(Vector3::new(rx[l], ry, 1.0))));
+    /// [`View::cast`] of four sub-pixel positions, to the bit: the rays go across the surfaces
+    /// side by side, four lanes of vectors.
+    pub fn cast_points(&self, points: [(f64, f64); 4]) -> [Option<Hit>; 4] {
+        let rays = self.rays(points);
+        let near = self.nearest(&rays);
         let footprint = self.footprints(&near);
         std::array::from_fn(|l| near[l].as_ref().map(|n| self.hit(n, footprint[l])))
+    }
+
+    /// The four rays through `points`, with `Intrinsics::ray`'s arithmetic lane by lane.
+    #[inline]
+    fn rays(&self, points: [(f64, f64); 4]) -> Rays4 {
+        let (x, y) = (f64x4::new(points.map(|p| p.0)), f64x4::new(points.map(|p| p.1)));
+        let f = f64x4::splat(self.k.f);
+        let (rx, ry) = (((x - f64x4::splat(self.k.cx)) / f).to_array(), ((y - f64x4::splat(self.k.cy)) / f).to_array());
+        let d: [Vector3<f64>; 4] = std::array::from_fn(|l| self.direction(Vector3::new(rx[l], ry[l], 1.0)));
+        Rays4 { x, y, d: [f64x4::new(d.map(|v| v.x)), f64x4::new(d.map(|v| v.y)), f64x4::new(d.map(|v| v.z))] }
     }
 
     /// The texels that one pixel covers at each hit, the larger of its two views' (lanes
@@ -191,29 +225,32 @@ impl View {
         self.to_world.r * ray
     }
 
-    /// The nearest surface that the ray through (x, y) of world direction `d` hits.
+    /// The nearest surface that each of four rays hits: of the surfaces it meets, the one
+    /// with the smallest λ, the first in the view's order on a tie.
     #[inline]
-    fn nearest(&self, x: f64, y: f64, d: Vector3<f64>) -> Option<Near> {
-        let mut best: Option<(usize, f64, f64, f64, f64)> = None;
+    fn nearest(&self, rays: &Rays4) -> [Option<Near>; 4] {
+        let mut best = [usize::MAX; 4];
+        let (mut lambda, mut sa, mut sb, mut denom) = (f64x4::splat(f64::INFINITY), f64x4::ZERO, f64x4::ZERO, f64x4::ZERO);
         for (k, s) in self.surfaces.iter().enumerate() {
-            if s.outside(x, y) {
+            if s.num == 0.0 || s.inside(rays) == 0 {
                 continue;
             }
-            let denom = s.n.dot(&d);
-            if denom.abs() < 1e-12 || beyond(s.num, denom, best.map_or(f64::INFINITY, |b| b.1)) {
+            let (hit, l, a, b, n) = s.meet(&self.centre, rays, lambda);
+            let lanes = hit.to_bitmask() & s.inside(rays);
+            if lanes == 0 {
                 continue;
             }
-            let lambda = s.num / denom;
-            if lambda <= 1e-6 || best.is_some_and(|b| lambda >= b.1) {
-                continue;
-            }
-            let p = self.centre + d * lambda - s.origin;
-            let (sa, sb) = (p.dot(&s.a), p.dot(&s.b));
-            if sa.abs() <= s.half_a && sb.abs() <= s.half_b {
-                best = Some((k, lambda, sa, sb, denom));
+            let take = f64x4::new(std::array::from_fn(|i| if lanes >> i & 1 == 1 { f64::from_bits(u64::MAX) } else { 0.0 }));
+            (lambda, sa, sb, denom) = (take.select(l, lambda), take.select(a, sa), take.select(b, sb), take.select(n, denom));
+            for (i, best) in best.iter_mut().enumerate() {
+                if lanes >> i & 1 == 1 {
+                    *best = k;
+                }
             }
         }
-        best.map(|(k, lambda, sa, sb, denom)| Near { k, lambda, sa, sb, denom, d })
+        let (lambda, sa, sb, denom) = (lambda.to_array(), sa.to_array(), sb.to_array(), denom.to_array());
+        let d = rays.d.map(|c| c.to_array());
+        std::array::from_fn(|i| (best[i] != usize::MAX).then(|| Near { k: best[i], lambda: lambda[i], sa: sa[i], sb: sb[i], denom: denom[i], d: Vector3::new(d[0][i], d[1][i], d[2][i]) }))
     }
 
     #[inline]
@@ -223,26 +260,29 @@ impl View {
     }
 
     /// Whether a surface other than `own` crosses the ray through (x, y) in front of `depth`
-    /// (with a 1e-4 relative margin): the point of `own` at that depth is then hidden. Stops at
-    /// the first such surface.
+    /// (with a 1e-4 relative margin): the point of `own` at that depth is then hidden.
     pub fn blocked(&self, x: f64, y: f64, depth: f64, own: usize) -> bool {
-        let d = self.to_world.r * self.k.ray(x, y);
-        let limit = depth * (1.0 - 1e-4);
-        self.surfaces.iter().any(|s| {
-            if s.index == own || s.outside(x, y) {
-                return false;
+        self.blocked_points([(x, y, depth, own); 4], 0b0001) & 1 == 1
+    }
+
+    /// [`View::blocked`] of up to four points (x, y, depth, own surface), those of the lane
+    /// bits `lanes`, as lane bits: the rays go across the surfaces side by side, and stop once
+    /// every lane is told.
+    pub fn blocked_points(&self, points: [(f64, f64, f64, usize); 4], lanes: u32) -> u32 {
+        let rays = self.rays(points.map(|p| (p.0, p.1)));
+        let limit = f64x4::new(points.map(|p| p.2 * (1.0 - 1e-4)));
+        let mut blocked = 0u32;
+        for s in &self.surfaces {
+            let open = lanes & !blocked & points.iter().enumerate().fold(0, |m, (i, p)| m | ((p.3 != s.index) as u32) << i);
+            if s.num == 0.0 || open & s.inside(&rays) == 0 {
+                continue;
             }
-            let denom = s.n.dot(&d);
-            if denom.abs() < 1e-12 || beyond(s.num, denom, limit) {
-                return false;
+            blocked |= s.meet(&self.centre, &rays, limit).0.to_bitmask() & open & s.inside(&rays);
+            if blocked == lanes {
+                break;
             }
-            let lambda = s.num / denom;
-            if lambda <= 1e-6 || lambda >= limit {
-                return false;
-            }
-            let p = self.centre + d * lambda - s.origin;
-            p.dot(&s.a).abs() <= s.half_a && p.dot(&s.b).abs() <= s.half_b
-        })
+        }
+        blocked
     }
 
     /// World point of a hit at pixel (x, y) and depth.
@@ -255,13 +295,11 @@ impl View {
 pub fn hit_map(view: &View, width: usize, height: usize) -> Vec<Option<Hit>> {
     let mut out = vec![None; width * height];
     out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        let mut quads = row.chunks_exact_mut(4);
-        for (q, quad) in (&mut quads).enumerate() {
-            quad.copy_from_slice(&view.cast4((4 * q) as f64, y as f64));
-        }
-        let x0 = width / 4 * 4;
-        for (x, o) in quads.into_remainder().iter_mut().enumerate() {
-            *o = view.cast((x0 + x) as f64, y as f64);
+        for (q, quad) in row.chunks_mut(4).enumerate() {
+            // A last short quad repeats its last pixel in the spare lanes.
+            let x = |l: usize| (4 * q + l.min(quad.len() - 1)) as f64;
+            let hits = view.cast_points(std::array::from_fn(|l| (x(l), y as f64)));
+            quad.copy_from_slice(&hits[..quad.len()]);
         }
     });
     out
@@ -292,11 +330,14 @@ pub fn render(scene: &Scene, view: &View, hits: &[Option<Hit>], width: usize, he
             *o = if !edge || ss <= 1 {
                 shade(scene, hits[y * width + x])
             } else {
+                // The ss × ss sub-pixel rays, row by row, cast four at a time and added in order.
+                let sub = |i: usize| (x as f64 + ((i % ss) as f64 + 0.5) / ss as f64 - 0.5, y as f64 + ((i / ss) as f64 + 0.5) / ss as f64 - 0.5);
                 let mut acc = 0.0f32;
-                for j in 0..ss {
-                    for k in 0..ss {
-                        let (px, py) = (x as f64 + (k as f64 + 0.5) / ss as f64 - 0.5, y as f64 + (j as f64 + 0.5) / ss as f64 - 0.5);
-                        acc += shade_at(scene, view, px, py);
+                for first in (0..ss * ss).step_by(4) {
+                    let n = (ss * ss - first).min(4);
+                    let hits = view.cast_points(std::array::from_fn(|l| sub(first + l.min(n - 1))));
+                    for &h in &hits[..n] {
+                        acc += shade(scene, h);
                     }
                 }
                 acc / (ss * ss) as f32
@@ -324,36 +365,45 @@ pub struct Truth {
 pub fn truth(scene: &Scene, view: &View, hits: &[Option<Hit>], other: &View, forward: bool, width: usize, height: usize) -> Truth {
     let n = width * height;
     let motions: Vec<Rigid> = scene.motions.iter().map(|m| if forward { *m } else { m.inverse() }).collect();
-    let px: Vec<(f32, f32, bool, u8, u16)> = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let (xf, yf) = ((i % width) as f64, (i / width) as f64);
-            let Some(h) = hits[i] else { return (0.0, 0.0, true, 255, u16::MAX) };
-            let obj = scene.surfaces[h.surface].object;
-            let xw = view.world_point(xf, yf, h.depth);
-            let moved = motions[obj].apply(&xw);
-            let pc = other.pose.apply(&moved);
-            let label = obj.min(254) as u8;
-            let sid = h.surface.min(u16::MAX as usize - 1) as u16;
-            let Some((x2, y2)) = scene.k.project(&pc) else { return (0.0, 0.0, true, label, sid) };
-            let inside = x2 >= 0.0 && y2 >= 0.0 && x2 <= (width - 1) as f64 && y2 <= (height - 1) as f64;
+    let mut flow = vec![0.0f32; 2 * n];
+    let mut occluded = vec![true; n];
+    let mut labels = vec![255u8; n];
+    let mut surfaces = vec![u16::MAX; n];
+    let (us, vs) = flow.split_at_mut(n);
+    let rows = us.par_chunks_mut(width).zip(vs.par_chunks_mut(width)).zip(occluded.par_chunks_mut(width)).zip(labels.par_chunks_mut(width)).zip(surfaces.par_chunks_mut(width));
+    rows.enumerate().for_each(|(y, ((((u, v), occluded), labels), surfaces))| {
+        let yf = y as f64;
+        for x0 in (0..width).step_by(4) {
+            // Each pixel's target in the other frame; the visibility tests of the ones that land
+            // inside it then go four at a time.
+            let mut targets = [(0.0, 0.0, 0.0, 0usize); 4];
+            let mut inside = 0u32;
+            for (l, target) in targets.iter_mut().enumerate().take(width - x0) {
+                let x = x0 + l;
+                let xf = x as f64;
+                // Pixels with no surface keep the fill: no flow, occluded, label 255.
+                let Some(h) = hits[y * width + x] else { continue };
+                let obj = scene.surfaces[h.surface].object;
+                labels[x] = obj.min(254) as u8;
+                surfaces[x] = h.surface.min(u16::MAX as usize - 1) as u16;
+                let pc = other.pose.apply(&motions[obj].apply(&view.world_point(xf, yf, h.depth)));
+                let Some((x2, y2)) = scene.k.project(&pc) else { continue };
+                (u[x], v[x]) = ((x2 - xf) as f32, (y2 - yf) as f32);
+                if x2 >= 0.0 && y2 >= 0.0 && x2 <= (width - 1) as f64 && y2 <= (height - 1) as f64 {
+                    *target = (x2, y2, pc.z, h.surface);
+                    inside |= 1 << l;
+                }
+            }
             // The moved point lies on its own surface by construction; it is visible unless
             // another surface is in front of it.
-            let visible = inside && !other.blocked(x2, y2, pc.z, h.surface);
-            ((x2 - xf) as f32, (y2 - yf) as f32, !visible, label, sid)
-        })
-        .collect();
-    let mut flow = vec![0.0f32; 2 * n];
-    let mut occluded = vec![false; n];
-    let mut labels = vec![0u8; n];
-    let mut surfaces = vec![0u16; n];
-    for (i, &(u, v, o, l, sid)) in px.iter().enumerate() {
-        surfaces[i] = sid;
-        flow[i] = u;
-        flow[n + i] = v;
-        occluded[i] = o;
-        labels[i] = l;
-    }
+            let blocked = if inside == 0 { 0 } else { other.blocked_points(targets, inside) };
+            for l in 0..(width - x0).min(4) {
+                if inside >> l & 1 == 1 {
+                    occluded[x0 + l] = blocked >> l & 1 == 1;
+                }
+            }
+        }
+    });
     Truth { flow, occluded, labels, surfaces }
 }
 
@@ -362,6 +412,60 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
     use crate::scene::SceneParams;
+
+    /// The nearest hit of one ray through (x, y) as the definition reads: every surface in
+    /// turn, one ray, each λ by its division, the footprint in scalars.
+    fn cast_by_definition(view: &View, x: f64, y: f64) -> Option<Hit> {
+        let d = view.direction(view.k.ray(x, y));
+        let mut best: Option<(usize, f64, f64, f64, f64)> = None;
+        for (k, s) in view.surfaces.iter().enumerate() {
+            if s.bbox.is_some_and(|b| x < b.0 || y < b.1 || x > b.2 || y > b.3) {
+                continue;
+            }
+            let denom = s.n.dot(&d);
+            if denom.abs() < 1e-12 {
+                continue;
+            }
+            let lambda = s.num / denom;
+            if lambda <= 1e-6 || best.is_some_and(|b| lambda >= b.1) {
+                continue;
+            }
+            let p = view.centre + d * lambda - s.origin;
+            let (sa, sb) = (p.dot(&s.a), p.dot(&s.b));
+            if sa.abs() <= s.half_a && sb.abs() <= s.half_b {
+                best = Some((k, lambda, sa, sb, denom));
+            }
+        }
+        let (k, lambda, sa, sb, denom) = best?;
+        let s = &view.surfaces[k];
+        let here = s.density * lambda / (view.k.f * (denom.abs() / d.norm_squared().sqrt()).max(MIN_COS));
+        let po = s.to_other.apply(&(view.centre + d * lambda));
+        let there = s.density * po.z / (view.k.f * (s.n_other.dot(&po).abs() / po.norm_squared().sqrt()).max(MIN_COS));
+        let footprint = if po.z > 1e-9 { here.max(there) } else { here };
+        Some(Hit { surface: s.index, depth: lambda, st: (sa * s.density, sb * s.density), footprint })
+    }
+
+    /// Whether another surface hides the point of `own` at `depth` on the ray through (x, y),
+    /// as the definition reads.
+    fn blocked_by_definition(view: &View, x: f64, y: f64, depth: f64, own: usize) -> bool {
+        let d = view.direction(view.k.ray(x, y));
+        let limit = depth * (1.0 - 1e-4);
+        view.surfaces.iter().any(|s| {
+            if s.index == own || s.bbox.is_some_and(|b| x < b.0 || y < b.1 || x > b.2 || y > b.3) {
+                return false;
+            }
+            let denom = s.n.dot(&d);
+            if denom.abs() < 1e-12 {
+                return false;
+            }
+            let lambda = s.num / denom;
+            if lambda <= 1e-6 || lambda >= limit {
+                return false;
+            }
+            let p = view.centre + d * lambda - s.origin;
+            p.dot(&s.a).abs() <= s.half_a && p.dot(&s.b).abs() <= s.half_b
+        })
+    }
 
     fn same(a: Option<Hit>, b: Option<Hit>) -> bool {
         match (a, b) {
@@ -377,25 +481,79 @@ mod tests {
         }
     }
 
-    #[test]
-    fn four_rays_at_once_are_four_casts_to_the_bit() {
-        let p = SceneParams { width: 96, height: 64, ..SceneParams::default() };
-        let mut hits = 0;
-        for seed in 0..6 {
-            let scene = Scene::random(&p, &mut Rng::new(seed));
+    /// Scenes of every kind of surface, both frames, and four points at a time: mostly
+    /// neighbours (the hit map's quads, the supersampling's sub-pixels), some scattered, some
+    /// outside the frame.
+    fn views_and_quads(mut each: impl FnMut(&View, [(f64, f64); 4], &mut Rng)) {
+        let p = SceneParams { width: 96, height: 64, objects: (0, 3), ..SceneParams::default() };
+        let mut rng = Rng::new(11);
+        for seed in 0..8 {
+            let mut scene = Scene::random(&p, &mut Rng::new(seed));
+            // Without the endless wall and floor, some rays see nothing.
+            if seed % 2 == 1 {
+                scene.surfaces.retain(|s| s.half_a.is_finite());
+            }
             for frame in 0..2 {
                 let view = View::new(&scene, frame);
-                // Sub-pixel starts as well as the pixel centres that the hit map casts.
-                for (y, x0) in [(0.0, 0.0), (17.0, 40.0), (31.5, 7.25), (63.0, 92.0), (-5.0, -3.0)] {
-                    let four = view.cast4(x0, y);
-                    for (l, h) in four.into_iter().enumerate() {
-                        let one = view.cast(x0 + l as f64, y);
-                        assert!(same(h, one), "seed {seed} frame {frame} ({}, {y}): {h:?} against {one:?}", x0 + l as f64);
-                        hits += one.is_some() as usize;
-                    }
+                for _ in 0..1500 {
+                    let (x, y) = (rng.uniform_in(-8.0, 104.0), rng.uniform_in(-8.0, 72.0));
+                    let quad: [(f64, f64); 4] = match rng.below(3) {
+                        0 => std::array::from_fn(|l| (x.floor() + l as f64, y.floor())),
+                        1 => std::array::from_fn(|l| (x + 0.5 * (l % 2) as f64, y + 0.5 * (l / 2) as f64)),
+                        _ => std::array::from_fn(|_| (rng.uniform_in(-8.0, 104.0), rng.uniform_in(-8.0, 72.0))),
+                    };
+                    each(&view, quad, &mut rng);
                 }
             }
         }
-        assert!(hits > 100, "{hits} hits");
+    }
+
+    #[test]
+    fn four_rays_at_once_are_the_definitions_casts_to_the_bit() {
+        let (mut hits, mut misses, mut surfaces) = (0, 0, std::collections::HashSet::new());
+        views_and_quads(|view, quad, _| {
+            for (l, h) in view.cast_points(quad).into_iter().enumerate() {
+                let (x, y) = quad[l];
+                let one = cast_by_definition(view, x, y);
+                assert!(same(h, one), "({x}, {y}): {h:?} against {one:?}");
+                assert!(same(view.cast(x, y), one));
+                match one {
+                    Some(h) => {
+                        hits += 1;
+                        surfaces.insert(h.surface);
+                    }
+                    None => misses += 1,
+                }
+            }
+        });
+        // Rays hit walls, floors, cards and box faces, and some see nothing.
+        assert!(hits > 10_000 && misses > 10_000 && surfaces.len() > 10, "{hits} hits, {misses} misses, {} surfaces", surfaces.len());
+    }
+
+    #[test]
+    fn four_visibility_tests_at_once_are_the_definitions_to_the_bit() {
+        let (mut hidden, mut seen) = (0, 0);
+        views_and_quads(|view, quad, rng| {
+            // Depths about those of the nearest hits, so that the answer goes both ways; the own
+            // surface that of the hit, or another.
+            let points: [(f64, f64, f64, usize); 4] = std::array::from_fn(|l| {
+                let (x, y) = quad[l];
+                let (depth, own) = cast_by_definition(view, x, y).map_or((rng.uniform_in(1.0, 20.0), 0), |h| (h.depth, h.surface));
+                let own = if rng.below(4) == 0 { rng.below(20) as usize } else { own };
+                (x, y, depth * rng.uniform_in(0.9, 1.5), own)
+            });
+            let lanes = rng.below(16) as u32;
+            let blocked = view.blocked_points(points, lanes);
+            assert_eq!(blocked & !lanes, 0, "a lane not asked for was told");
+            for (l, &(x, y, depth, own)) in points.iter().enumerate() {
+                let reference = blocked_by_definition(view, x, y, depth, own);
+                assert_eq!(view.blocked(x, y, depth, own), reference, "({x}, {y}) at {depth}, own {own}");
+                if lanes >> l & 1 == 1 {
+                    assert_eq!(blocked >> l & 1 == 1, reference, "lane {l}: ({x}, {y}) at {depth}, own {own}");
+                    if reference { hidden += 1 } else { seen += 1 }
+                }
+            }
+        });
+        assert!(hidden > 5_000 && seen > 5_000, "{hidden} hidden, {seen} seen");
     }
 }
