@@ -14,7 +14,7 @@
 
 use crate::camera::{Intrinsics, Rigid};
 use crate::scene::Scene;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use wide::f64x4;
 use rayon::prelude::*;
 
@@ -64,6 +64,30 @@ struct Rays4 {
     x: f64x4,
     y: f64x4,
     d: [f64x4; 3],
+}
+
+/// Three coordinates of four points, a lane a point.
+type Lanes3 = [f64x4; 3];
+
+/// `r * p` for four points, with nalgebra's products and sums in its order, so each lane is the
+/// single product to the bit.
+#[inline]
+fn rotate4(r: &Matrix3<f64>, p: &Lanes3) -> Lanes3 {
+    let s = f64x4::splat;
+    std::array::from_fn(|i| s(r[(i, 0)]) * p[0] + s(r[(i, 1)]) * p[1] + s(r[(i, 2)]) * p[2])
+}
+
+/// [`Rigid::apply`] of four points, to the bit.
+#[inline]
+fn apply4(m: &Rigid, p: &Lanes3) -> Lanes3 {
+    let q = rotate4(&m.r, p);
+    std::array::from_fn(|i| q[i] + f64x4::splat(m.t[i]))
+}
+
+/// Lane `l` of four points.
+#[inline]
+fn lane(p: &Lanes3, l: usize) -> Vector3<f64> {
+    Vector3::new(p[0].as_array()[l], p[1].as_array()[l], p[2].as_array()[l])
 }
 
 impl Placed {
@@ -186,14 +210,14 @@ impl View {
         std::array::from_fn(|l| near[l].as_ref().map(|n| self.hit(n, footprint[l])))
     }
 
-    /// The four rays through `points`, with `Intrinsics::ray`'s arithmetic lane by lane.
+    /// The four rays through `points`, with `Intrinsics::ray`'s arithmetic lane by lane, in the
+    /// world: their unit z in the camera frame makes λ the camera depth.
     #[inline]
     fn rays(&self, points: [(f64, f64); 4]) -> Rays4 {
         let (x, y) = (f64x4::new(points.map(|p| p.0)), f64x4::new(points.map(|p| p.1)));
         let f = f64x4::splat(self.k.f);
-        let (rx, ry) = (((x - f64x4::splat(self.k.cx)) / f).to_array(), ((y - f64x4::splat(self.k.cy)) / f).to_array());
-        let d: [Vector3<f64>; 4] = std::array::from_fn(|l| self.direction(Vector3::new(rx[l], ry[l], 1.0)));
-        Rays4 { x, y, d: [f64x4::new(d.map(|v| v.x)), f64x4::new(d.map(|v| v.y)), f64x4::new(d.map(|v| v.z))] }
+        let ray = [(x - f64x4::splat(self.k.cx)) / f, (y - f64x4::splat(self.k.cy)) / f, f64x4::ONE];
+        Rays4 { x, y, d: rotate4(&self.to_world.r, &ray) }
     }
 
     /// The texels that one pixel covers at each hit, the larger of its two views' (lanes
@@ -216,13 +240,6 @@ impl View {
         let there = density * other(&|p| p.z) / (f * cos_there);
         let (here, both) = (here.to_array(), here.max(there).to_array());
         std::array::from_fn(|l| if po[l].z > 1e-9 { both[l] } else { here[l] })
-    }
-
-    /// The ray through a pixel whose camera-frame direction is `ray`, in the world: its unit z
-    /// in the camera frame makes λ the camera depth.
-    #[inline]
-    fn direction(&self, ray: Vector3<f64>) -> Vector3<f64> {
-        self.to_world.r * ray
     }
 
     /// The nearest surface that each of four rays hits: of the surfaces it meets, the one
@@ -285,9 +302,12 @@ impl View {
         blocked
     }
 
-    /// World point of a hit at pixel (x, y) and depth.
-    fn world_point(&self, x: f64, y: f64, depth: f64) -> Vector3<f64> {
-        self.to_world.apply(&(self.k.ray(x, y) * depth))
+    /// World points of four hits at pixels (x, y) and depths, lane by lane
+    /// `to_world.apply(k.ray(x, y) * depth)` to the bit.
+    fn world_points(&self, x: f64x4, y: f64x4, depth: f64x4) -> Lanes3 {
+        let f = f64x4::splat(self.k.f);
+        let ray = [(x - f64x4::splat(self.k.cx)) / f * depth, (y - f64x4::splat(self.k.cy)) / f * depth, f64x4::ONE * depth];
+        apply4(&self.to_world, &ray)
     }
 }
 
@@ -374,30 +394,50 @@ pub fn truth(scene: &Scene, view: &View, hits: &[Option<Hit>], other: &View, for
     rows.enumerate().for_each(|(y, ((((u, v), occluded), labels), surfaces))| {
         let yf = y as f64;
         for x0 in (0..width).step_by(4) {
-            // Each pixel's target in the other frame; the visibility tests of the ones that land
-            // inside it then go four at a time.
+            // Four pixels' targets in the other frame, then the visibility tests of the ones that
+            // land inside it. Pixels with no surface keep the fill: no flow, occluded, label 255.
+            let n = (width - x0).min(4);
+            let quad: [Option<Hit>; 4] = std::array::from_fn(|l| if l < n { hits[y * width + x0 + l] } else { None });
+            let live = (0..4).filter(|&l| quad[l].is_some()).fold(0u32, |m, l| m | 1 << l);
+            if live == 0 {
+                continue;
+            }
+            let xs = f64x4::new(std::array::from_fn(|l| (x0 + l) as f64));
+            let xw = view.world_points(xs, f64x4::splat(yf), f64x4::new(quad.map(|h| h.map_or(1.0, |h| h.depth))));
+            let objs = quad.map(|h| h.map(|h| scene.surfaces[h.surface].object));
+            // The hits' objects move by their own motions: as vectors when the quad sees one.
+            let first = objs.iter().flatten().next().copied().unwrap_or(0);
+            let moved = if objs.iter().flatten().all(|&o| o == first) {
+                apply4(&motions[first], &xw)
+            } else {
+                let m: [Vector3<f64>; 4] = std::array::from_fn(|l| motions[objs[l].unwrap_or(0)].apply(&lane(&xw, l)));
+                std::array::from_fn(|c| f64x4::new(m.map(|v| v[c])))
+            };
+            let pc = apply4(&other.pose, &moved);
+            // `Intrinsics::project`, lane by lane.
+            let k = &scene.k;
+            let (x2, y2) = ((f64x4::splat(k.f) * pc[0] / pc[2] + f64x4::splat(k.cx)).to_array(), (f64x4::splat(k.f) * pc[1] / pc[2] + f64x4::splat(k.cy)).to_array());
+            let z = pc[2].to_array();
             let mut targets = [(0.0, 0.0, 0.0, 0usize); 4];
             let mut inside = 0u32;
-            for (l, target) in targets.iter_mut().enumerate().take(width - x0) {
+            for (l, target) in targets.iter_mut().enumerate() {
+                let (Some(h), Some(obj)) = (quad[l], objs[l]) else { continue };
                 let x = x0 + l;
-                let xf = x as f64;
-                // Pixels with no surface keep the fill: no flow, occluded, label 255.
-                let Some(h) = hits[y * width + x] else { continue };
-                let obj = scene.surfaces[h.surface].object;
                 labels[x] = obj.min(254) as u8;
                 surfaces[x] = h.surface.min(u16::MAX as usize - 1) as u16;
-                let pc = other.pose.apply(&motions[obj].apply(&view.world_point(xf, yf, h.depth)));
-                let Some((x2, y2)) = scene.k.project(&pc) else { continue };
-                (u[x], v[x]) = ((x2 - xf) as f32, (y2 - yf) as f32);
-                if x2 >= 0.0 && y2 >= 0.0 && x2 <= (width - 1) as f64 && y2 <= (height - 1) as f64 {
-                    *target = (x2, y2, pc.z, h.surface);
+                if z[l] <= 1e-9 {
+                    continue;
+                }
+                (u[x], v[x]) = ((x2[l] - x as f64) as f32, (y2[l] - yf) as f32);
+                if x2[l] >= 0.0 && y2[l] >= 0.0 && x2[l] <= (width - 1) as f64 && y2[l] <= (height - 1) as f64 {
+                    *target = (x2[l], y2[l], z[l], h.surface);
                     inside |= 1 << l;
                 }
             }
             // The moved point lies on its own surface by construction; it is visible unless
             // another surface is in front of it.
             let blocked = if inside == 0 { 0 } else { other.blocked_points(targets, inside) };
-            for l in 0..(width - x0).min(4) {
+            for l in 0..n {
                 if inside >> l & 1 == 1 {
                     occluded[x0 + l] = blocked >> l & 1 == 1;
                 }
@@ -416,7 +456,7 @@ mod tests {
     /// The nearest hit of one ray through (x, y) as the definition reads: every surface in
     /// turn, one ray, each λ by its division, the footprint in scalars.
     fn cast_by_definition(view: &View, x: f64, y: f64) -> Option<Hit> {
-        let d = view.direction(view.k.ray(x, y));
+        let d = view.to_world.r * view.k.ray(x, y);
         let mut best: Option<(usize, f64, f64, f64, f64)> = None;
         for (k, s) in view.surfaces.iter().enumerate() {
             if s.bbox.is_some_and(|b| x < b.0 || y < b.1 || x > b.2 || y > b.3) {
@@ -448,7 +488,7 @@ mod tests {
     /// Whether another surface hides the point of `own` at `depth` on the ray through (x, y),
     /// as the definition reads.
     fn blocked_by_definition(view: &View, x: f64, y: f64, depth: f64, own: usize) -> bool {
-        let d = view.direction(view.k.ray(x, y));
+        let d = view.to_world.r * view.k.ray(x, y);
         let limit = depth * (1.0 - 1e-4);
         view.surfaces.iter().any(|s| {
             if s.index == own || s.bbox.is_some_and(|b| x < b.0 || y < b.1 || x > b.2 || y > b.3) {
@@ -555,5 +595,37 @@ mod tests {
             }
         });
         assert!(hidden > 5_000 && seen > 5_000, "{hidden} hidden, {seen} seen");
+    }
+
+    #[test]
+    fn the_truth_in_quads_is_the_definitions_pixel_by_pixel_to_the_bit() {
+        let p = SceneParams { width: 83, height: 41, objects: (2, 3), ..SceneParams::default() };
+        let mut occluded = 0;
+        for seed in 0..6 {
+            let scene = Scene::random(&p, &mut Rng::new(seed));
+            let (v1, v2) = (View::new(&scene, 0), View::new(&scene, 1));
+            for (view, other, forward) in [(&v1, &v2, true), (&v2, &v1, false)] {
+                let (w, h) = (p.width, p.height);
+                let hits = hit_map(view, w, h);
+                let t = truth(&scene, view, &hits, other, forward, w, h);
+                for (i, hit) in hits.iter().enumerate() {
+                    let (x, y) = ((i % w) as f64, (i / w) as f64);
+                    // Flow, occlusion, label and surface of one pixel, as the module's doc reads.
+                    let want = hit.map_or((0.0, 0.0, true, 255, u16::MAX), |hit| {
+                        let obj = scene.surfaces[hit.surface].object;
+                        let motion = if forward { scene.motions[obj] } else { scene.motions[obj].inverse() };
+                        let pc = other.pose.apply(&motion.apply(&view.to_world.apply(&(view.k.ray(x, y) * hit.depth))));
+                        let (label, sid) = (obj.min(254) as u8, hit.surface as u16);
+                        let Some((x2, y2)) = scene.k.project(&pc) else { return (0.0, 0.0, true, label, sid) };
+                        let inside = x2 >= 0.0 && y2 >= 0.0 && x2 <= (w - 1) as f64 && y2 <= (h - 1) as f64;
+                        ((x2 - x) as f32, (y2 - y) as f32, !inside || blocked_by_definition(other, x2, y2, pc.z, hit.surface), label, sid)
+                    });
+                    let got = (t.flow[i], t.flow[w * h + i], t.occluded[i], t.labels[i], t.surfaces[i]);
+                    assert!(got.0.to_bits() == want.0.to_bits() && got.1.to_bits() == want.1.to_bits() && (got.2, got.3, got.4) == (want.2, want.3, want.4), "seed {seed} pixel {i}: {got:?} against {want:?}");
+                    occluded += got.2 as usize;
+                }
+            }
+        }
+        assert!(occluded > 1000, "{occluded} occluded pixels");
     }
 }
