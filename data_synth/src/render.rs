@@ -138,15 +138,14 @@ fn bbox(k: &Intrinsics, pose: &Rigid, o: Vector3<f64>, a: Vector3<f64>, b: Vecto
     Some((bb.0 - 1.0, bb.1 - 1.0, bb.2 + 1.0, bb.3 + 1.0))
 }
 
-/// A ray's nearest surface: its index in the view, the ray parameter, the hit's coordinates
-/// along the surface's axes, n·d, and the ray's world direction d.
-struct Near {
-    k: usize,
-    lambda: f64,
-    sa: f64,
-    sb: f64,
-    denom: f64,
-    d: Vector3<f64>,
+/// Four rays' nearest surfaces, a lane a ray: the index in the view (`usize::MAX` for none),
+/// the ray parameter, the hit's coordinates along the surface's axes, and n·d.
+struct Nearest {
+    k: [usize; 4],
+    lambda: f64x4,
+    sa: f64x4,
+    sb: f64x4,
+    denom: f64x4,
 }
 
 /// One frame's camera and surfaces, precomputed for casting.
@@ -206,8 +205,12 @@ impl View {
     pub fn cast_points(&self, points: [(f64, f64); 4]) -> [Option<Hit>; 4] {
         let rays = self.rays(points);
         let near = self.nearest(&rays);
-        let footprint = self.footprints(&near);
-        std::array::from_fn(|l| near[l].as_ref().map(|n| self.hit(n, footprint[l])))
+        let footprint = self.footprints(&rays, &near).to_array();
+        let (lambda, sa, sb) = (near.lambda.to_array(), near.sa.to_array(), near.sb.to_array());
+        std::array::from_fn(|l| {
+            let s = self.surfaces.get(near.k[l])?;
+            Some(Hit { surface: s.index, depth: lambda[l], st: (sa[l] * s.density, sb[l] * s.density), footprint: footprint[l] })
+        })
     }
 
     /// The four rays through `points`, with `Intrinsics::ray`'s arithmetic lane by lane, in the
@@ -223,29 +226,35 @@ impl View {
     /// The texels that one pixel covers at each hit, the larger of its two views' (lanes
     /// without a hit give a stand-in): density · depth / (f · cos θ), θ between the ray and the
     /// surface's normal, cos θ ≥ [`MIN_COS`]; in the other view only where the point is in
-    /// front of its camera.
-    fn footprints(&self, near: &[Option<Near>; 4]) -> [f64; 4] {
-        let lane = |f: &dyn Fn(&Near, &Placed) -> f64| f64x4::new(std::array::from_fn(|l| near[l].as_ref().map_or(1.0, |n| f(n, &self.surfaces[n.k]))));
-        // The hit in the other camera's frame.
-        let po: [Vector3<f64>; 4] = std::array::from_fn(|l| {
-            near[l].as_ref().map_or(Vector3::new(0.0, 0.0, 1.0), |n| self.surfaces[n.k].to_other.apply(&(self.centre + n.d * n.lambda)))
-        });
-        let other = |f: &dyn Fn(&Vector3<f64>) -> f64| f64x4::new(std::array::from_fn(|l| f(&po[l])));
-        let density = lane(&|_, s| s.density);
-        let (f, min_cos) = (f64x4::splat(self.k.f), f64x4::splat(MIN_COS));
-        let cos_here = (lane(&|n, _| n.denom.abs()) / lane(&|n, _| n.d.norm_squared()).sqrt()).max(min_cos);
-        let here = density * lane(&|n, _| n.lambda) / (f * cos_here);
-        let facing = f64x4::new(std::array::from_fn(|l| near[l].as_ref().map_or(1.0, |n| self.surfaces[n.k].n_other.dot(&po[l]).abs())));
-        let cos_there = (facing / other(&|p| p.norm_squared()).sqrt()).max(min_cos);
-        let there = density * other(&|p| p.z) / (f * cos_there);
-        let (here, both) = (here.to_array(), here.max(there).to_array());
-        std::array::from_fn(|l| if po[l].z > 1e-9 { both[l] } else { here[l] })
+    /// front of its camera. Each lane's numbers are nalgebra's for one ray, to the bit.
+    fn footprints(&self, rays: &Rays4, near: &Nearest) -> f64x4 {
+        let splat = f64x4::splat;
+        // Each lane's surface; a lane without a hit borrows another's (its value is not used).
+        let any = near.k.iter().copied().find(|&k| k != usize::MAX).unwrap_or(0).min(self.surfaces.len().saturating_sub(1));
+        let Some(first) = self.surfaces.get(any) else { return f64x4::ONE };
+        let surface = |l: usize| self.surfaces.get(near.k[l]).unwrap_or(first);
+        // A value of each lane's surface: broadcast when the four rays hit one surface.
+        let one = near.k.iter().all(|&k| k == any || k == usize::MAX);
+        let of = |f: &dyn Fn(&Placed) -> f64| if one { splat(f(first)) } else { f64x4::new(std::array::from_fn(|l| f(surface(l)))) };
+        let [dx, dy, dz] = rays.d;
+        let density = of(&|s| s.density);
+        let (f, min_cos) = (splat(self.k.f), splat(MIN_COS));
+        let cos_here = (near.denom.abs() / (dx * dx + dy * dy + dz * dz).sqrt()).max(min_cos);
+        let here = density * near.lambda / (f * cos_here);
+        // The hit in the other camera's frame: `to_other.apply(centre + d λ)`.
+        let c = &self.centre;
+        let w = [splat(c.x) + dx * near.lambda, splat(c.y) + dy * near.lambda, splat(c.z) + dz * near.lambda];
+        let po: Lanes3 = std::array::from_fn(|i| of(&|s| s.to_other.r[(i, 0)]) * w[0] + of(&|s| s.to_other.r[(i, 1)]) * w[1] + of(&|s| s.to_other.r[(i, 2)]) * w[2] + of(&|s| s.to_other.t[i]));
+        let facing = (of(&|s| s.n_other.x) * po[0] + of(&|s| s.n_other.y) * po[1] + of(&|s| s.n_other.z) * po[2]).abs();
+        let cos_there = (facing / (po[0] * po[0] + po[1] * po[1] + po[2] * po[2]).sqrt()).max(min_cos);
+        let there = density * po[2] / (f * cos_there);
+        po[2].simd_gt(splat(1e-9)).select(here.max(there), here)
     }
 
     /// The nearest surface that each of four rays hits: of the surfaces it meets, the one
     /// with the smallest λ, the first in the view's order on a tie.
     #[inline]
-    fn nearest(&self, rays: &Rays4) -> [Option<Near>; 4] {
+    fn nearest(&self, rays: &Rays4) -> Nearest {
         let mut best = [usize::MAX; 4];
         let (mut lambda, mut sa, mut sb, mut denom) = (f64x4::splat(f64::INFINITY), f64x4::ZERO, f64x4::ZERO, f64x4::ZERO);
         for (k, s) in self.surfaces.iter().enumerate() {
@@ -265,15 +274,7 @@ impl View {
                 }
             }
         }
-        let (lambda, sa, sb, denom) = (lambda.to_array(), sa.to_array(), sb.to_array(), denom.to_array());
-        let d = rays.d.map(|c| c.to_array());
-        std::array::from_fn(|i| (best[i] != usize::MAX).then(|| Near { k: best[i], lambda: lambda[i], sa: sa[i], sb: sb[i], denom: denom[i], d: Vector3::new(d[0][i], d[1][i], d[2][i]) }))
-    }
-
-    #[inline]
-    fn hit(&self, n: &Near, footprint: f64) -> Hit {
-        let s = &self.surfaces[n.k];
-        Hit { surface: s.index, depth: n.lambda, st: (n.sa * s.density, n.sb * s.density), footprint }
+        Nearest { k: best, lambda, sa, sb, denom }
     }
 
     /// Whether a surface other than `own` crosses the ray through (x, y) in front of `depth`
