@@ -240,37 +240,24 @@ fn unpack_weight(k: u64) -> f64 {
 }
 
 /// The smallest value at which the cumulative weight of the packed (value, weight) pairs (see
-/// [`pack`]), in value order, reaches half the total: a weighted quickselect (expected O(n), no
-/// full sort). Ties of value are ordered by weight, which leaves the value returned unchanged.
+/// [`pack`]), in value order, reaches half the total. Ties of value are ordered by weight, which
+/// leaves the value returned unchanged.
+///
+/// The keys are sorted and scanned: for the few dozen samples of a window, the standard library's
+/// small-array sort took 0.75 of the time of a weighted quickselect (docs/findings.md). Every
+/// partial sum is exact (at most 2¹⁶ weights of f32 in [10⁻⁴, 1] span fewer than 53 bits), so
+/// any order of summation gives this value.
 fn weighted_median(keys: &mut [u64]) -> f32 {
-    let mut target = 0.5 * keys.iter().map(|&k| unpack_weight(k)).sum::<f64>();
-    let (mut lo, mut hi) = (0, keys.len());
-    loop {
-        let s = &mut keys[lo..hi];
-        if s.len() <= 12 {
-            s.sort_unstable();
-            let mut acc = 0.0f64;
-            for &k in s.iter() {
-                acc += unpack_weight(k);
-                if acc >= target {
-                    return unpack_value(k);
-                }
-            }
-            return s.last().map_or(0.0, |&k| unpack_value(k));
-        }
-        let mid = s.len() / 2;
-        s.select_nth_unstable(mid);
-        let left: f64 = s[..mid].iter().map(|&k| unpack_weight(k)).sum();
-        let at = unpack_weight(s[mid]);
-        if left >= target {
-            hi = lo + mid;
-        } else if left + at >= target {
-            return unpack_value(s[mid]);
-        } else {
-            target -= left + at;
-            lo += mid + 1;
+    let target = 0.5 * keys.iter().map(|&k| unpack_weight(k)).sum::<f64>();
+    keys.sort_unstable();
+    let mut acc = 0.0f64;
+    for &k in keys.iter() {
+        acc += unpack_weight(k);
+        if acc >= target {
+            return unpack_value(k);
         }
     }
+    keys.last().map_or(0.0, |&k| unpack_value(k))
 }
 
 #[cfg(test)]
@@ -351,7 +338,7 @@ mod tests {
         }
     }
 
-    /// The quickselect agrees with the definition: sort, accumulate, stop at half the weight.
+    /// The packed keys give the definition: sort the values, accumulate, stop at half the weight.
     #[test]
     fn weighted_median_matches_the_sorted_definition() {
         let mut rng = data_synth::rng::Rng::new(4);
