@@ -102,26 +102,21 @@ impl Placed {
     /// Where four rays from `centre` meet the rectangle nearer than `limit` (> 0) along each: the
     /// lanes that hit it (a mask), the ray parameter λ, the coordinates along a and b, and n·d.
     ///
-    /// Lane by lane these are the tests of a single ray in the same order with the same
-    /// operations (so the same numbers to the bit): n·d not within 1e-12 of 0; λ = num / n·d
-    /// neither ≤ 1e-6 nor ≥ `limit`, told first without the division (most surfaces of a ray
-    /// are behind it or beyond the nearest hit so far; the 1e-12 margin covers the product's
-    /// rounding, so no λ the division would keep is dropped); the point within the half
-    /// extents. The surface's `num` is not 0 (its plane does not pass through the camera).
+    /// Lane by lane these are the tests of a single ray with the same operations in the same
+    /// order (so the same numbers to the bit): n·d not within 1e-12 of 0, λ = num / n·d neither
+    /// ≤ 1e-6 nor ≥ `limit`, the point within the half extents.
     #[inline]
     fn meet(&self, centre: &Vector3<f64>, rays: &Rays4, limit: f64x4) -> (f64x4, f64x4, f64x4, f64x4, f64x4) {
         let splat = f64x4::splat;
         let [dx, dy, dz] = rays.d;
         let denom = splat(self.n.x) * dx + splat(self.n.y) * dy + splat(self.n.z) * dz;
-        let facing = if self.num > 0.0 { denom.simd_gt(f64x4::ZERO) } else { denom.simd_le(f64x4::ZERO) };
-        let near = splat(self.num.abs()).simd_lt(limit * denom.abs() * splat(1.0 + 1e-12));
         let lambda = splat(self.num) / denom;
         let ahead = lambda.simd_gt(splat(1e-6)) & lambda.simd_lt(limit);
         let p = [(splat(centre.x) + dx * lambda) - splat(self.origin.x), (splat(centre.y) + dy * lambda) - splat(self.origin.y), (splat(centre.z) + dz * lambda) - splat(self.origin.z)];
         let along = |v: &Vector3<f64>| splat(v.x) * p[0] + splat(v.y) * p[1] + splat(v.z) * p[2];
         let (sa, sb) = (along(&self.a), along(&self.b));
         let within = sa.abs().simd_le(splat(self.half_a)) & sb.abs().simd_le(splat(self.half_b));
-        (denom.abs().simd_ge(splat(1e-12)) & facing & near & ahead & within, lambda, sa, sb, denom)
+        (denom.abs().simd_ge(splat(1e-12)) & ahead & within, lambda, sa, sb, denom)
     }
 }
 
