@@ -225,7 +225,7 @@ impl View {
     fn footprints(&self, rays: &Rays4, near: &Nearest) -> f64x4 {
         let splat = f64x4::splat;
         // Each lane's surface; a lane without a hit borrows another's (its value is not used).
-        let any = near.k.iter().copied().find(|&k| k != usize::MAX).unwrap_or(0).min(self.surfaces.len().saturating_sub(1));
+        let any = near.k.iter().copied().find(|&k| k != usize::MAX).unwrap_or(0);
         let Some(first) = self.surfaces.get(any) else { return f64x4::ONE };
         let surface = |l: usize| self.surfaces.get(near.k[l]).unwrap_or(first);
         // A value of each lane's surface: broadcast when the four rays hit one surface.
@@ -253,11 +253,12 @@ impl View {
         let mut best = [usize::MAX; 4];
         let (mut lambda, mut sa, mut sb, mut denom) = (f64x4::splat(f64::INFINITY), f64x4::ZERO, f64x4::ZERO, f64x4::ZERO);
         for (k, s) in self.surfaces.iter().enumerate() {
-            if s.num == 0.0 || s.inside(rays) == 0 {
+            let inside = s.inside(rays);
+            if s.num == 0.0 || inside == 0 {
                 continue;
             }
             let (hit, l, a, b, n) = s.meet(&self.centre, rays, lambda);
-            let lanes = hit.to_bitmask() & s.inside(rays);
+            let lanes = hit.to_bitmask() & inside;
             if lanes == 0 {
                 continue;
             }
@@ -286,11 +287,11 @@ impl View {
         let limit = f64x4::new(points.map(|p| p.2 * (1.0 - 1e-4)));
         let mut blocked = 0u32;
         for s in &self.surfaces {
-            let open = lanes & !blocked & points.iter().enumerate().fold(0, |m, (i, p)| m | ((p.3 != s.index) as u32) << i);
-            if s.num == 0.0 || open & s.inside(&rays) == 0 {
+            let open = lanes & !blocked & points.iter().enumerate().fold(0, |m, (i, p)| m | ((p.3 != s.index) as u32) << i) & s.inside(&rays);
+            if s.num == 0.0 || open == 0 {
                 continue;
             }
-            blocked |= s.meet(&self.centre, &rays, limit).0.to_bitmask() & open & s.inside(&rays);
+            blocked |= s.meet(&self.centre, &rays, limit).0.to_bitmask() & open;
             if blocked == lanes {
                 break;
             }
@@ -394,8 +395,7 @@ pub fn truth(scene: &Scene, view: &View, hits: &[Option<Hit>], other: &View, for
             // land inside it. Pixels with no surface keep the fill: no flow, occluded, label 255.
             let n = (width - x0).min(4);
             let quad: [Option<Hit>; 4] = std::array::from_fn(|l| if l < n { hits[y * width + x0 + l] } else { None });
-            let live = (0..4).filter(|&l| quad[l].is_some()).fold(0u32, |m, l| m | 1 << l);
-            if live == 0 {
+            if quad.iter().all(Option::is_none) {
                 continue;
             }
             let xs = f64x4::new(std::array::from_fn(|l| (x0 + l) as f64));
