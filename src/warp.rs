@@ -15,6 +15,7 @@
 use crate::flow::Flow;
 use crate::plane::Plane;
 use rayon::prelude::*;
+use wide::f32x8;
 use serde::{Deserialize, Serialize};
 
 /// How a data term interpolates the second frame at x + V(x).
@@ -104,6 +105,12 @@ fn keys(t: f32) -> ([f32; 4], [f32; 4]) {
     )
 }
 
+/// A frame's side as i32 (every side a plane can have in memory fits; saturating beyond).
+#[inline(always)]
+fn side_i32(n: usize) -> i32 {
+    n.min(i32::MAX as usize) as i32
+}
+
 impl Stencil {
     /// The stencil of (x, y) in a `w × h` plane, or None when the point is outside
     /// [0, w−1] × [0, h−1] (NaN included).
@@ -122,10 +129,15 @@ impl Stencil {
         let inside = x >= 0.0 && y >= 0.0 && x <= xmax && y <= ymax;
         // `max` returns the non-NaN operand, so a NaN coordinate lands on 0.
         let (xc, yc) = (x.max(0.0).min(xmax), y.max(0.0).min(ymax));
-        // Through i32, as in `sample`.
-        let x0 = (xc as i32 as usize).min(w - 2);
-        let y0 = (yc as i32 as usize).min(h - 2);
-        (inside, Stencil { index: y0 * w + x0, stride: w, fx: xc - x0 as f32, fy: yc - y0 as f32, x0: x0 as u32, y0: y0 as u32 })
+        // In 32-bit lanes: the integer cell and its conversion back to f32 then vectorise (AVX2
+        // has no 64-bit integer ↔ float conversion, and usize went through one scalar
+        // conversion a point). The values are those of `sample`'s usize arithmetic: both sides
+        // are below 2³¹ (the frame's side), and an integer rounds to the same f32 from any width.
+        let x0 = (xc as i32).min(side_i32(w) - 2);
+        let y0 = (yc as i32).min(side_i32(h) - 2);
+        let (fx, fy) = (xc - x0 as f32, yc - y0 as f32);
+        let (x0, y0) = (x0 as u32, y0 as u32);
+        (inside, Stencil { index: y0 as usize * w + x0 as usize, stride: w, fx, fy, x0, y0 })
     }
 
     /// (value, ∂/∂x, ∂/∂y) of `data` (a plane of the stencil's size) — the same formulas as
@@ -230,8 +242,9 @@ impl Cubic {
 /// [`Stencil::locate_clamped`] and [`Cubic::sample`] of a run of up to `N` points at once, each
 /// point's numbers the same to the bit as the two functions give it: the points are located and
 /// their weights computed lane by lane, so that those loops vectorise across the points; the
-/// taps are read and their rows combined point by point, as whole 4·C-wide vectors; the columns
-/// are then combined across the points again. The single-point sampler does the first and the
+/// taps are read and their rows combined point by point, as whole 4·C-wide vectors (for the two
+/// gradient channels, eight points' sums then transposed in registers); the columns are then
+/// combined across the points again. The single-point sampler does the first and the
 /// last part one point at a time, in scalar arithmetic.
 pub struct CubicRun<const C: usize, const N: usize> {
     /// Whether each point lies in the frame.
@@ -285,6 +298,28 @@ impl<const C: usize, const N: usize> CubicRun<C, N> {
                 (self.kx[i][k], self.dkx[i][k], self.ky[i][k], self.dky[i][k]) = (kx[i], dkx[i], ky[i], dky[i]);
             }
         }
+        if 4 * C == 8 && N.is_multiple_of(8) {
+            self.columns_by_eights(planes, n);
+        } else {
+            self.columns_by_points(planes, n);
+        }
+        for c in 0..C {
+            for k in 0..N {
+                let mut o = (0.0f32, 0.0f32, 0.0f32);
+                for i in 0..4 {
+                    o.0 += self.kx[i][k] * self.columns[i][c][k];
+                    o.1 += self.dkx[i][k] * self.columns[i][c][k];
+                    o.2 += self.kx[i][k] * self.columns_dy[i][c][k];
+                }
+                (self.samples[c][0][k], self.samples[c][1][k], self.samples[c][2][k]) = o;
+            }
+        }
+    }
+
+    /// The column sums of the first `n` points, one point at a time: its four rows of taps
+    /// combined as 4·C-wide vectors, then written lane by lane into `columns`.
+    #[inline(always)]
+    fn columns_by_points(&mut self, planes: &CubicPlanes<C>, n: usize) {
         let stride = planes.stride;
         for k in 0..n {
             let (mut col, mut col_dy) = ([[0.0f32; C]; 4], [[0.0f32; C]; 4]);
@@ -305,15 +340,37 @@ impl<const C: usize, const N: usize> CubicRun<C, N> {
                 }
             }
         }
-        for c in 0..C {
-            for k in 0..N {
-                let mut o = (0.0f32, 0.0f32, 0.0f32);
-                for i in 0..4 {
-                    o.0 += self.kx[i][k] * self.columns[i][c][k];
-                    o.1 += self.dkx[i][k] * self.columns[i][c][k];
-                    o.2 += self.kx[i][k] * self.columns_dy[i][c][k];
+    }
+
+    /// [`CubicRun::columns_by_points`] for 4·C = 8 (the two gradient channels), eight points at a
+    /// time: each point's rows combined as one f32x8 in the same order of operations, then the
+    /// eight points' sums transposed in registers, so that each (tap column, channel) is stored
+    /// as one vector across the points instead of sixteen scalar stores a point. Lanes from `n`
+    /// up to the next multiple of 8 are computed from their clamped (in-frame) corners and never
+    /// read.
+    #[inline(always)]
+    fn columns_by_eights(&mut self, planes: &CubicPlanes<C>, n: usize) {
+        let stride = planes.stride;
+        for block in (0..n.div_ceil(8)).map(|b| 8 * b) {
+            let (mut cols, mut cols_dy) = ([f32x8::ZERO; 8], [f32x8::ZERO; 8]);
+            for l in 0..8 {
+                let k = block + l;
+                let (mut col, mut col_dy) = (f32x8::ZERO, f32x8::ZERO);
+                for j in 0..4 {
+                    let row: [f32; 8] = planes.data[self.corner[k] + j * stride..][..4].as_flattened()[..8].try_into().expect("4 taps of 2 channels");
+                    let taps = f32x8::from(row);
+                    col += f32x8::splat(self.ky[j][k]) * taps;
+                    col_dy += f32x8::splat(self.dky[j][k]) * taps;
                 }
-                (self.samples[c][0][k], self.samples[c][1][k], self.samples[c][2][k]) = o;
+                (cols[l], cols_dy[l]) = (col, col_dy);
+            }
+            // Row m of the transposed block is entry m = i·C + c of the eight points' sums.
+            let (t, t_dy) = (f32x8::transpose(cols), f32x8::transpose(cols_dy));
+            for i in 0..4 {
+                for c in 0..C {
+                    self.columns[i][c][block..block + 8].copy_from_slice(&t[i * C + c].to_array());
+                    self.columns_dy[i][c][block..block + 8].copy_from_slice(&t_dy[i * C + c].to_array());
+                }
             }
         }
     }
