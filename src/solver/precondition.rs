@@ -20,6 +20,7 @@
 
 use crate::energy::{rows_per_task, Curvature};
 use rayon::prelude::*;
+use wide::f32x8;
 
 /// H₀, applied in place.
 pub enum Preconditioner {
@@ -63,17 +64,38 @@ fn floor_of(c: &Curvature) -> f32 {
     (1e-3 * c.diagonal_mean()).max(1e-30) as f32
 }
 
-/// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows), each
-/// quantity in its own plane so that a half-sweep's inner loop streams contiguous slices (planes instead of [f32; 2]/[f32; 3] records and stride-2 reads of full-grid
-/// arrays: one application 11.5 → 7.7 ms on 584×388, medians of 7, bit-identical results).
+/// One colour's pixels, row by row (`half` slots a row, the last unused on odd rows), in blocks
+/// of [`LANES`] pixels that hold each of a pixel's [`FIELDS`] quantities as one vector: a
+/// half-sweep's inner loop then reads all of them from one pointer at fixed offsets. As nine
+/// planes (with stride-1 reads, which had replaced records and stride-2 reads of the full grid:
+/// 11.5 → 7.7 ms on 584×388) the loop kept 17 pointers for 15 registers and reloaded some from
+/// the stack at every step.
 #[derive(Default)]
 struct Colour {
-    /// Inverse of the pixel's 2×2 block of Ã: the (uu, uv, vv) planes, h × half.
-    inv: [Vec<f32>; 3],
-    /// Edge weights to the left, right, upper and lower neighbours, h × half.
-    edges: [Vec<f32>; 4],
-    /// The right-hand side's u and v planes, gathered once per application, h × half.
-    r: [Vec<f32>; 2],
+    /// `blocks` (= ⌈half / LANES⌉) a row, h rows; the lanes past a row's last pixel are zero.
+    blocks: Vec<Block>,
+}
+
+/// Pixels a block holds: one f32x8.
+const LANES: usize = 8;
+
+/// A block's quantities, [`FIELDS`] of them, each over the block's [`LANES`] pixels.
+type Block = [[f32; LANES]; FIELDS];
+
+/// A pixel's quantities in a [`Block`]: the inverse of its 2×2 block of Ã (uu, uv, vv), its
+/// edge weights to the left, right, upper and lower neighbours, and the right-hand side's u and
+/// v, gathered once per application.
+const FIELDS: usize = 9;
+const INV: usize = 0;
+const EDGES: usize = 3;
+const RHS: usize = 7;
+
+impl Colour {
+    /// Quantity `field` of pixel k of row y (`blocks` blocks a row).
+    #[cfg(test)]
+    fn at(&self, blocks: usize, field: usize, y: usize, k: usize) -> f32 {
+        self.blocks[y * blocks + k / LANES][field][k % LANES]
+    }
 }
 
 /// A band of rows that one task takes through every half-sweep (see [`RedBlack::apply`]).
@@ -96,6 +118,8 @@ pub struct RedBlack {
     width: usize,
     height: usize,
     half: usize,
+    /// Blocks of a colour's row: ⌈half / LANES⌉.
+    blocks: usize,
     iterations: usize,
     colours: [Colour; 2],
     bands: Vec<Band>,
@@ -134,29 +158,31 @@ impl RedBlack {
                 }
             }
         });
+        let blocks = half.div_ceil(LANES);
         let mut colours: [Colour; 2] = Default::default();
         for (col, cc) in colours.iter_mut().enumerate() {
-            let plane = || vec![0.0f32; h * half];
-            cc.inv = [plane(), plane(), plane()];
-            cc.edges = [plane(), plane(), plane(), plane()];
-            cc.r = [plane(), plane()];
-            let [i0, i1, i2] = &mut cc.inv;
-            let [el, er, eu, ed] = &mut cc.edges;
-            let rows = i0.par_chunks_mut(half).zip(i1.par_chunks_mut(half)).zip(i2.par_chunks_mut(half)).zip(el.par_chunks_mut(half).zip(er.par_chunks_mut(half)).zip(eu.par_chunks_mut(half).zip(ed.par_chunks_mut(half))));
-            rows.enumerate().for_each(|(y, (((i0, i1), i2), ((el, er), (eu, ed))))| {
+            cc.blocks = vec![[[0.0; LANES]; FIELDS]; h * blocks];
+            cc.blocks.par_chunks_mut(blocks).enumerate().for_each(|(y, row)| {
                 for k in 0..half {
                     let x = 2 * k + ((col + y) & 1);
                     if x >= w {
                         continue;
                     }
                     let (i, p) = (y * w + x, (y + 1) * s + x + 1);
-                    (el[k], er[k], eu[k], ed[k]) = (ex[p - 1], ex[p], ey[p - s], ey[p]);
+                    let (block, l) = (&mut row[k / LANES], k % LANES);
+                    let e = [ex[p - 1], ex[p], ey[p - s], ey[p]];
+                    for (f, e) in e.into_iter().enumerate() {
+                        block[EDGES + f][l] = e;
+                    }
                     let sum = ex[p - 1] + ex[p] + ey[p - s] + ey[p];
                     let (a, b, d) = ((c.diag.data[i] + sum).max(floor), c.cross[i], (c.diag.data[n + i] + sum).max(floor));
                     let det = a * d - b * b;
                     // The data block is a sum of k∇S∇Sᵀ, k ≥ 0, so det ≥ 0 before the edges are
                     // added; drop the coupling if rounding says otherwise.
-                    [i0[k], i1[k], i2[k]] = if det > 1e-6 * a * d { [d / det, -b / det, a / det] } else { [1.0 / a, 0.0, 1.0 / d] };
+                    let inv = if det > 1e-6 * a * d { [d / det, -b / det, a / det] } else { [1.0 / a, 0.0, 1.0 / d] };
+                    for (f, m) in inv.into_iter().enumerate() {
+                        block[INV + f][l] = m;
+                    }
                 }
             });
         }
@@ -170,7 +196,7 @@ impl RedBlack {
                 Band { rows, lo, z: [[plane(), plane()], [plane(), plane()]] }
             })
             .collect();
-        RedBlack { width: w, height: h, half, iterations, colours, bands }
+        RedBlack { width: w, height: h, half, blocks, iterations, colours, bands }
     }
 
     /// v ← H₀ v: z = 0, then R, (B, R) × iterations, each half-sweep solving every pixel of one
@@ -186,16 +212,16 @@ impl RedBlack {
     /// each other: every value is computed from the same inputs in the same order as by whole
     /// sweeps, and the result is the same bit for bit whatever the bands.
     fn apply(&mut self, v: &mut [f32]) {
-        let (w, h, half) = (self.width, self.height, self.half);
+        let (w, h, half, blocks) = (self.width, self.height, self.half, self.blocks);
         let n = w * h;
         let (vu, vv) = v.split_at_mut(n);
         // Each colour's right-hand side gathered from v.
         for (col, cc) in self.colours.iter_mut().enumerate() {
-            let [r0, r1] = &mut cc.r;
-            r0.par_chunks_mut(half).zip(r1.par_chunks_mut(half)).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, (r0, r1))| {
+            cc.blocks.par_chunks_mut(blocks).enumerate().with_min_len(rows_per_task(half)).for_each(|(y, row)| {
                 let x0 = (col + y) & 1;
                 for (k, x) in (x0..w).step_by(2).enumerate() {
-                    (r0[k], r1[k]) = (vu[y * w + x], vv[y * w + x]);
+                    let (block, l) = (&mut row[k / LANES], k % LANES);
+                    (block[RHS][l], block[RHS + 1][l]) = (vu[y * w + x], vv[y * w + x]);
                 }
             });
         }
@@ -210,14 +236,14 @@ impl RedBlack {
             outputs.push((bu, bv));
         }
         let (colours, sweeps) = (&self.colours, 2 * self.iterations + 1);
-        self.bands.par_iter_mut().zip(outputs).for_each(|(band, (ou, ov))| band.solve(colours, (w, h, half), sweeps, ou, ov));
+        self.bands.par_iter_mut().zip(outputs).for_each(|(band, (ou, ov))| band.solve(colours, (w, h, half, blocks), sweeps, ou, ov));
     }
 }
 
 impl Band {
     /// All `sweeps` half-sweeps over this band and its halo, then z scattered into the band's
     /// rows of v (`ou`, `ov`).
-    fn solve(&mut self, colours: &[Colour; 2], (w, h, half): (usize, usize, usize), sweeps: usize, ou: &mut [f32], ov: &mut [f32]) {
+    fn solve(&mut self, colours: &[Colour; 2], (w, h, half, blocks): (usize, usize, usize, usize), sweeps: usize, ou: &mut [f32], ov: &mut [f32]) {
         for p in self.z.iter_mut().flatten() {
             p.fill(0.0);
         }
@@ -234,7 +260,7 @@ impl Band {
                     break; // y falls and `from` rises with s
                 }
                 if y < to {
-                    self.sweep_row(&colours[s & 1], s & 1, y, w, half);
+                    self.sweep_row(&colours[s & 1], s & 1, y, w, (half, blocks));
                 }
             }
         }
@@ -251,20 +277,15 @@ impl Band {
     /// Row y of a half-sweep of colour `col` (`me`), given the other colour's z.
     /// z has a zero guard ring and the edges of missing neighbours are zero, so the loop has no
     /// boundary branches: a missing neighbour reads a guard zero through a zero edge weight.
-    fn sweep_row(&mut self, me: &Colour, col: usize, y: usize, w: usize, half: usize) {
+    fn sweep_row(&mut self, me: &Colour, col: usize, y: usize, w: usize, (half, blocks): (usize, usize)) {
         let (sz, yb) = (half + 2, y - self.lo + 1);
         let (first, second) = self.z.split_at_mut(1);
         let ([zu, zv], [ou, ov]) = if col == 0 { (&mut first[0], &second[0]) } else { (&mut second[0], &first[0]) };
         let x0 = (col + y) & 1;
         let count = (w - x0).div_ceil(2);
-        let base = y * half;
         fn part(p: &[f32], from: usize, len: usize) -> &[f32] {
             &p[from..from + len]
         }
-        let own = |p| part(p, base, count);
-        let (m0, m1, m2) = (own(&me.inv[0]), own(&me.inv[1]), own(&me.inv[2]));
-        let (el, er, eu, ed) = (own(&me.edges[0]), own(&me.edges[1]), own(&me.edges[2]), own(&me.edges[3]));
-        let (r0, r1) = (own(&me.r[0]), own(&me.r[1]));
         // Pixel k of this row is x = x0 + 2k; its left and right neighbours are the other
         // colour's padded entries x0 + k and x0 + k + 1 of the same row, the upper and
         // lower ones entry k + 1 of the rows above and below.
@@ -272,10 +293,24 @@ impl Band {
         let ((lru, upu, dnu), (lrv, upv, dnv)) = (row(ou), row(ov));
         let at = yb * sz + 1;
         let (zu, zv) = (&mut zu[at..at + count], &mut zv[at..at + count]);
-        for k in 0..count {
-            let bu = r0[k] + el[k] * lru[k] + er[k] * lru[k + 1] + eu[k] * upu[k] + ed[k] * dnu[k];
-            let bv = r1[k] + el[k] * lrv[k] + er[k] * lrv[k + 1] + eu[k] * upv[k] + ed[k] * dnv[k];
-            (zu[k], zv[k]) = (m0[k] * bu + m1[k] * bv, m1[k] * bu + m2[k] * bv);
+        let own = &me.blocks[y * blocks..(y + 1) * blocks];
+        let full = count / LANES;
+        // Whole blocks as f32x8; each lane's sums are the scalar tail's, in the same order.
+        let lanes = |p: &[f32], k: usize| f32x8::from(<[f32; LANES]>::try_from(&p[k..k + LANES]).expect("a block of lanes"));
+        for (b, m) in own[..full].iter().enumerate() {
+            let k = b * LANES;
+            let f = |i: usize| f32x8::from(m[i]);
+            let bu = f(RHS) + f(EDGES) * lanes(lru, k) + f(EDGES + 1) * lanes(lru, k + 1) + f(EDGES + 2) * lanes(upu, k) + f(EDGES + 3) * lanes(dnu, k);
+            let bv = f(RHS + 1) + f(EDGES) * lanes(lrv, k) + f(EDGES + 1) * lanes(lrv, k + 1) + f(EDGES + 2) * lanes(upv, k) + f(EDGES + 3) * lanes(dnv, k);
+            zu[k..k + LANES].copy_from_slice(&(f(INV) * bu + f(INV + 1) * bv).to_array());
+            zv[k..k + LANES].copy_from_slice(&(f(INV + 1) * bu + f(INV + 2) * bv).to_array());
+        }
+        for k in full * LANES..count {
+            let (m, l) = (&own[k / LANES], k % LANES);
+            let f = |i: usize| m[i][l];
+            let bu = f(RHS) + f(EDGES) * lru[k] + f(EDGES + 1) * lru[k + 1] + f(EDGES + 2) * upu[k] + f(EDGES + 3) * dnu[k];
+            let bv = f(RHS + 1) + f(EDGES) * lrv[k] + f(EDGES + 1) * lrv[k + 1] + f(EDGES + 2) * upv[k] + f(EDGES + 3) * dnv[k];
+            (zu[k], zv[k]) = (f(INV) * bu + f(INV + 1) * bv, f(INV + 1) * bu + f(INV + 2) * bv);
         }
     }
 }
@@ -353,7 +388,7 @@ mod tests {
     /// the colour planes) and each pixel's sum in the same order, neighbours outside the frame
     /// reading 0.
     fn whole_sweeps(rb: &RedBlack, v: &[f32]) -> Vec<f32> {
-        let (w, h, half) = (rb.width, rb.height, rb.half);
+        let (w, h) = (rb.width, rb.height);
         let n = w * h;
         let mut z = vec![0.0f32; 2 * n];
         for s in 0..2 * rb.iterations + 1 {
@@ -361,13 +396,12 @@ mod tests {
             let me = &rb.colours[col];
             for y in 0..h {
                 for x in ((col + y) & 1..w).step_by(2) {
-                    let k = y * half + x / 2;
                     let at = |c: usize, xx: isize, yy: isize| if xx < 0 || yy < 0 || xx >= w as isize || yy >= h as isize { 0.0 } else { z[c * n + yy as usize * w + xx as usize] };
                     let (xi, yi) = (x as isize, y as isize);
-                    let e = |i: usize| me.edges[i][k];
+                    let e = |i: usize| me.at(rb.blocks, EDGES + i, y, x / 2);
                     let b = |c: usize| v[c * n + y * w + x] + e(0) * at(c, xi - 1, yi) + e(1) * at(c, xi + 1, yi) + e(2) * at(c, xi, yi - 1) + e(3) * at(c, xi, yi + 1);
                     let (bu, bv) = (b(0), b(1));
-                    let m = |i: usize| me.inv[i][k];
+                    let m = |i: usize| me.at(rb.blocks, INV + i, y, x / 2);
                     (z[y * w + x], z[n + y * w + x]) = (m(0) * bu + m(1) * bv, m(1) * bu + m(2) * bv);
                 }
             }
