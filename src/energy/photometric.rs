@@ -342,16 +342,29 @@ impl<const C: usize> RunSamples<C> {
                 (&self.cubic.inside, &self.cubic.samples)
             }
         };
-        for k in 0..n {
-            let i = i0 + k;
-            let nrm = normalisation(level, table, zeta, i);
-            self.vis[k] = if inside[k] { level.visible[i] } else { 0.0 };
-            self.nrm[k] = nrm;
-            for (c, r) in reference.iter().enumerate() {
-                self.channels[c][0][k] = nrm * (samples[c][0][k] - r.data[i]);
-                self.channels[c][1][k] = samples[c][1][k];
-                self.channels[c][2][k] = samples[c][2][k];
+        // Each quantity in a loop of its own over the run, with [`normalisation`]'s choice made
+        // once for it: the loops then vectorise.
+        let pixels = i0..i0 + n;
+        let nrm = &mut self.nrm[..n];
+        match table {
+            Some(t) => nrm.copy_from_slice(&t[pixels.clone()]),
+            None if zeta > 0.0 => {
+                let (gx, gy) = (&level.first.gx.data[pixels.clone()], &level.first.gy.data[pixels.clone()]);
+                for ((m, &gx), &gy) in nrm.iter_mut().zip(gx).zip(gy) {
+                    *m = normalisation_of(gx, gy, zeta);
+                }
             }
+            None => nrm.fill(1.0),
+        }
+        for ((o, &inside), &visible) in self.vis[..n].iter_mut().zip(&inside[..n]).zip(&level.visible[pixels.clone()]) {
+            *o = if inside { visible } else { 0.0 };
+        }
+        for ((out, sample), r) in self.channels.iter_mut().zip(samples).zip(reference) {
+            for ((o, &s), (&m, &r)) in out[0][..n].iter_mut().zip(&sample[0][..n]).zip(self.nrm[..n].iter().zip(&r.data[pixels.clone()])) {
+                *o = m * (s - r);
+            }
+            out[1][..n].copy_from_slice(&sample[1][..n]);
+            out[2][..n].copy_from_slice(&sample[2][..n]);
         }
     }
 }
