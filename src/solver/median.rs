@@ -360,6 +360,83 @@ mod tests {
         }
     }
 
+    /// The filter by its definition, pixel by pixel: the pixels within the radius of a jump over
+    /// the edge threshold (in the window clipped to the frame) take, per component, the weighted
+    /// median of their window's samples (clipped, the negligible weights left out), by sorting
+    /// (value, weight) pairs; interior windows and clipped ones alike, to the bit.
+    #[test]
+    fn guided_median_is_its_definition_to_the_bit() {
+        let mut rng = data_synth::rng::Rng::new(21);
+        let p = GuidedMedian::default();
+        for (w, h) in [(23usize, 17usize), (60, 45), (9, 40)] {
+            let n = w * h;
+            // Blocks of motion with noise, so that some windows cross jumps and others do not.
+            let block = |i: usize| ((i % w) / 20 + 3 * ((i / w) / 16)) as f32;
+            let mut flow = Flow::zeros(w, h);
+            for i in 0..n {
+                flow.data[i] = block(i) * 1.5 + 0.05 * rng.normal() as f32;
+                flow.data[n + i] = -block(i) + 0.05 * rng.normal() as f32;
+            }
+            let guide = Plane::from_vec(w, h, (0..n).map(|i| 0.1 * block(i) % 1.0 + 0.01 * rng.uniform() as f32).collect());
+            let visible: Vec<f32> = (0..n).map(|_| if rng.uniform() < 0.8 { 1.0 } else { 0.0 }).collect();
+            let src = flow.clone();
+            guided_median_filter(&mut flow, &guide, &visible, &p);
+            let r = p.radius as isize;
+            let k_int = 1.0 / (2.0 * p.sigma_intensity * p.sigma_intensity);
+            let (mut filtered, mut kept) = (0, 0);
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let i = y as usize * w + x as usize;
+                    let inside = |xx: isize, yy: isize| xx >= 0 && yy >= 0 && xx < w as isize && yy < h as isize;
+                    let jump = |a: usize, b: usize| (src.u()[a] - src.u()[b]).abs().max((src.v()[a] - src.v()[b]).abs()) > p.edge;
+                    let near = (-r..=r).any(|dy| (-r..=r).any(|dx| {
+                        let (xx, yy) = (x + dx, y + dy);
+                        inside(xx, yy) && {
+                            let j = yy as usize * w + xx as usize;
+                            (xx + 1 < w as isize && jump(j, j + 1)) || (yy + 1 < h as isize && jump(j, j + w))
+                        }
+                    }));
+                    for c in 0..2 {
+                        let got = flow.data[c * n + i];
+                        if !near {
+                            assert_eq!(got.to_bits(), src.data[c * n + i].to_bits());
+                            kept += 1;
+                            continue;
+                        }
+                        let mut pairs = Vec::new();
+                        for dy in (-r..=r).step_by(p.stride) {
+                            for dx in (-r..=r).step_by(p.stride) {
+                                let (xx, yy) = (x + dx, y + dy);
+                                if !inside(xx, yy) {
+                                    continue;
+                                }
+                                let j = yy as usize * w + xx as usize;
+                                let space = (-((dx * dx + dy * dy) as f32) / (2.0 * p.sigma_space * p.sigma_space)).exp();
+                                let bin = ((guide.data[j] - guide.data[i]).abs() * 4096.0).min(4096.0) as usize;
+                                let d = bin as f32 / 4096.0;
+                                let wt = space * (-d * d * k_int).exp() * if visible[j] > 0.0 { 1.0 } else { 0.01 };
+                                if wt >= 1e-4 {
+                                    pairs.push((src.data[c * n + j], wt));
+                                }
+                            }
+                        }
+                        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+                        let half = 0.5 * pairs.iter().map(|q| q.1 as f64).sum::<f64>();
+                        let mut acc = 0.0;
+                        let want = pairs.iter().find(|q| {
+                            acc += q.1 as f64;
+                            acc >= half
+                        }).map_or(0.0, |q| q.0);
+                        assert_eq!(got.to_bits(), want.to_bits(), "{w}x{h}, component {c}, pixel ({x}, {y})");
+                        filtered += 1;
+                    }
+                }
+            }
+            println!("{w}x{h}: {filtered} filtered and {kept} kept components match the definition");
+            assert!(filtered > 0 && kept > 0, "{filtered} filtered, {kept} kept: the scene must have both");
+        }
+    }
+
     /// A motion boundary 2 px off the image's edge moves onto it; away from it nothing changes.
     #[test]
     fn guided_median_moves_a_boundary_onto_the_image_edge() {
