@@ -286,12 +286,15 @@ impl<const C: usize, const N: usize> CubicRun<C, N> {
     /// lanes from `n` on are computed from whatever the arrays hold there and never read.
     #[inline(always)]
     pub fn sample(&mut self, planes: &CubicPlanes<C>, (w, h): (usize, usize), xs: &[f32; N], ys: &[f32; N], n: usize) {
+        let (mut x0, mut y0) = ([0u32; N], [0u32; N]);
         for k in 0..N {
             let (inside, st) = Stencil::locate_clamped(w, h, xs[k], ys[k]);
             self.inside[k] = inside;
-            (self.fx[k], self.fy[k]) = (st.fx, st.fy);
-            self.corner[k] = st.cubic_corner();
+            (self.fx[k], self.fy[k], x0[k], y0[k]) = (st.fx, st.fy, st.x0, st.y0);
         }
+        // The top-left tap (x0 − 1, y0 − 1) is (x0, y0) in the planes padded by one pixel.
+        const { assert!(PAD == 1) };
+        lane_indices(&x0, &y0, planes.stride, planes.data.len(), &mut self.corner);
         for k in 0..N {
             let ((kx, dkx), (ky, dky)) = (keys(self.fx[k]), keys(self.fy[k]));
             for i in 0..4 {
@@ -403,11 +406,13 @@ impl<const C: usize, const N: usize> BilinearRun<C, N> {
     /// from `n` on are computed from whatever the arrays hold there and never read.
     #[inline(always)]
     pub fn sample(&mut self, planes: [&Plane; C], (w, h): (usize, usize), xs: &[f32; N], ys: &[f32; N], n: usize) {
+        let (mut x0, mut y0) = ([0u32; N], [0u32; N]);
         for k in 0..N {
             let (inside, st) = Stencil::locate_clamped(w, h, xs[k], ys[k]);
             self.inside[k] = inside;
-            (self.fx[k], self.fy[k], self.index[k]) = (st.fx, st.fy, st.index);
+            (self.fx[k], self.fy[k], x0[k], y0[k]) = (st.fx, st.fy, st.x0, st.y0);
         }
+        lane_indices(&x0, &y0, w, w * h, &mut self.index);
         for (plane, taps) in planes.iter().zip(&mut self.taps) {
             for k in 0..n {
                 let (r0, r1) = (self.index[k], self.index[k] + w);
@@ -418,6 +423,24 @@ impl<const C: usize, const N: usize> BilinearRun<C, N> {
             for k in 0..N {
                 (out[0][k], out[1][k], out[2][k]) = bilinear([taps[0][k], taps[1][k], taps[2][k], taps[3][k]], self.fx[k], self.fy[k]);
             }
+        }
+    }
+}
+
+/// y0·stride + x0 of each lane (the index of a cell's top-left entry, [`Stencil::index`]), for a
+/// plane of `len` entries. In u32 arithmetic when every index of the plane fits, which AVX2
+/// multiplies eight lanes at a time where it has no 64-bit multiply; an in-plane index is below
+/// `len`, so nothing wraps and the indices are the usize ones. Larger planes take usize.
+#[inline(always)]
+fn lane_indices<const N: usize>(x0: &[u32; N], y0: &[u32; N], stride: usize, len: usize, out: &mut [usize; N]) {
+    if len <= u32::MAX as usize {
+        let s = stride as u32;
+        for k in 0..N {
+            out[k] = (y0[k] * s + x0[k]) as usize;
+        }
+    } else {
+        for k in 0..N {
+            out[k] = y0[k] as usize * stride + x0[k] as usize;
         }
     }
 }
