@@ -497,11 +497,37 @@ impl Warped {
 pub fn resample(src: &Plane, width: usize, height: usize, out: &mut [f32]) {
     let sx = src.width as f32 / width as f32;
     let sy = src.height as f32 / height as f32;
-    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        let ys = (y as f32 + 0.5) * sy - 0.5;
-        for (x, o) in row.iter_mut().enumerate() {
-            let xs = (x as f32 + 0.5) * sx - 0.5;
-            *o = sample_any(src, xs, ys);
+    let at = |i: usize, s: f32| (i as f32 + 0.5) * s - 0.5;
+    if src.width < 2 || src.height < 2 {
+        out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                *o = sample_any(src, at(x, sx), at(y, sy));
+            }
+        });
+        return;
+    }
+    // The points of one output column share their source x, those of one row their source y:
+    // each axis's cell and offset are found once, as [`sample`] finds them, and each point's
+    // value is then `sample`'s formula on its four taps, in a loop with nothing else in it.
+    let axis = |n: usize, size: usize, s: f32| -> Vec<(usize, f32)> {
+        let max = (size - 1) as f32;
+        (0..n)
+            .map(|i| {
+                let p = at(i, s);
+                let c = if p.is_nan() { 0.0 } else { p.clamp(0.0, max) };
+                let i0 = (c as i32 as usize).min(size - 2);
+                (i0, c - i0 as f32)
+            })
+            .collect()
+    };
+    let (columns, rows, w) = (axis(width, src.width, sx), axis(height, src.height, sy), src.width);
+    out.par_chunks_mut(width).zip(rows.par_iter()).for_each(|(row, &(y0, fy))| {
+        let (r0, r1) = (&src.data[y0 * w..(y0 + 1) * w], &src.data[(y0 + 1) * w..(y0 + 2) * w]);
+        for (o, &(x0, fx)) in row.iter_mut().zip(&columns) {
+            let (i00, i10, i01, i11) = (r0[x0], r0[x0 + 1], r1[x0], r1[x0 + 1]);
+            let top = i00 + fx * (i10 - i00);
+            let bot = i01 + fx * (i11 - i01);
+            *o = top + fy * (bot - top);
         }
     });
 }
@@ -529,6 +555,25 @@ mod tests {
             2.0 * x + 3.0 * y + x * y
         });
         Plane::from_vec(w, h, data.collect())
+    }
+
+    /// Resampling by axes is the per-point sampler's value at every pixel centre, to the bit:
+    /// down and up, by factors that are not whole, and planes of one row or column.
+    #[test]
+    fn resample_is_the_point_sampler_to_the_bit() {
+        let mut rng = data_synth::rng::Rng::new(12);
+        for ((w, h), (ow, oh)) in [((37, 23), (31, 20)), ((37, 23), (80, 51)), ((8, 8), (3, 2)), ((1, 9), (4, 5)), ((7, 1), (3, 3)), ((2, 2), (5, 7))] {
+            let src = Plane::from_vec(w, h, (0..w * h).map(|_| (rng.normal() * 4.0) as f32).collect());
+            let mut out = vec![0.0; ow * oh];
+            resample(&src, ow, oh, &mut out);
+            let (sx, sy) = (w as f32 / ow as f32, h as f32 / oh as f32);
+            for y in 0..oh {
+                for x in 0..ow {
+                    let want = sample_any(&src, (x as f32 + 0.5) * sx - 0.5, (y as f32 + 0.5) * sy - 0.5);
+                    assert_eq!(out[y * ow + x].to_bits(), want.to_bits(), "{w}x{h} → {ow}x{oh} at ({x}, {y})");
+                }
+            }
+        }
     }
 
     #[test]
