@@ -338,6 +338,19 @@ mod tests {
         }
     }
 
+    /// The weighted median of (value, weight) pairs by its definition: sort by value, accumulate
+    /// the weights, take the first value where the sum reaches half the total.
+    fn median_by_definition(pairs: &[(f32, f32)]) -> f32 {
+        let mut sorted = pairs.to_vec();
+        sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let half = 0.5 * sorted.iter().map(|p| p.1 as f64).sum::<f64>();
+        let mut acc = 0.0;
+        sorted.iter().find(|p| {
+            acc += p.1 as f64;
+            acc >= half
+        }).expect("non-empty").0
+    }
+
     /// The packed keys give the definition: sort the values, accumulate, stop at half the weight.
     #[test]
     fn weighted_median_matches_the_sorted_definition() {
@@ -346,14 +359,7 @@ mod tests {
             for _ in 0..50 {
                 // Values with ties (rounded) and weights spanning four decades.
                 let pairs: Vec<(f32, f32)> = (0..n).map(|_| (((rng.normal() * 3.0) as f32).round() * 0.5, 10f32.powf(rng.uniform() as f32 * 4.0 - 2.0))).collect();
-                let mut sorted = pairs.clone();
-                sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
-                let half = 0.5 * sorted.iter().map(|p| p.1 as f64).sum::<f64>();
-                let mut acc = 0.0;
-                let expect = sorted.iter().find(|p| {
-                    acc += p.1 as f64;
-                    acc >= half
-                }).expect("non-empty").0;
+                let expect = median_by_definition(&pairs);
                 let mut keys: Vec<u64> = pairs.iter().map(|&(v, wt)| pack(v, wt)).collect();
                 assert_eq!(weighted_median(&mut keys), expect, "n = {n}");
             }
@@ -420,13 +426,7 @@ mod tests {
                                 }
                             }
                         }
-                        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-                        let half = 0.5 * pairs.iter().map(|q| q.1 as f64).sum::<f64>();
-                        let mut acc = 0.0;
-                        let want = pairs.iter().find(|q| {
-                            acc += q.1 as f64;
-                            acc >= half
-                        }).map_or(0.0, |q| q.0);
+                        let want = median_by_definition(&pairs);
                         assert_eq!(got.to_bits(), want.to_bits(), "{w}x{h}, component {c}, pixel ({x}, {y})");
                         filtered += 1;
                     }
