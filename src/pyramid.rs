@@ -47,7 +47,7 @@ pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
 }
 
 /// The size of the next level for factor η (rounded up, at least 1).
-fn scaled(side: usize, factor: f32) -> usize {
+pub(crate) fn scaled(side: usize, factor: f32) -> usize {
     ((side as f32 * factor).ceil() as usize).max(1)
 }
 

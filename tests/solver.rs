@@ -303,26 +303,38 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
 /// `rematch` returns the re-matched solve whole when its data terms are lower by more than the
 /// 2 % tie margin, which the report shows, and otherwise the fusion of the two: each pixel's
 /// vector the first solve's (bit for bit, on at least the share the report gives it) or the
-/// second's. Either way the run is deterministic, and `rematch_trigger` skips the second solve
-/// exactly when the pass moved fewer pixels than it asks. The scene moves fast (data_synth's
-/// motion ×3).
+/// second's. With a join level the margin is asked there first, and a second solve that meets it
+/// there is taken without the finest level's judging. Either way the run is deterministic, and
+/// `rematch_trigger` skips the second solve exactly when the pass moved fewer pixels than it
+/// asks: the first solve then comes back bit for bit, also when it stopped at the join and was
+/// solved on from there. The scene moves fast (data_synth's motion ×3).
 #[test]
 fn rematch_takes_the_second_solve_whole_on_a_clear_win_and_fuses_it_in_otherwise() {
     let (w, h) = (160, 120);
     let mut sc = synth_config(w, h, (1, 2));
     sc.scene.scale_motion(3.0);
-    for seed in [4, 5] {
+    for (seed, join) in [(4, 0), (5, 0), (4, 4), (5, 4)] {
         let s = data_synth::generate(&sc, seed, 0);
         let (a, b) = (Plane::new(w, h, s.frame1.clone()).unwrap(), Plane::new(w, h, s.frame2.clone()).unwrap());
         let plain = refine(&a, &b, &RefineConfig { rematch: false, ..Default::default() }, None).unwrap();
-        let cfg = RefineConfig { rematch_trigger: 0.0, ..Default::default() };
+        let cfg = RefineConfig { rematch_trigger: 0.0, rematch_join: join, ..Default::default() };
         let r = refine(&a, &b, &cfg, None).unwrap();
         let again = refine(&a, &b, &cfg, None).unwrap();
         assert!(bit_identical(&r.forward.data, &again.forward.data), "scene {seed}: not deterministic");
         let m = r.report.rematch.clone().expect("a rematch report");
         assert!(m.solved_again, "scene {seed}: with the trigger at 0 the second solve always runs");
-        let (e1, e2) = (m.energy_first.unwrap(), m.energy_rematched.unwrap());
-        println!("scene {seed}: pass moved {:.1} % of the pixels; rematch {} (data energy {e1:.5} first, {e2:.5} re-matched)", 100.0 * m.moved, if m.taken { "taken whole" } else { "fused" });
+        assert_eq!(m.join_energy_first.is_some(), join > 0, "scene {seed}, join {join}: {m:?}");
+        if let (Some(j1), Some(j2)) = (m.join_energy_first, m.join_energy_rematched) {
+            assert_eq!(m.taken_at_join, j2 < 0.98 * j1, "scene {seed}: {m:?}");
+            println!("scene {seed}, join {join}: data energy at the join {j1:.5} first, {j2:.5} re-matched");
+        }
+        let (e1, e2) = if m.taken_at_join {
+            assert!(m.taken && m.fusion.is_none() && m.energy_first.is_none(), "scene {seed}: {m:?}");
+            (m.join_energy_first.unwrap(), m.join_energy_rematched.unwrap())
+        } else {
+            (m.energy_first.unwrap(), m.energy_rematched.unwrap())
+        };
+        println!("scene {seed}, join {join}: pass moved {:.1} % of the pixels; rematch {} (data energy {e1:.5} first, {e2:.5} re-matched)", 100.0 * m.moved, if m.taken { "taken whole" } else { "fused" });
         if m.taken {
             assert!(e2 < 0.98 * e1);
             assert!(m.fusion.is_none(), "scene {seed}: a second solve taken whole is not fused");

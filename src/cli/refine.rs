@@ -128,6 +128,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
             ", re-match moved {:.1} % of the pixels, second solve {}",
             100.0 * m.moved,
             match m.fusion {
+                _ if m.taken_at_join => "kept at the join level".to_string(),
                 _ if m.taken => "kept".to_string(),
                 Some([_, taken]) => format!("fused in ({:.0} % of the pixels)", 100.0 * taken),
                 None => "not kept".to_string(),

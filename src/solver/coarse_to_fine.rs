@@ -139,7 +139,7 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
     let mut again = cfg.clone();
     (again.init_levels, again.init_fallback, again.rematch) = (MOTIONS_LEVELS, false, false);
     again.energy.epipolar.motions = Some(Arc::new(motions));
-    let mut refined = descend(first, second, &again, Some(Cow::Borrowed(&solved.forward)), None)?;
+    let mut refined = descend(first, second, &again, Some(Cow::Borrowed(&solved.forward)), None, Span::WHOLE)?;
     let seconds = t0.elapsed().as_secs_f64();
     (refined.report.rigid, refined.report.rectified, refined.report.rematch) = (solved.report.rigid, solved.report.rectified, solved.report.rematch.clone());
     refined.report.motions = Some(MotionsReport { motions: count, seconds, solved_again: true });
@@ -150,30 +150,59 @@ fn refine_on_worker(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Opt
 /// Mode `motions` solves this many of the finest levels again under the segmentation's motions.
 pub const MOTIONS_LEVELS: usize = 3;
 
+/// Where a descent stops, and the `--epipolar auto` verdicts it starts with.
+#[derive(Clone, Copy, Default)]
+struct Span {
+    /// The last level solved, once `auto`'s rectified-stereo verdict is taken (else the descent
+    /// goes on to the finest). Above the configured finest level, the flows are handed over at
+    /// that level's grid, to be solved on by [`solve_on`].
+    stop: usize,
+    /// (rigid, rectified), as the descent that went before found them.
+    verdict: (Option<bool>, Option<bool>),
+}
+
+impl Span {
+    /// Every level, down to the configured finest.
+    const WHOLE: Span = Span { stop: 0, verdict: (None, None) };
+}
+
 fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
-    let solved = descend(first, second, cfg, init, None)?;
     if !cfg.rematch {
-        return Ok(solved);
+        return descend(first, second, cfg, init, None, Span::WHOLE);
     }
     // Re-match, solve the finest levels again from that, keep the flow whose data terms are
     // clearly lower: a fast object that the coarse levels lost is brought back by the patch
     // search's propagation (Sintel market_5: 19.3 px → 13.8 after the pass → 12.8 after the
-    // second solve), and where the pass only adds noise the first solve stays.
+    // second solve), and where the pass only adds noise the first solve stays. With a join
+    // level, the pass starts from the first solve's flow at that level, the second solve stops
+    // there too, and a clear win is decided there: the finer levels, most of a solve's cost, are
+    // then solved once, from the winner.
+    let t_all = Instant::now();
+    let join = join_level(first, cfg);
+    let upper = descend(first, second, cfg, init, None, Span { stop: join, verdict: (None, None) })?;
+    fn full<'a>(f: &'a Flow, first: &Plane) -> Cow<'a, Flow> {
+        if (f.width, f.height) == (first.width, first.height) { Cow::Borrowed(f) } else { Cow::Owned(f.resized(first.width, first.height)) }
+    }
     let t0 = Instant::now();
-    let start = matching::rematch(first, second, &solved.forward);
-    let moved = matching::moved_fraction(&solved.forward, &start);
-    let first_seconds = solved.report.seconds;
-    let finish = |mut kept: Refined, report: RematchReport| {
-        let seconds = t0.elapsed().as_secs_f64();
+    let (start, moved) = {
+        let forward = full(&upper.forward, first);
+        let start = matching::rematch(first, second, &forward);
+        let moved = matching::moved_fraction(&forward, &start);
+        (start, moved)
+    };
+    let mut rematch_seconds = t0.elapsed().as_secs_f64();
+    let finish = |mut kept: Refined, report: RematchReport, seconds: f64| {
         kept.report.rematch = Some(RematchReport { seconds, ..report });
-        kept.report.seconds = first_seconds + seconds;
+        kept.report.seconds = t_all.elapsed().as_secs_f64();
         Ok(kept)
     };
     // A pass that moved few pixels far found nothing the first solve lost (Middlebury: under 6 %
     // moved by more than 3 px on seven of eight pairs, and no second solve won there).
     if moved < cfg.rematch_trigger as f64 {
-        return finish(solved, RematchReport { moved, ..Default::default() });
+        drop(start);
+        return finish(solve_on(first, second, cfg, upper, join)?, RematchReport { moved, ..Default::default() }, rematch_seconds);
     }
+    let t1 = Instant::now();
     let again_cfg = RefineConfig {
         init_levels: cfg.rematch_levels,
         rematch: false,
@@ -182,34 +211,43 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
         progress: cfg.progress.phase("second solve"),
         ..cfg.clone()
     };
-    let backward_start = (cfg.rematch_backward && cfg.solves_backward()).then(|| backward_start(first, second, &start, &solved.backward, cfg)).flatten();
+    let backward_start = (cfg.rematch_backward && cfg.solves_backward()).then(|| backward_start(first, second, &start, &full(&upper.backward, first), cfg)).flatten();
     let backward_searched = backward_start.is_some();
     // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the
     // peak is the first solve's plus the flows it returned (1184×888: 286 B/px, 315 with the
     // full-size start held and the finest frames copied).
-    let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start)?;
+    let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start, Span { stop: join, verdict: (None, None) })?;
+    let mut report = RematchReport { moved, solved_again: true, backward_searched, ..Default::default() };
+    let at_join = |r: &Refined| r.forward.pixels() < first.width * first.height;
+    if join > 0 && at_join(&upper) && at_join(&again) {
+        let frames = level_frames(first, second, join, cfg.scale_factor);
+        let scale = frames.0.image.width as f32 / first.width as f32;
+        let (energy_first, energy_rematched) = judge_energies(&frames, &upper, &again, cfg, scale);
+        (report.join_energy_first, report.join_energy_rematched) = (Some(energy_first), Some(energy_rematched));
+        if energy_rematched < (1.0 - ENERGY_TIE) * energy_first {
+            // A clear win at the join: the first solve's flow is dropped there, and the second
+            // solve's is solved on alone (the finer levels' time counts as the solve's, in its
+            // levels).
+            (report.taken, report.taken_at_join) = (true, true);
+            rematch_seconds += t1.elapsed().as_secs_f64();
+            drop(upper);
+            return finish(solve_on(first, second, cfg, again, join)?, report, rematch_seconds);
+        }
+    }
+    // No clear win at the join (or no join): both flows are solved on to the finest level and
+    // judged there, as wholes or pixel by pixel.
+    let again = solve_on(first, second, &again_cfg, again, join)?;
+    rematch_seconds += t1.elapsed().as_secs_f64();
+    let solved = solve_on(first, second, cfg, upper, join)?;
+    let t2 = Instant::now();
     let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
-    // Both flows are scored on the pixels visible under both: a fast object's correct flow
-    // occludes what it moves over, and counting those pixels would favour the flow that missed
-    // the object; each flow's own mask would favour the flow that calls more pixels occluded.
-    let visible: Vec<f32> = solved.visible.iter().zip(&again.visible).map(|(a, b)| a * b).collect();
-    // The data terms alone judge (no smoothness, no epipolar term, which would be refitted to
-    // each flow): the smoothness term prefers the flow that smoothed the fast
-    // object away (market_5, jointly visible pixels: full energy 0.0161 first against 0.0182
-    // re-matched, data terms 0.0122 against 0.0115, EPE 19.3 against 12.8).
-    let mut judge = cfg.clone();
-    (judge.energy.smooth1, judge.energy.smooth2, judge.energy.epipolar.weight) = (0.0, 0.0, 0.0);
-    let forward_energy = |f: &Flow| {
-        let (level, energy) = direction_energy(&frames.0, &frames.1, f, Some(visible.clone()), &judge, 1.0, false);
-        energy.eval(&level, f, &mut Flow::zeros(f.width, f.height))
-    };
-    let (energy_first, energy_rematched) = (forward_energy(&solved.forward), forward_energy(&again.forward));
+    let (energy_first, energy_rematched) = judge_energies(&frames, &solved, &again, cfg, 1.0);
+    (report.energy_first, report.energy_rematched) = (Some(energy_first), Some(energy_rematched));
     // Taken whole only on a clear win, as the fallback breaks ties (Urban3: 1.4 % lower, and worse,
     // 0.41 → 0.78 px; market_5: 5.7 % lower).
-    let taken = energy_rematched < (1.0 - ENERGY_TIE) * energy_first;
-    let mut report = RematchReport { moved, solved_again: true, taken, backward_searched, energy_first: Some(energy_first), energy_rematched: Some(energy_rematched), ..Default::default() };
-    if taken {
-        return finish(again, report);
+    report.taken = energy_rematched < (1.0 - ENERGY_TIE) * energy_first;
+    if report.taken {
+        return finish(again, report, rematch_seconds + t2.elapsed().as_secs_f64());
     }
     // Not a clear win for the whole image: the two flows are fused pixel by pixel. Where the
     // second solve found what the first lost locally (Chairs, the stereo pair), those regions
@@ -218,9 +256,66 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // (market_5 13.5 → 18.4). The backward flow and the occlusion mask stay the first solve's.
     let (fused, shares) = super::fusion::fuse_flows(&frames, &cfg.energy, &[&solved.forward, &again.forward]);
     report.fusion = Some([shares[0], shares[1]]);
-    finish(Refined { forward: fused, ..solved }, report)
+    finish(Refined { forward: fused, ..solved }, report, rematch_seconds + t2.elapsed().as_secs_f64())
 }
 
+/// The level at which the re-match's pass starts and the second solve is first judged
+/// ([`RefineConfig::rematch_join`]), or 0 (at the finest level, after both solves) where the
+/// pyramid is too short for the second solve to reach it from above, the solve stops above it
+/// (`skip_finest`), or the start's fallback is still undecided there. (A descent also passes the
+/// join while `auto`'s rectified-stereo verdict is open: see [`descend`].)
+fn join_level(first: &Plane, cfg: &RefineConfig) -> usize {
+    let count = cfg.levels.unwrap_or_else(|| level_count(first.width, first.height, cfg.min_side, cfg.scale_factor));
+    let join = cfg.rematch_join;
+    // The start's fallback path from zero must be decided above the join (at the first level of
+    // at least `init_fallback_scale`), since the descent hands over one path.
+    let width = (0..join).fold(first.width, |w, _| crate::pyramid::scaled(w, cfg.scale_factor));
+    let decided = width as f32 / first.width as f32 >= cfg.init_fallback_scale;
+    let usable = join > cfg.skip_finest && join + 1 < cfg.rematch_levels.min(count) && decided;
+    if usable { join } else { 0 }
+}
+
+/// Solves the levels below `join` (none when 0) from a descent that stopped there, its verdicts
+/// kept; one report, the upper levels' first.
+fn solve_on(first: &Plane, second: &Plane, cfg: &RefineConfig, upper: Refined, join: usize) -> Result<Refined> {
+    if join == 0 || upper.forward.pixels() == first.width * first.height {
+        return Ok(upper);
+    }
+    let cfg = RefineConfig { init_levels: join, init_fallback: false, rematch: false, progress: cfg.progress.phase("finest levels"), ..cfg.clone() };
+    let verdict = (upper.report.rigid, upper.report.rectified);
+    let mut lower = descend(first, second, &cfg, Some(Cow::Owned(upper.forward)), Some(upper.backward), Span { stop: 0, verdict })?;
+    let mut report = upper.report;
+    (report.rigid, report.rectified) = (lower.report.rigid, lower.report.rectified);
+    report.levels.append(&mut lower.report.levels);
+    report.pyramid_seconds += lower.report.pyramid_seconds;
+    report.seconds += lower.report.seconds;
+    Ok(Refined { report, ..lower })
+}
+
+/// Both frames at pyramid level `level` (the grid a descent stopped at), with their
+/// derivatives.
+fn level_frames(first: &Plane, second: &Plane, level: usize, scale_factor: f32) -> (Frame, Frame) {
+    let (mut p1, mut p2) = rayon::join(|| Pyramid::build(first, level + 1, scale_factor), || Pyramid::build(second, level + 1, scale_factor));
+    (Frame::new(p1.levels.swap_remove(level)), Frame::new(p2.levels.swap_remove(level)))
+}
+
+/// The data energies of the two solves' forward flows (on `frames`' grid), on the pixels both
+/// call visible. A fast object's correct flow occludes what it moves over, and counting those
+/// pixels would favour the flow that missed the object; each flow's own mask would favour the
+/// flow that calls more pixels occluded. The data terms alone judge (no smoothness, no epipolar
+/// term, which would be refitted to each flow): the smoothness term prefers the flow that
+/// smoothed the fast object away (market_5, jointly visible pixels: full energy 0.0161 first
+/// against 0.0182 re-matched, data terms 0.0122 against 0.0115, EPE 19.3 against 12.8).
+fn judge_energies(frames: &(Frame, Frame), first: &Refined, again: &Refined, cfg: &RefineConfig, scale: f32) -> (f64, f64) {
+    let visible: Vec<f32> = first.visible.iter().zip(&again.visible).map(|(a, b)| a * b).collect();
+    let mut judge = cfg.clone();
+    (judge.energy.smooth1, judge.energy.smooth2, judge.energy.epipolar.weight) = (0.0, 0.0, 0.0);
+    let energy = |f: &Flow| {
+        let (level, energy) = direction_energy(&frames.0, &frames.1, f, Some(visible.clone()), &judge, scale, false);
+        energy.eval(&level, f, &mut Flow::zeros(f.width, f.height))
+    };
+    (energy(&first.forward), energy(&again.forward))
+}
 /// The backward flow the second solve starts from, when it is not the negated forward start:
 /// the same pass run on the first solve's backward flow, where that agrees with the pass's
 /// forward flow on clearly more pixels under the occlusion test ([`AGREEMENT_MARGIN`]). A fast object that the first solve
@@ -247,9 +342,11 @@ const AGREEMENT_MARGIN: f64 = 0.02;
 /// it is resized to the coarsest level: at full size it would be held through the finest level's
 /// solve, where the memory peaks. A borrowed one (the caller's) is only read. The backward flow
 /// starts from `init`'s negation, or from `init_backward` when given (with `init`).
-fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>) -> Result<Refined> {
+fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span) -> Result<Refined> {
     cfg.validate()?;
-    check_inputs(first, second, init.as_deref())?;
+    // A partial descent's continuation starts from the grid of the level it stopped at.
+    let at_level = init.as_deref().is_some_and(|f| (f.width, f.height) != (first.width, first.height));
+    check_inputs(first, second, if at_level { None } else { init.as_deref() })?;
     let t0 = Instant::now();
     // Levels below 2 px a side cannot be sampled (the bilinear cell is 2×2); an explicit count
     // that would need them is an error, not a panic deep in the solve.
@@ -290,14 +387,19 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         (paths, (init.is_some() && cfg.init_fallback).then(zero))
     };
     let start = if init.is_some() { "init" } else { "zero" };
-    let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), pyramid_seconds, ..Default::default() };
+    let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), pyramid_seconds, rigid: span.verdict.0, rectified: span.verdict.1, ..Default::default() };
     let finest = cfg.skip_finest.min(count - 1);
+    let stop = span.stop.clamp(finest, count - 1);
+    // A descent stops early only once `auto`'s rectified-stereo verdict is taken: one taken
+    // below would restart the solve from the coarsest level, which a continuation from `stop`
+    // cannot do. Until then it goes on, to the finest level if need be.
+    let settled = |report: &Report| cfg.energy.epipolar.mode != EpipolarMode::Auto || report.rectified.is_some();
     let ((mut fwd, mut bwd), mut alt) = entering();
     let level_px = |l: usize| (sizes[l].0 * sizes[l].1) as u64;
-    let total_px: u64 = (finest..count).map(level_px).sum();
+    let total_px: u64 = (stop..count).map(level_px).sum();
     let mut done_px = 0u64;
     let mut l = count;
-    while l > finest {
+    while l > finest && !(l == stop && settled(&report)) {
         if l < count {
             done_px += level_px(l);
             cfg.progress.tick(done_px, total_px);
@@ -390,6 +492,12 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         report.levels.push(lr);
     }
     cfg.progress.tick(total_px, total_px);
+    if l > finest {
+        // A partial descent hands its flows over at the grid of its last level.
+        let visible = if cfg.solves_backward() { visibility(&fwd, &bwd, cfg.occlusion, 1.0) } else { vec![1.0; fwd.pixels()] };
+        report.seconds = t0.elapsed().as_secs_f64();
+        return Ok(Refined { forward: fwd, backward: bwd, visible, report });
+    }
     if finest > 0 {
         fwd = fwd.resized(first.width, first.height);
         bwd = bwd.resized(first.width, first.height);
@@ -653,6 +761,38 @@ mod tests {
         match refine(&a.image, &b.image, &cfg(most + 1), None) {
             Err(Error::Invalid(m)) => assert!(m.contains("at most 5 levels"), "{m}"),
             other => panic!("expected an error, got {:?}", other.map(|r| r.report.levels.len())),
+        }
+    }
+
+    /// The join is used where the second solve reaches it from above and the solve ends below
+    /// it, and set to 0 (judged at the finest level) elsewhere; a join the second solve can
+    /// never reach is refused.
+    #[test]
+    fn the_join_level_is_used_only_where_both_solves_reach_it() {
+        let (big, small) = (crate::plane::Plane::zeros(512, 384), crate::plane::Plane::zeros(40, 28));
+        let cfg = RefineConfig::default();
+        assert_eq!(cfg.rematch_join, 4);
+        assert_eq!(join_level(&big, &cfg), 4);
+        assert_eq!(join_level(&big, &RefineConfig::preset(crate::solver::Preset::Fast)), 0);
+        assert_eq!(join_level(&big, &RefineConfig::preset(crate::solver::Preset::Accurate)), 0);
+        // 40×28 at 0.85 down to 16 px a side: short sides 28, 24, 21, 18, 16, five levels, so none
+        // above the join.
+        assert_eq!(level_count(40, 28, cfg.min_side, cfg.scale_factor), 5);
+        assert_eq!(join_level(&small, &cfg), 0);
+        assert_eq!(join_level(&small, &RefineConfig { rematch_join: 3, ..cfg.clone() }), 3);
+        assert_eq!(join_level(&big, &RefineConfig { skip_finest: 4, ..cfg.clone() }), 0);
+        assert_eq!(join_level(&big, &RefineConfig { skip_finest: 3, ..cfg.clone() }), 4);
+        assert_eq!(join_level(&big, &RefineConfig { rematch_levels: 5, ..cfg.clone() }), 0);
+        // The start's fallback decided at 0.6 of full size, finer than the join (0.52): not there.
+        assert_eq!(join_level(&big, &RefineConfig { init_fallback_scale: 0.6, ..cfg.clone() }), 0);
+        assert_eq!(join_level(&big, &RefineConfig { init_fallback_scale: 0.5, ..cfg.clone() }), 4);
+        for (join, levels, ok) in [(6, 8, true), (7, 8, false), (8, 8, false), (0, 1, true), (1, 2, false)] {
+            let c = RefineConfig { rematch_join: join, rematch_levels: levels, ..cfg.clone() };
+            match c.validate() {
+                Ok(()) => assert!(ok, "join {join} of {levels} levels accepted"),
+                Err(Error::Invalid(m)) => assert!(!ok && m.contains("rematch_join"), "join {join} of {levels}: {m}"),
+                Err(e) => panic!("{e}"),
+            }
         }
     }
 

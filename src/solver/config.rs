@@ -106,15 +106,28 @@ pub struct RefineConfig {
     /// (Sintel clean 6.416 against 6.191); deciding at 0.1 gives 6.180, at +6 % time on Chairs.
     #[serde(default)]
     pub init_fallback_scale: f32,
-    /// After the solve, one pass of inverse search at half resolution started from its flow
-    /// (`matching::rematch`), then (see `rematch_trigger`) a second solve of the finest
-    /// `rematch_levels` levels from that; the flow of clearly lower data energy is kept. For
-    /// large motions that the coarse levels lose (Sintel clean 5.279 → 3.631).
+    /// One pass of inverse search at half resolution started from the solve's flow
+    /// (`matching::rematch`; at level `rematch_join`), then (see `rematch_trigger`) a second
+    /// solve of the finest `rematch_levels` levels from that; the flow of clearly lower data
+    /// energy is kept, or the two are fused. For large motions that the coarse levels lose
+    /// (Sintel clean 5.279 → 3.631).
     #[serde(default = "yes")]
     pub rematch: bool,
     /// Levels the second solve of `rematch` runs.
     #[serde(default = "eight")]
     pub rematch_levels: usize,
+    /// The level (counted from the finest, 0) where `rematch` meets the first solve: the pass
+    /// starts from the first solve's flow there, the second solve runs down to it, and where its
+    /// data energy is clearly lower there (by 2 %, as at the finest level) it
+    /// is taken and the levels below are solved once, from it alone. Otherwise both solves go
+    /// on to the finest level and are judged there, as wholes or fused (0: always so). Used
+    /// where the pyramid has a level above it within `rematch_levels`, else 0. 4 by measurement
+    /// on the 32 real pairs, against 0 (mean EPE Middlebury / Chairs / Sintel clean / final /
+    /// KITTI 2012 / stereo): 0.242 / 2.457 / 3.283 / 9.657 / 0.449 / 1.442 at 0, 0.242 / 2.478
+    /// / 3.167 / 9.468 / 0.449 / 1.257 at 4, with 11 of the 18 second solves taken at the join,
+    /// whose finest levels are then solved once (docs/findings.md).
+    #[serde(default = "four")]
+    pub rematch_join: usize,
     /// The second solve of `rematch` runs only if the pass moved at least this fraction of the
     /// pixels by more than `matching::MOVED_PX` (0 = always). Where the pass only jitters a
     /// flow that was right, the second solve cannot win and would double the time. 0.1 by
@@ -217,6 +230,10 @@ fn eight() -> usize {
     8
 }
 
+fn four() -> usize {
+    4
+}
+
 fn tenth() -> f32 {
     0.1
 }
@@ -279,6 +296,7 @@ impl Default for RefineConfig {
             init_fallback_scale: 0.1,
             rematch: true,
             rematch_levels: 8,
+            rematch_join: 4,
             rematch_trigger: 0.1,
             rematch_backward: true,
             rematch_iteration_scale: seven_tenths(),
@@ -325,9 +343,10 @@ impl RefineConfig {
                 guided_median: super::median::GuidedMedian { radius: 0, ..d.guided_median },
                 precondition_iterations: 6,
                 rematch_iteration_scale: 1.0,
+                rematch_join: 0,
                 ..d
             },
-            Preset::Accurate => RefineConfig { stages: 2, rematch_backward: false, rematch_iteration_scale: 1.0, ..d },
+            Preset::Accurate => RefineConfig { stages: 2, rematch_backward: false, rematch_iteration_scale: 1.0, rematch_join: 0, ..d },
         }
     }
 
@@ -381,6 +400,14 @@ impl RefineConfig {
         }
         if self.stages == 0 || self.memory == 0 || self.backward_every == 0 || self.rematch_levels == 0 {
             return Err(Error::Invalid("stages, memory, backward_every and rematch_levels must be positive".into()));
+        }
+        if self.rematch_join > 0 && self.rematch_join + 1 >= self.rematch_levels {
+            return Err(Error::Invalid(format!(
+                "rematch_join {} must lie below the second solve's coarsest level ({} levels: at most {}), or be 0",
+                self.rematch_join,
+                self.rematch_levels,
+                self.rematch_levels.saturating_sub(2)
+            )));
         }
         if !(self.rematch_iteration_scale > 0.0 && self.rematch_iteration_scale <= 1.0) {
             return Err(Error::Invalid(format!("rematch_iteration_scale is a fraction of the first solve's iterations, in (0, 1], got {}", self.rematch_iteration_scale)));

@@ -109,18 +109,28 @@ pub struct RematchReport {
     pub solved_again: bool,
     /// Whether the re-matched solve was kept.
     pub taken: bool,
+    /// Whether it was kept at the join level (`RefineConfig::rematch_join`), where the finer
+    /// levels were then solved from it alone.
+    #[serde(default)]
+    pub taken_at_join: bool,
     /// Whether the second solve's backward flow started from the pass run on the first solve's
     /// backward flow (`RefineConfig::rematch_backward`), not from the negated forward start.
     pub backward_searched: bool,
     /// Data energy of the first solve's forward flow at full resolution, on the pixels visible
-    /// under both solves (when the second solve ran).
+    /// under both solves (when both were solved to the finest level).
     pub energy_first: Option<f64>,
     /// The same for the re-matched solve.
     pub energy_rematched: Option<f64>,
+    /// The same two at the join level, when the second solve ran with one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub join_energy_first: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub join_energy_rematched: Option<f64>,
     /// When the re-matched solve was not taken whole: the share of the pixels the fusion
     /// (`solver::fusion`) took from each candidate, the first solve's then the re-matched one's.
     pub fusion: Option<[f64; 2]>,
-    /// Seconds of the re-match pass, the second solve and the judging (the fusion included).
+    /// Seconds of the re-match pass, the second solve and the judging (the fusion included); when
+    /// the second solve is taken at the join, the levels below it count as the solve's.
     pub seconds: f64,
 }
 

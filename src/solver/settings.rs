@@ -251,11 +251,13 @@ pub struct Settings {
     /// Size (relative to full resolution) of the level where the fallback decides (0 = coarsest). [default: 0.1]
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub init_fallback_scale: Option<f32>,
-    /// Do not re-match: by default, after the solve, one pass of inverse search at half
-    /// resolution starts from its flow, and where it moved at least --rematch-trigger of the
-    /// pixels by more than 3 px the finest levels are solved again from its result and the flow
-    /// of clearly lower data energy is kept, or the two are fused (large motions; about 1.9× the
-    /// time on such pairs, about 2.5 % on the others).
+    /// Do not re-match: by default, one pass of inverse search at half resolution starts from
+    /// the solve's flow at a level near half size, and where it moved at least --rematch-trigger
+    /// of the pixels by more than 3 px the finest levels are solved again from its result. A
+    /// clear win of the data terms at that level is kept and solved on alone; otherwise both
+    /// flows are solved to full size, where the clearly better is kept or the two are fused
+    /// (large motions; about 1.4× the time on pairs kept at that level, 1.9× on the other
+    /// such pairs, about 2.5 % on the rest).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Pyramid and solver"))]
     pub no_rematch: bool,
     /// Re-match (the default; kept so that older command lines still run).
@@ -264,6 +266,11 @@ pub struct Settings {
     /// Levels the second solve of the re-match runs (default 8).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_levels: Option<usize>,
+    /// The level (0 the finest) where the re-match's pass starts from the first solve's flow and a
+    /// clear win of the second solve is taken, its finer levels then solved once (default 4; 0 in
+    /// --preset fast and accurate: both solves always go on to the finest level).
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub rematch_join: Option<usize>,
     /// The second solve of the re-match runs only if the pass moved at least this fraction of
     /// the pixels by more than 3 px (0 = always; default 0.1).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
@@ -335,6 +342,7 @@ impl Settings {
         set!(c.init_levels, self.init_levels);
         set!(c.init_fallback_scale, self.init_fallback_scale);
         set!(c.rematch_levels, self.rematch_levels);
+        set!(c.rematch_join, self.rematch_join);
         set!(c.rematch_trigger, self.rematch_trigger);
         set!(c.rematch_backward, self.rematch_backward);
         set!(c.rematch_iteration_scale, self.rematch_iteration_scale);
