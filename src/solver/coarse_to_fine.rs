@@ -17,7 +17,7 @@ use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::pyramid::{level_count, Pyramid};
+use crate::pyramid::{downsample, level_count, Pyramid};
 use std::borrow::Cow;
 use std::time::Instant;
 
@@ -179,7 +179,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // then solved once, from the winner.
     let t_all = Instant::now();
     let join = join_level(first, cfg);
-    let upper = descend(first, second, cfg, init, None, Span { stop: join, verdict: (None, None) })?;
+    let (upper, pyramids) = descend_with(first, second, cfg, init, None, Span { stop: join, verdict: (None, None) }, None)?;
     fn full<'a>(f: &'a Flow, first: &Plane) -> Cow<'a, Flow> {
         if (f.width, f.height) == (first.width, first.height) { Cow::Borrowed(f) } else { Cow::Owned(f.resized(first.width, first.height)) }
     }
@@ -200,7 +200,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // moved by more than 3 px on seven of eight pairs, and no second solve won there).
     if moved < cfg.rematch_trigger as f64 {
         drop(start);
-        return finish(solve_on(first, second, cfg, upper, join)?, RematchReport { moved, ..Default::default() }, rematch_seconds);
+        return finish(solve_on(first, second, cfg, upper, join, pyramids)?, RematchReport { moved, ..Default::default() }, rematch_seconds);
     }
     let t1 = Instant::now();
     let again_cfg = RefineConfig {
@@ -219,8 +219,8 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start, Span { stop: join, verdict: (None, None) })?;
     let mut report = RematchReport { moved, solved_again: true, backward_searched, ..Default::default() };
     let at_join = |r: &Refined| r.forward.pixels() < first.width * first.height;
-    if join > 0 && at_join(&upper) && at_join(&again) {
-        let frames = level_frames(first, second, join, cfg.scale_factor);
+    if let (Some(p), true) = (&pyramids, at_join(&upper) && at_join(&again)) {
+        let frames = join_frames(first, second, p, join, cfg.scale_factor);
         let scale = frames.0.image.width as f32 / first.width as f32;
         let (energy_first, energy_rematched) = judge_energies(&frames, &upper, &again, cfg, scale);
         (report.join_energy_first, report.join_energy_rematched) = (Some(energy_first), Some(energy_rematched));
@@ -231,14 +231,14 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
             (report.taken, report.taken_at_join) = (true, true);
             rematch_seconds += t1.elapsed().as_secs_f64();
             drop(upper);
-            return finish(solve_on(first, second, cfg, again, join)?, report, rematch_seconds);
+            return finish(solve_on(first, second, cfg, again, join, pyramids)?, report, rematch_seconds);
         }
     }
     // No clear win at the join (or no join): both flows are solved on to the finest level and
     // judged there, as wholes or pixel by pixel.
-    let again = solve_on(first, second, &again_cfg, again, join)?;
+    let again = solve_on(first, second, &again_cfg, again, join, pyramids.clone())?;
     rematch_seconds += t1.elapsed().as_secs_f64();
-    let solved = solve_on(first, second, cfg, upper, join)?;
+    let solved = solve_on(first, second, cfg, upper, join, pyramids)?;
     let t2 = Instant::now();
     let frames = (Frame::new(first.clone()), Frame::new(second.clone()));
     let (energy_first, energy_rematched) = judge_energies(&frames, &solved, &again, cfg, 1.0);
@@ -277,13 +277,13 @@ fn join_level(first: &Plane, cfg: &RefineConfig) -> usize {
 
 /// Solves the levels below `join` (none when 0) from a descent that stopped there, its verdicts
 /// kept; one report, the upper levels' first.
-fn solve_on(first: &Plane, second: &Plane, cfg: &RefineConfig, upper: Refined, join: usize) -> Result<Refined> {
+fn solve_on(first: &Plane, second: &Plane, cfg: &RefineConfig, upper: Refined, join: usize, pyramids: Option<Pyramids>) -> Result<Refined> {
     if join == 0 || upper.forward.pixels() == first.width * first.height {
         return Ok(upper);
     }
     let cfg = RefineConfig { init_levels: join, init_fallback: false, rematch: false, progress: cfg.progress.phase("finest levels"), ..cfg.clone() };
     let verdict = (upper.report.rigid, upper.report.rectified);
-    let mut lower = descend(first, second, &cfg, Some(Cow::Owned(upper.forward)), Some(upper.backward), Span { stop: 0, verdict })?;
+    let (mut lower, _) = descend_with(first, second, &cfg, Some(Cow::Owned(upper.forward)), Some(upper.backward), Span { stop: 0, verdict }, pyramids)?;
     let mut report = upper.report;
     (report.rigid, report.rectified) = (lower.report.rigid, lower.report.rectified);
     report.levels.append(&mut lower.report.levels);
@@ -292,11 +292,12 @@ fn solve_on(first: &Plane, second: &Plane, cfg: &RefineConfig, upper: Refined, j
     Ok(Refined { report, ..lower })
 }
 
-/// Both frames at pyramid level `level` (the grid a descent stopped at), with their
-/// derivatives.
-fn level_frames(first: &Plane, second: &Plane, level: usize, scale_factor: f32) -> (Frame, Frame) {
-    let (mut p1, mut p2) = rayon::join(|| Pyramid::build(first, level + 1, scale_factor), || Pyramid::build(second, level + 1, scale_factor));
-    (Frame::new(p1.levels.swap_remove(level)), Frame::new(p2.levels.swap_remove(level)))
+/// Both frames at pyramid level `level` (where a descent stopped, handing over `pyramids`' finer
+/// levels), with their derivatives: made from the level below as [`Pyramid::build`] makes it.
+fn join_frames(first: &Plane, second: &Plane, (p1, p2): &Pyramids, level: usize, scale_factor: f32) -> (Frame, Frame) {
+    let (b1, b2) = if level == 1 { (first, second) } else { (&p1.levels[level - 1], &p2.levels[level - 1]) };
+    let (a, b) = rayon::join(|| downsample(b1, scale_factor), || downsample(b2, scale_factor));
+    (Frame::new(a), Frame::new(b))
 }
 
 /// The data energies of the two solves' forward flows (on `frames`' grid), on the pixels both
@@ -343,6 +344,16 @@ const AGREEMENT_MARGIN: f64 = 0.02;
 /// solve, where the memory peaks. A borrowed one (the caller's) is only read. The backward flow
 /// starts from `init`'s negation, or from `init_backward` when given (with `init`).
 fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span) -> Result<Refined> {
+    descend_with(first, second, cfg, init, init_backward, span, None).map(|(refined, _)| refined)
+}
+
+/// The two frames' pyramids; level 0 is left empty (the caller's frames stand for it).
+type Pyramids = (Pyramid, Pyramid);
+
+/// [`descend`], on the pyramids given (a descent that stopped above has its levels below the
+/// stop left, the same bytes as built again), or built here. A descent that stops early hands
+/// over its unused levels.
+fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span, pyramids: Option<Pyramids>) -> Result<(Refined, Option<Pyramids>)> {
     cfg.validate()?;
     // A partial descent's continuation starts from the grid of the level it stopped at.
     let at_level = init.as_deref().is_some_and(|f| (f.width, f.height) != (first.width, first.height));
@@ -364,10 +375,18 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
     // Side by side: a pyramid is a chain of levels, each made from the one before, and its
     // coarse levels are too small to keep two cores busy.
     let tp = Instant::now();
-    let (mut p1, mut p2) = rayon::join(|| Pyramid::build(first, count, cfg.scale_factor), || Pyramid::build(second, count, cfg.scale_factor));
+    let (mut p1, mut p2) = match pyramids {
+        Some((mut a, mut b)) if a.levels.len() >= count && b.levels.len() >= count => {
+            a.levels.truncate(count);
+            b.levels.truncate(count);
+            (a, b)
+        }
+        _ => rayon::join(|| Pyramid::build(first, count, cfg.scale_factor), || Pyramid::build(second, count, cfg.scale_factor)),
+    };
     let pyramid_seconds = tp.elapsed().as_secs_f64();
     // The levels' sizes, kept apart from the planes: a skipped level's planes are dropped.
-    let sizes: Vec<(usize, usize)> = p1.levels.iter().map(|p| (p.width, p.height)).collect();
+    let mut sizes: Vec<(usize, usize)> = p1.levels.iter().map(|p| (p.width, p.height)).collect();
+    sizes[0] = (first.width, first.height);
     // Level 0 is the caller's frames: the pyramid's copies are dropped here and taken again at the
     // finest level, so that they are not held through the coarser ones (592×444: 2.1 MB).
     (p1.levels[0], p2.levels[0]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
@@ -496,7 +515,9 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         // A partial descent hands its flows over at the grid of its last level.
         let visible = if cfg.solves_backward() { visibility(&fwd, &bwd, cfg.occlusion, 1.0) } else { vec![1.0; fwd.pixels()] };
         report.seconds = t0.elapsed().as_secs_f64();
-        return Ok(Refined { forward: fwd, backward: bwd, visible, report });
+        p1.levels.truncate(l);
+        p2.levels.truncate(l);
+        return Ok((Refined { forward: fwd, backward: bwd, visible, report }, Some((p1, p2))));
     }
     if finest > 0 {
         fwd = fwd.resized(first.width, first.height);
@@ -510,7 +531,7 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
         vec![1.0; fwd.pixels()]
     };
     report.seconds = t0.elapsed().as_secs_f64();
-    Ok(Refined { forward: fwd, backward: bwd, visible, report })
+    Ok((Refined { forward: fwd, backward: bwd, visible, report }, None))
 }
 
 type LevelResult = (Flow, Flow, LevelReport);
@@ -793,6 +814,28 @@ mod tests {
                 Err(Error::Invalid(m)) => assert!(!ok && m.contains("rematch_join"), "join {join} of {levels}: {m}"),
                 Err(e) => panic!("{e}"),
             }
+        }
+    }
+
+    /// The frames the judge reads at the join, made from the level a stopped descent handed
+    /// over, are the pyramid's own level, to the bit; so are the handed-over levels.
+    #[test]
+    fn a_stopped_descent_hands_over_the_pyramid_as_built() {
+        let mut rng = Rng::new(11);
+        let (a, b) = (check::random_frame(&mut rng, 96, 64), check::random_frame(&mut rng, 96, 64));
+        let cfg = RefineConfig { energy: EnergyParams { epipolar: EpipolarParams::default(), ..RefineConfig::default().energy }, ..RefineConfig::default() };
+        let count = level_count(96, 64, cfg.min_side, cfg.scale_factor);
+        let built = Pyramid::build(&a.image, count, cfg.scale_factor);
+        for join in [1, 2, 4] {
+            let (upper, pyramids) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
+            assert_eq!((upper.forward.width, upper.forward.height), (built.levels[join].width, built.levels[join].height));
+            let p = pyramids.expect("a stopped descent hands its pyramids over");
+            assert_eq!(p.0.levels.len(), join);
+            for l in 1..join {
+                assert!(p.0.levels[l].data.iter().zip(&built.levels[l].data).all(|(x, y)| x.to_bits() == y.to_bits()), "level {l}");
+            }
+            let (f1, _) = join_frames(&a.image, &b.image, &p, join, cfg.scale_factor);
+            assert!(f1.image.data.iter().zip(&built.levels[join].data).all(|(x, y)| x.to_bits() == y.to_bits()) && f1.image.data.len() == built.levels[join].data.len(), "join {join}");
         }
     }
 
