@@ -316,15 +316,15 @@ pub enum Preset {
     Default,
     /// For video and bulk work: a coarser pyramid (0.8), 5 iterations a level (2 at the finest,
     /// 8 before it), no occlusion test (so no backward flow), no guided median, 6 preconditioner
-    /// sweeps; the re-match stays. About a quarter of the default's time, and more accurate than
+    /// sweeps; the re-match stays. About a third of the default's time, and more accurate than
     /// DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo pair, 0.7 on
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
     /// The defaults with two warping stages a level (the occlusion masks recomputed between
     /// them), and the second solve's backward flow started from the negated forward flow (see
-    /// `rematch_backward`). About twice the default's time; better on Flying Chairs and the stereo
-    /// pair, level on Middlebury and Yosemite, worse on Sintel and KITTI 2012; its accuracy per
-    /// group is in the README.
+    /// `rematch_backward`). Two to three times the default's time; better on Flying Chairs, level
+    /// on Middlebury and Yosemite, worse on Sintel, KITTI 2012 and the stereo pair; its accuracy
+    /// per group is in the README.
     Accurate,
 }
 
