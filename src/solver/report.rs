@@ -134,8 +134,10 @@ pub struct RematchReport {
     pub seconds: f64,
 }
 
-/// Where a solve's seconds went, summed over the levels of the solve the report describes (with
-/// a kept re-match, the second solve's levels; the first solve's time is then in `rematch`'s).
+/// Where a solve's seconds went, summed over the levels of the solve the report describes: the
+/// levels the returned flow came through. With a kept re-match those are the second solve's
+/// (and the levels solved on from it), the first solve's levels are left out, and `rematch`
+/// counts the pass and the second solve's own levels again; the whole is `Report::seconds`.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Phases {
     /// Building the two image pyramids.
