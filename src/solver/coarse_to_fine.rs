@@ -261,8 +261,9 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
 
 /// The level at which the re-match's pass starts and the second solve is first judged
 /// ([`RefineConfig::rematch_join`]), or 0 (at the finest level, after both solves) where the
-/// pyramid is too short for the second solve to reach it from above, the solve stops above it
-/// (`skip_finest`), or the start's fallback is still undecided there. (A descent also passes the
+/// pyramid is too short for the second solve to reach it from above, it is not above the levels
+/// passed through unsolved (`skip_finest`, `skip_below_finest`) by at least one solved level, or
+/// the start's fallback is still undecided there. (A descent also passes the
 /// join while `auto`'s rectified-stereo verdict is open: see [`descend`].)
 fn join_level(first: &Plane, cfg: &RefineConfig) -> usize {
     let count = cfg.levels.unwrap_or_else(|| level_count(first.width, first.height, cfg.min_side, cfg.scale_factor));
@@ -271,7 +272,10 @@ fn join_level(first: &Plane, cfg: &RefineConfig) -> usize {
     // at least `init_fallback_scale`), since the descent hands over one path.
     let width = (0..join).fold(first.width, |w, _| crate::pyramid::scaled(w, cfg.scale_factor));
     let decided = width as f32 / first.width as f32 >= cfg.init_fallback_scale;
-    let usable = join > cfg.skip_finest && join + 1 < cfg.rematch_levels.min(count) && decided;
+    // The levels passed through unsolved below it must lie inside the levels solved on from
+    // it, which then skip them as a whole descent does.
+    let below = cfg.skip_finest.min(count.saturating_sub(1)) + cfg.skip_below_finest + 1;
+    let usable = join > below && join + 1 < cfg.rematch_levels.min(count) && decided;
     if usable { join } else { 0 }
 }
 
@@ -801,8 +805,14 @@ mod tests {
         assert_eq!(level_count(40, 28, cfg.min_side, cfg.scale_factor), 5);
         assert_eq!(join_level(&small, &cfg), 0);
         assert_eq!(join_level(&small, &RefineConfig { rematch_join: 3, ..cfg.clone() }), 3);
-        assert_eq!(join_level(&big, &RefineConfig { skip_finest: 4, ..cfg.clone() }), 0);
-        assert_eq!(join_level(&big, &RefineConfig { skip_finest: 3, ..cfg.clone() }), 4);
+        // Above the finest level (at `skip_finest`), the level skipped below it and one solved
+        // level before the join.
+        assert_eq!(join_level(&big, &RefineConfig { skip_finest: 2, ..cfg.clone() }), 0);
+        assert_eq!(join_level(&big, &RefineConfig { skip_finest: 1, ..cfg.clone() }), 4);
+        assert_eq!(join_level(&big, &RefineConfig { skip_below_finest: 2, ..cfg.clone() }), 4);
+        assert_eq!(join_level(&big, &RefineConfig { skip_below_finest: 3, ..cfg.clone() }), 0);
+        assert_eq!(join_level(&big, &RefineConfig { skip_below_finest: 0, rematch_join: 2, ..cfg.clone() }), 2);
+        assert_eq!(join_level(&big, &RefineConfig { rematch_join: 2, ..cfg.clone() }), 0);
         assert_eq!(join_level(&big, &RefineConfig { rematch_levels: 5, ..cfg.clone() }), 0);
         // The start's fallback decided at 0.6 of full size, finer than the join (0.52): not there.
         assert_eq!(join_level(&big, &RefineConfig { init_fallback_scale: 0.6, ..cfg.clone() }), 0);
@@ -836,6 +846,25 @@ mod tests {
             }
             let (f1, _) = join_frames(&a.image, &b.image, &p, join, cfg.scale_factor);
             assert!(f1.image.data.iter().zip(&built.levels[join].data).all(|(x, y)| x.to_bits() == y.to_bits()) && f1.image.data.len() == built.levels[join].data.len(), "join {join}");
+        }
+    }
+
+    /// A descent stopped at the join and solved on from there is the whole descent, to the bit,
+    /// wherever the join is used, with the levels below the finest passed through or not.
+    #[test]
+    fn a_descent_stopped_at_the_join_and_solved_on_is_the_whole_descent() {
+        let mut rng = Rng::new(12);
+        let (a, b) = (check::random_frame(&mut rng, 96, 64), check::random_frame(&mut rng, 96, 64));
+        let base = RefineConfig { energy: EnergyParams { epipolar: EpipolarParams::default(), ..RefineConfig::default().energy }, ..RefineConfig::default() };
+        for (skip, join) in [(0, 2), (1, 3), (1, 4), (2, 4), (2, 6)] {
+            let cfg = RefineConfig { skip_below_finest: skip, rematch_join: join, ..base.clone() };
+            assert_eq!(join_level(&a.image, &cfg), join, "skip {skip}, join {join}");
+            let whole = descend(&a.image, &b.image, &cfg, None, None, Span::WHOLE).unwrap();
+            let (upper, pyramids) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
+            let on = solve_on(&a.image, &b.image, &cfg, upper, join, pyramids).unwrap();
+            let same = |x: &[f32], y: &[f32]| x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
+            assert!(same(&whole.forward.data, &on.forward.data) && same(&whole.backward.data, &on.backward.data), "skip {skip}, join {join}");
+            assert_eq!(whole.report.levels.len(), on.report.levels.len());
         }
     }
 

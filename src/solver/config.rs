@@ -121,7 +121,8 @@ pub struct RefineConfig {
     /// data energy is clearly lower there (by 2 %, as at the finest level) it
     /// is taken and the levels below are solved once, from it alone. Otherwise both solves go
     /// on to the finest level and are judged there, as wholes or fused (0: always so). Used
-    /// where the pyramid has a level above it within `rematch_levels`, else 0. 4 by measurement
+    /// where the pyramid has a level above it within `rematch_levels` and a solved level lies
+    /// between it and the levels passed through unsolved (`skip_below_finest`), else 0. 4 by measurement
     /// on the 32 real pairs, against 0 (mean EPE Middlebury / Chairs / Sintel clean / final /
     /// KITTI 2012 / stereo): 0.242 / 2.457 / 3.283 / 9.657 / 0.449 / 1.442 at 0, 0.242 / 2.478
     /// / 3.167 / 9.468 / 0.449 / 1.257 at 4, with 11 of the 18 second solves taken at the join,
