@@ -118,15 +118,15 @@ pub struct RefineConfig {
     pub rematch_levels: usize,
     /// The level (counted from the finest, 0) where `rematch` meets the first solve: the pass
     /// starts from the first solve's flow there, the second solve runs down to it, and where its
-    /// data energy is clearly lower there (by 2 %, as at the finest level) it
-    /// is taken and the levels below are solved once, from it alone. Otherwise both solves go
-    /// on to the finest level and are judged there, as wholes or fused (0: always so). Used
-    /// where the pyramid has a level above it within `rematch_levels` and a solved level lies
-    /// between it and the levels passed through unsolved (`skip_below_finest`), else 0. 4 by measurement
-    /// on the 32 real pairs, against 0 (mean EPE Middlebury / Chairs / Sintel clean / final /
-    /// KITTI 2012 / stereo): 0.242 / 2.457 / 3.283 / 9.657 / 0.449 / 1.442 at 0, 0.242 / 2.478
-    /// / 3.167 / 9.468 / 0.449 / 1.257 at 4, with 11 of the 18 second solves taken at the join,
-    /// whose finest levels are then solved once (docs/findings.md).
+    /// data energy is clearly lower there (by 2 %, as at the finest level) it is taken and the
+    /// levels below are solved once, from it alone. Otherwise both solves go on to the finest
+    /// level and are judged there, as wholes or fused (0: always so). Used where the pyramid has
+    /// a level above it within `rematch_levels` and a solved level lies between it and the
+    /// levels passed through unsolved (`skip_below_finest`), else 0. 4 by measurement on the 32
+    /// real pairs (mean EPE Middlebury / Chairs / Sintel clean / final / KITTI 2012 / stereo):
+    /// 0.242 / 2.457 / 3.283 / 9.657 / 0.449 / 1.442 at 0, 0.242 / 2.486 / 3.167 / 9.468 /
+    /// 0.445 / 1.257 at 4, with 11 of the 18 second solves taken at the join, whose finer levels
+    /// are then solved once: 0.74 of the time on those pairs (docs/findings.md).
     #[serde(default = "four")]
     pub rematch_join: usize,
     /// The second solve of `rematch` runs only if the pass moved at least this fraction of the
