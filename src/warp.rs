@@ -48,24 +48,24 @@ pub fn sample(img: &Plane, x: f32, y: f32) -> Sample {
     let ymax = (h - 1) as f32;
     let inside_x = (0.0..=xmax).contains(&x);
     let inside_y = (0.0..=ymax).contains(&y);
-    // NaN coordinates fall to 0 through clamp's NaN-free path below.
-    let xc = if x.is_nan() { 0.0 } else { x.clamp(0.0, xmax) };
-    let yc = if y.is_nan() { 0.0 } else { y.clamp(0.0, ymax) };
-    // Through i32: xc, yc are clamped into the frame, and f32 → i32 takes fewer instructions than
-    // the saturating f32 → usize (2 % of an energy evaluation's instructions).
-    let x0 = (xc as i32 as usize).min(w - 2);
-    let y0 = (yc as i32 as usize).min(h - 2);
-    let fx = xc - x0 as f32;
-    let fy = yc - y0 as f32;
+    let ((x0, fx), (y0, fy)) = (cell(x, w), cell(y, h));
     let r0 = y0 * w + x0;
     let r1 = r0 + w;
-    let (i00, i10, i01, i11) = (img.data[r0], img.data[r0 + 1], img.data[r1], img.data[r1 + 1]);
-    let top = i00 + fx * (i10 - i00);
-    let bot = i01 + fx * (i11 - i01);
-    let value = top + fy * (bot - top);
-    let dx = if inside_x { (1.0 - fy) * (i10 - i00) + fy * (i11 - i01) } else { 0.0 };
-    let dy = if inside_y { bot - top } else { 0.0 };
+    let (value, dx, dy) = bilinear([img.data[r0], img.data[r0 + 1], img.data[r1], img.data[r1 + 1]], fx, fy);
+    // Outside the frame along an axis the clamped sample does not move with the point.
+    let (dx, dy) = (if inside_x { dx } else { 0.0 }, if inside_y { dy } else { 0.0 });
     Sample { value, dx, dy, inside: inside_x && inside_y }
+}
+
+/// The cell of coordinate `p` on an axis of `size` ≥ 2 samples: the integer part of `p`
+/// clamped into [0, size − 1] (at most size − 2), and the offset in that cell. NaN lands on 0.
+#[inline(always)]
+fn cell(p: f32, size: usize) -> (usize, f32) {
+    let c = if p.is_nan() { 0.0 } else { p.clamp(0.0, (size - 1) as f32) };
+    // Through i32: c is clamped into the frame, and f32 → i32 takes fewer instructions than the
+    // saturating f32 → usize (2 % of an energy evaluation's instructions).
+    let i0 = (c as i32 as usize).min(size - 2);
+    (i0, c - i0 as f32)
 }
 
 /// (value, ∂/∂x, ∂/∂y) of the bilinear cell with corners (I00, I10, I01, I11) at offsets (fx, fy).
@@ -507,27 +507,14 @@ pub fn resample(src: &Plane, width: usize, height: usize, out: &mut [f32]) {
         return;
     }
     // The points of one output column share their source x, those of one row their source y:
-    // each axis's cell and offset are found once, as [`sample`] finds them, and each point's
-    // value is then `sample`'s formula on its four taps, in a loop with nothing else in it.
-    let axis = |n: usize, size: usize, s: f32| -> Vec<(usize, f32)> {
-        let max = (size - 1) as f32;
-        (0..n)
-            .map(|i| {
-                let p = at(i, s);
-                let c = if p.is_nan() { 0.0 } else { p.clamp(0.0, max) };
-                let i0 = (c as i32 as usize).min(size - 2);
-                (i0, c - i0 as f32)
-            })
-            .collect()
-    };
+    // each axis's cells are found once, as [`sample`] finds them, and each point's value is then
+    // the bilinear formula on its four taps, in a loop with nothing else in it.
+    let axis = |n: usize, size: usize, s: f32| -> Vec<(usize, f32)> { (0..n).map(|i| cell(at(i, s), size)).collect() };
     let (columns, rows, w) = (axis(width, src.width, sx), axis(height, src.height, sy), src.width);
     out.par_chunks_mut(width).zip(rows.par_iter()).for_each(|(row, &(y0, fy))| {
         let (r0, r1) = (&src.data[y0 * w..(y0 + 1) * w], &src.data[(y0 + 1) * w..(y0 + 2) * w]);
         for (o, &(x0, fx)) in row.iter_mut().zip(&columns) {
-            let (i00, i10, i01, i11) = (r0[x0], r0[x0 + 1], r1[x0], r1[x0 + 1]);
-            let top = i00 + fx * (i10 - i00);
-            let bot = i01 + fx * (i11 - i01);
-            *o = top + fy * (bot - top);
+            *o = bilinear([r0[x0], r0[x0 + 1], r1[x0], r1[x0 + 1]], fx, fy).0;
         }
     });
 }

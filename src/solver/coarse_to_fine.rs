@@ -17,7 +17,7 @@ use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::pyramid::{downsample, level_count, Pyramid};
+use crate::pyramid::{level_count, Pyramid};
 use std::borrow::Cow;
 use std::time::Instant;
 
@@ -179,7 +179,8 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // then solved once, from the winner.
     let t_all = Instant::now();
     let join = join_level(first, cfg);
-    let (upper, pyramids) = descend_with(first, second, cfg, init, None, Span { stop: join, verdict: (None, None) }, None)?;
+    let (upper, handover) = descend_with(first, second, cfg, init, None, Span { stop: join, verdict: (None, None) }, None)?;
+    let (pyramids, frames_at_join) = handover.map_or((None, None), |h| (Some(h.pyramids), h.frames));
     fn full<'a>(f: &'a Flow, first: &Plane) -> Cow<'a, Flow> {
         if (f.width, f.height) == (first.width, first.height) { Cow::Borrowed(f) } else { Cow::Owned(f.resized(first.width, first.height)) }
     }
@@ -219,10 +220,9 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start, Span { stop: join, verdict: (None, None) })?;
     let mut report = RematchReport { moved, solved_again: true, backward_searched, ..Default::default() };
     let at_join = |r: &Refined| r.forward.pixels() < first.width * first.height;
-    if let (Some(p), true) = (&pyramids, at_join(&upper) && at_join(&again)) {
-        let frames = join_frames(first, second, p, join, cfg.scale_factor);
+    if let (Some(frames), true) = (&frames_at_join, at_join(&upper) && at_join(&again)) {
         let scale = frames.0.image.width as f32 / first.width as f32;
-        let (energy_first, energy_rematched) = judge_energies(&frames, &upper, &again, cfg, scale);
+        let (energy_first, energy_rematched) = judge_energies(frames, &upper, &again, cfg, scale);
         (report.join_energy_first, report.join_energy_rematched) = (Some(energy_first), Some(energy_rematched));
         if energy_rematched < (1.0 - ENERGY_TIE) * energy_first {
             // A clear win at the join: the first solve's flow is dropped there, and the second
@@ -230,12 +230,13 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
             // levels).
             (report.taken, report.taken_at_join) = (true, true);
             rematch_seconds += t1.elapsed().as_secs_f64();
-            drop(upper);
+            drop((upper, frames_at_join));
             return finish(solve_on(first, second, cfg, again, join, pyramids)?, report, rematch_seconds);
         }
     }
     // No clear win at the join (or no join): both flows are solved on to the finest level and
     // judged there, as wholes or pixel by pixel.
+    drop(frames_at_join);
     let again = solve_on(first, second, &again_cfg, again, join, pyramids.clone())?;
     rematch_seconds += t1.elapsed().as_secs_f64();
     let solved = solve_on(first, second, cfg, upper, join, pyramids)?;
@@ -296,14 +297,6 @@ fn solve_on(first: &Plane, second: &Plane, cfg: &RefineConfig, upper: Refined, j
     Ok(Refined { report, ..lower })
 }
 
-/// Both frames at pyramid level `level` (where a descent stopped, handing over `pyramids`' finer
-/// levels), with their derivatives: made from the level below as [`Pyramid::build`] makes it.
-fn join_frames(first: &Plane, second: &Plane, (p1, p2): &Pyramids, level: usize, scale_factor: f32) -> (Frame, Frame) {
-    let (b1, b2) = if level == 1 { (first, second) } else { (&p1.levels[level - 1], &p2.levels[level - 1]) };
-    let (a, b) = rayon::join(|| downsample(b1, scale_factor), || downsample(b2, scale_factor));
-    (Frame::new(a), Frame::new(b))
-}
-
 /// The data energies of the two solves' forward flows (on `frames`' grid), on the pixels both
 /// call visible. A fast object's correct flow occludes what it moves over, and counting those
 /// pixels would favour the flow that missed the object; each flow's own mask would favour the
@@ -354,10 +347,17 @@ fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'
 /// The two frames' pyramids; level 0 is left empty (the caller's frames stand for it).
 type Pyramids = (Pyramid, Pyramid);
 
+/// What a descent that stopped above the finest level hands over: its pyramids' levels below
+/// the stop, and the frames of the level it stopped at (with their derivatives).
+struct Handover {
+    pyramids: Pyramids,
+    frames: Option<(Frame, Frame)>,
+}
+
 /// [`descend`], on the pyramids given (a descent that stopped above has its levels below the
 /// stop left, the same bytes as built again), or built here. A descent that stops early hands
-/// over its unused levels.
-fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span, pyramids: Option<Pyramids>) -> Result<(Refined, Option<Pyramids>)> {
+/// over its unused levels and its last frames.
+fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span, pyramids: Option<Pyramids>) -> Result<(Refined, Option<Handover>)> {
     cfg.validate()?;
     // A partial descent's continuation starts from the grid of the level it stopped at.
     let at_level = init.as_deref().is_some_and(|f| (f.width, f.height) != (first.width, first.height));
@@ -422,6 +422,7 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
     let total_px: u64 = (stop..count).map(level_px).sum();
     let mut done_px = 0u64;
     let mut l = count;
+    let mut held: Option<(Frame, Frame)> = None;
     while l > finest && !(l == stop && settled(&report)) {
         if l < count {
             done_px += level_px(l);
@@ -441,6 +442,8 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             // Never read again, not even after a restart, which skips it too: dropped, since it
             // would otherwise be held through the finer levels (592×444: 1.5 MB of 78).
             (p1.levels[l], p2.levels[l]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
+            // No frames of this level: a descent that stops here hands none over.
+            held = None;
             continue;
         }
         let penultimate = l == finest + cfg.skip_below_finest + 1;
@@ -461,7 +464,10 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             _ if restartable => p.levels[l].clone(),
             _ => std::mem::replace(&mut p.levels[l], Plane::zeros(0, 0)),
         };
-        let frames = (Frame::new(level_of(&mut p1, first)), Frame::new(level_of(&mut p2, second)));
+        // Held past the loop, where a descent that stops early hands them over; the previous
+        // level's are dropped first, as they would be at the end of its iteration.
+        drop(held.take());
+        let frames = &*held.insert((Frame::new(level_of(&mut p1, first)), Frame::new(level_of(&mut p2, second))));
         let undecided = report.rectified.is_none();
         let level_cfg = epipolar_for_level(cfg, &mut report, &frames.0, &fwd, &bwd, scale);
         if undecided && report.rectified == Some(true) && l + 1 < count {
@@ -487,7 +493,7 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             (false, _) => Backward::Carry,
         };
         let lr;
-        let solve = |f, b| solve_level(&frames, f, b, cfg, iterations, scale, l, backward);
+        let solve = |f, b| solve_level(frames, f, b, cfg, iterations, scale, l, backward);
         let other;
         ((fwd, bwd, lr), other) = match alt.take() {
             // The two paths are independent until they are compared: side by side, since their
@@ -504,7 +510,7 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             if scale < cfg.init_fallback_scale && l > finest {
                 alt = Some((other.0, other.1));
             } else {
-                if zero_path_wins(&frames, (&fwd, &bwd), (&other.0, &other.1), cfg, scale) {
+                if zero_path_wins(frames, (&fwd, &bwd), (&other.0, &other.1), cfg, scale) {
                     (fwd, bwd) = (other.0, other.1);
                     report.start = "zero (init rejected)".into();
                     report.levels.push(other.2);
@@ -521,8 +527,9 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
         report.seconds = t0.elapsed().as_secs_f64();
         p1.levels.truncate(l);
         p2.levels.truncate(l);
-        return Ok((Refined { forward: fwd, backward: bwd, visible, report }, Some((p1, p2))));
+        return Ok((Refined { forward: fwd, backward: bwd, visible, report }, Some(Handover { pyramids: (p1, p2), frames: held })));
     }
+    drop(held);
     if finest > 0 {
         fwd = fwd.resized(first.width, first.height);
         bwd = bwd.resized(first.width, first.height);
@@ -827,8 +834,8 @@ mod tests {
         }
     }
 
-    /// The frames the judge reads at the join, made from the level a stopped descent handed
-    /// over, are the pyramid's own level, to the bit; so are the handed-over levels.
+    /// The frames a stopped descent hands over for the judge at the join are the pyramid's own
+    /// level, to the bit; so are the handed-over levels below it.
     #[test]
     fn a_stopped_descent_hands_over_the_pyramid_as_built() {
         let mut rng = Rng::new(11);
@@ -837,14 +844,20 @@ mod tests {
         let count = level_count(96, 64, cfg.min_side, cfg.scale_factor);
         let built = Pyramid::build(&a.image, count, cfg.scale_factor);
         for join in [1, 2, 4] {
-            let (upper, pyramids) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
+            let (upper, handover) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
             assert_eq!((upper.forward.width, upper.forward.height), (built.levels[join].width, built.levels[join].height));
-            let p = pyramids.expect("a stopped descent hands its pyramids over");
+            let handover = handover.expect("a stopped descent hands its pyramids over");
+            let p = handover.pyramids;
             assert_eq!(p.0.levels.len(), join);
             for l in 1..join {
                 assert!(p.0.levels[l].data.iter().zip(&built.levels[l].data).all(|(x, y)| x.to_bits() == y.to_bits()), "level {l}");
             }
-            let (f1, _) = join_frames(&a.image, &b.image, &p, join, cfg.scale_factor);
+            // Level 1 is passed through unsolved (`skip_below_finest`): no frames of it exist.
+            if join == 1 {
+                assert!(handover.frames.is_none());
+                continue;
+            }
+            let (f1, _) = handover.frames.expect("the frames of the level it stopped at");
             assert!(f1.image.data.iter().zip(&built.levels[join].data).all(|(x, y)| x.to_bits() == y.to_bits()) && f1.image.data.len() == built.levels[join].data.len(), "join {join}");
         }
     }
@@ -860,8 +873,8 @@ mod tests {
             let cfg = RefineConfig { skip_below_finest: skip, rematch_join: join, ..base.clone() };
             assert_eq!(join_level(&a.image, &cfg), join, "skip {skip}, join {join}");
             let whole = descend(&a.image, &b.image, &cfg, None, None, Span::WHOLE).unwrap();
-            let (upper, pyramids) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
-            let on = solve_on(&a.image, &b.image, &cfg, upper, join, pyramids).unwrap();
+            let (upper, handover) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
+            let on = solve_on(&a.image, &b.image, &cfg, upper, join, handover.map(|h| h.pyramids)).unwrap();
             let same = |x: &[f32], y: &[f32]| x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
             assert!(same(&whole.forward.data, &on.forward.data) && same(&whole.backward.data, &on.backward.data), "skip {skip}, join {join}");
             assert_eq!(whole.report.levels.len(), on.report.levels.len());

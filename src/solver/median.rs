@@ -109,6 +109,14 @@ fn median9<const L: usize>(mut p: [[i32; L]; 9]) -> [i32; L] {
 /// Windows per call of `median9` in the 3×3 filter (two SSE registers of i32).
 const LANES: usize = 8;
 
+/// Neighbours of the guided median weighing less than this (against 1 for the centre) hardly
+/// move a median of dozens; leaving them out shortens the selection.
+const NEGLIGIBLE: f32 = 1e-4;
+
+/// The guided median's range weight exp(−d²/2σ_i²) is tabulated in this many steps over
+/// |d| ∈ [0, 1] (intensities lie in [0, 1]).
+const BINS: usize = 4096;
+
 /// Settings of the image-guided weighted median (Sun, Roth & Black 2010, "Classic+NL").
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GuidedMedian {
@@ -171,11 +179,6 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
         .collect();
     let near = box_sum(&edges, w, h, p.radius);
     let spatial: Vec<f32> = (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f32) / (2.0 * p.sigma_space * p.sigma_space)).exp())).collect();
-    // Neighbours weighing less than this (against 1 for the centre) hardly move a median of
-    // dozens; leaving them out shortens the selection.
-    const NEGLIGIBLE: f32 = 1e-4;
-    // exp(−d²/2σ_i²) tabulated over |d| ∈ [0, 1] (intensities lie in [0, 1]).
-    const BINS: usize = 4096;
     let k_int = 1.0 / (2.0 * p.sigma_intensity * p.sigma_intensity);
     let range: Vec<f32> = (0..=BINS).map(|b| {
         let d = b as f32 / BINS as f32;
@@ -418,10 +421,10 @@ mod tests {
                                 }
                                 let j = yy as usize * w + xx as usize;
                                 let space = (-((dx * dx + dy * dy) as f32) / (2.0 * p.sigma_space * p.sigma_space)).exp();
-                                let bin = ((guide.data[j] - guide.data[i]).abs() * 4096.0).min(4096.0) as usize;
-                                let d = bin as f32 / 4096.0;
+                                let bin = ((guide.data[j] - guide.data[i]).abs() * BINS as f32).min(BINS as f32) as usize;
+                                let d = bin as f32 / BINS as f32;
                                 let wt = space * (-d * d * k_int).exp() * if visible[j] > 0.0 { 1.0 } else { 0.01 };
-                                if wt >= 1e-4 {
+                                if wt >= NEGLIGIBLE {
                                     pairs.push((src.data[c * n + j], wt));
                                 }
                             }
