@@ -5,6 +5,7 @@
 use epiflow::warp::Kernel;
 use epiflow::energy::gradient::GradientConstancy;
 use epiflow::energy::intensity::Intensity;
+use epiflow::energy::epipolar::sampson::Sampson;
 use epiflow::energy::smoothness::Smoothness;
 use epiflow::energy::{Curvature, Energy, EnergyParams, Frame, Level, Term};
 use epiflow::flow::Flow;
@@ -64,12 +65,14 @@ fn bench() {
         Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, Kernel::Bilinear)),
         Box::new(Intensity::normalised(params.intensity, params.data_penalty, params.zeta, params.intensity_kernel).linearised(true)),
         Box::new(GradientConstancy::normalised(params.gradient, params.data_penalty, params.zeta, params.gradient_kernel).linearised(true)),
+        // `auto`'s term on a rigid scene: a forward translation's F, the log penalty's cut-off.
+        Box::new(Sampson::given(1.0, 0.5, nalgebra::Matrix3::new(0.0, -1.0, 0.5 * h as f64, 1.0, 0.0, -0.5 * w as f64, -0.5 * h as f64, 0.5 * w as f64, 0.0)).with_cut(0.25)),
     ];
     // The linearised terms at the flow they were linearised at (`--linearize true`).
     for t in &mut terms {
         t.restage(&level, &flow);
     }
-    let labels = ["", "", "", " (bilinear)", " (linearised)", " (linearised)"];
+    let labels = ["", "", "", " (bilinear)", " (linearised)", " (linearised)", ""];
     for (t, label) in terms.iter().zip(labels) {
         let ms = median((0..reps).map(|_| time(&mut || { grad.clear(); t.eval(&level, &flow, &mut grad); })).collect());
         let cms = median((0..reps).map(|_| time(&mut || { c.clear(); t.curvature(&level, &flow, &mut c); })).collect());

@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 /// Keeps the denominator positive at the epipoles and for F = 0.
-const DEN_EPS: f64 = 1e-18;
+pub(crate) const DEN_EPS: f64 = 1e-18;
 
 /// The parts of the Sampson distance r = a/√b of (x, y) ↦ (xp, yp): Fp, Fᵀq, the algebraic
 /// residual a = qᵀFp and the denominator b = (Fp)₁² + (Fp)₂² + (Fᵀq)₁² + (Fᵀq)₂² (+ a guard).

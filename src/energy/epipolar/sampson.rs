@@ -17,6 +17,8 @@ use std::sync::Arc;
 use crate::energy::{sum_rows, Frame, Level, Term};
 use crate::flow::Flow;
 use nalgebra::Matrix3;
+use wide::f64x4;
+use super::distance::DEN_EPS;
 
 /// Largest |flow| component below which mode `f` does not fit F (the fit would be arbitrary).
 const MIN_FLOW_PX: f32 = 0.5;
@@ -147,31 +149,148 @@ impl Term for Sampson {
         // from the s/c → 0 where ln_1p is needed.
         let ln_cut = if cut > 0.0 { cut.ln() } else { 0.0 };
         let (u, v) = (flow.u(), flow.v());
+        let penalty = Penalty { eps2, cut, ln_cut };
+        let lanes = self.which.is_empty().then(|| Lanes::new(&self.fs[0]));
         let total = sum_rows(grad, |y, gu, gv| {
-            let mut acc = 0.0;
-            for x in 0..width {
-                let i = y * width + x;
-                let wi = corr.w[i] as f64;
-                if wi == 0.0 {
-                    continue;
-                }
-                let f = match self.which.get(i) {
-                    None => &self.fs[0],
-                    Some(&NO_MOTION) => continue,
-                    Some(&j) => &self.fs[j as usize],
-                };
-                let (xf, yf) = (x as f64, y as f64);
-                let (r, dx, dy) = residual(f, xf, yf, xf + u[i] as f64, yf + v[i] as f64);
-                let s = (r * r + eps2).sqrt();
-                let (rho, drho) = if cut > 0.0 { (cut * ((cut + s).ln() - ln_cut), (r / s) * cut / (cut + s)) } else { (s, r / s) };
-                acc += wi * rho;
-                let dr = k * wi * drho;
-                gu[x] += (dr * dx) as f32;
-                gv[x] += (dr * dy) as f32;
+            let row = Row { y, u: &u[y * width..(y + 1) * width], v: &v[y * width..(y + 1) * width], w: &corr.w[y * width..(y + 1) * width], k, penalty };
+            match &lanes {
+                // One F for every pixel: four pixels at a time.
+                Some(lanes) => lanes.row(&row, gu, gv),
+                None => row.scalar(|x| match self.which[y * width + x] {
+                    NO_MOTION => None,
+                    j => Some(&self.fs[j as usize]),
+                }, gu, gv),
             }
-            acc
         });
         k * total
+    }
+}
+
+/// One row of the term's sum: the flow's and the weights' row `y`, the factor k = μ/Σw and the
+/// penalty.
+struct Row<'a> {
+    y: usize,
+    u: &'a [f32],
+    v: &'a [f32],
+    w: &'a [f32],
+    k: f64,
+    penalty: Penalty,
+}
+
+impl Row<'_> {
+    /// Σ wᵢρ(rᵢ) over the row, with k·wᵢ·ρ'(rᵢ)·∂rᵢ added to the gradient's row, pixel by
+    /// pixel, each under its own F (`f_at(x)`; None: no constraint). Pixels of zero weight are
+    /// skipped.
+    fn scalar<'f>(&self, f_at: impl Fn(usize) -> Option<&'f Matrix3<f64>>, gu: &mut [f32], gv: &mut [f32]) -> f64 {
+        let mut acc = 0.0;
+        let yf = self.y as f64;
+        for x in 0..self.u.len() {
+            let wi = self.w[x] as f64;
+            if wi == 0.0 {
+                continue;
+            }
+            let Some(f) = f_at(x) else { continue };
+            let xf = x as f64;
+            let (r, dx, dy) = residual(f, xf, yf, xf + self.u[x] as f64, yf + self.v[x] as f64);
+            let (rho, drho) = self.penalty.scalar(r);
+            acc += wi * rho;
+            let dr = self.k * wi * drho;
+            gu[x] += (dr * dx) as f32;
+            gv[x] += (dr * dy) as f32;
+        }
+        acc
+    }
+}
+
+/// ρ and ρ' of the term's penalty (see [`Sampson::with_cut`]).
+#[derive(Clone, Copy)]
+struct Penalty {
+    eps2: f64,
+    cut: f64,
+    ln_cut: f64,
+}
+
+impl Penalty {
+    #[inline]
+    fn scalar(self, r: f64) -> (f64, f64) {
+        let s = (r * r + self.eps2).sqrt();
+        if self.cut > 0.0 {
+            (self.cut * ((self.cut + s).ln() - self.ln_cut), (r / s) * self.cut / (self.cut + s))
+        } else {
+            (s, r / s)
+        }
+    }
+
+    /// [`Penalty::scalar`] of four residuals, with the same operations in the same order: ρ' is
+    /// the scalar's to the bit, ρ its value to rounding, since `wide`'s logarithm is not libm's.
+    #[inline(always)]
+    fn lanes(self, r: f64x4) -> (f64x4, f64x4) {
+        let s = (r * r + f64x4::splat(self.eps2)).sqrt();
+        if self.cut > 0.0 {
+            let c = f64x4::splat(self.cut);
+            (c * ((c + s).ln() - f64x4::splat(self.ln_cut)), (r / s) * c / (c + s))
+        } else {
+            (s, r / s)
+        }
+    }
+}
+
+/// The Sampson distance of four pixels at a time under one F, with the same operations in the
+/// same order as [`residual`] (so the same bits): the term's hot loop on rigid scenes, where
+/// the scalar loop took about as long as the photometric terms together (KITTI 2012).
+struct Lanes {
+    f: [[f64x4; 3]; 3],
+}
+
+impl Lanes {
+    fn new(f: &Matrix3<f64>) -> Self {
+        Lanes { f: std::array::from_fn(|i| std::array::from_fn(|j| f64x4::splat(f[(i, j)]))) }
+    }
+
+    /// r and (∂r/∂x', ∂r/∂y') of four correspondences (x, y) ↦ (xp, yp).
+    #[inline(always)]
+    fn residual(&self, x: f64x4, y: f64x4, xp: f64x4, yp: f64x4) -> (f64x4, f64x4, f64x4) {
+        let f = &self.f;
+        let fp = [0, 1, 2].map(|i| f[i][0] * x + f[i][1] * y + f[i][2]);
+        let ftq = [0, 1, 2].map(|j| f[0][j] * xp + f[1][j] * yp + f[2][j]);
+        let a = xp * fp[0] + yp * fp[1] + fp[2];
+        let b = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1] + f64x4::splat(DEN_EPS);
+        let inv_sb = f64x4::ONE / b.sqrt();
+        let r = a * inv_sb;
+        let d = |j: usize| (fp[j] - r * inv_sb * (ftq[0] * f[j][0] + ftq[1] * f[j][1])) * inv_sb;
+        (r, d(0), d(1))
+    }
+
+    /// [`Row::scalar`] under this F, four pixels at a time: the same gradient to the bit, and
+    /// the same sum to rounding (added in the scalar loop's order).
+    fn row(&self, row: &Row, gu: &mut [f32], gv: &mut [f32]) -> f64 {
+        let mut acc = 0.0;
+        let yv = f64x4::splat(row.y as f64);
+        let len = row.u.len();
+        for x0 in (0..len).step_by(4) {
+            let n = (len - x0).min(4);
+            if row.w[x0..x0 + n].iter().all(|&wi| wi == 0.0) {
+                continue;
+            }
+            // A short last block repeats its last pixel, whose extra lanes are not read.
+            let lane = |s: &[f32]| f64x4::from(std::array::from_fn::<f64, 4, _>(|l| s[x0 + l.min(n - 1)] as f64));
+            let xv = f64x4::from(std::array::from_fn::<f64, 4, _>(|l| (x0 + l.min(n - 1)) as f64));
+            let wv = lane(row.w);
+            let (r, dx, dy) = self.residual(xv, yv, xv + lane(row.u), yv + lane(row.v));
+            let (rho, drho) = row.penalty.lanes(r);
+            let dr = f64x4::splat(row.k) * wv * drho;
+            let (wrho, gx, gy) = ((wv * rho).to_array(), (dr * dx).to_array(), (dr * dy).to_array());
+            let wa = wv.to_array();
+            for l in 0..n {
+                if wa[l] == 0.0 {
+                    continue;
+                }
+                acc += wrho[l];
+                gu[x0 + l] += gx[l] as f32;
+                gv[x0 + l] += gy[l] as f32;
+            }
+        }
+        acc
     }
 }
 
@@ -179,6 +298,34 @@ impl Term for Sampson {
 mod tests {
     use super::*;
     use crate::energy::check;
+
+    /// The four-lane row under one F is the scalar row's: the same gradient bits, and the same
+    /// sum to 1e-14 relative (only the logarithm differs, `wide`'s against libm's), for rows of
+    /// every length mod 4, with zero weights among them, both penalties.
+    #[test]
+    fn lanes_are_the_scalar_row() {
+        let mut rng = data_synth::rng::Rng::new(21);
+        let f = Matrix3::from_fn(|_, _| rng.uniform_in(-1.0, 1.0)) * 0.01;
+        let lanes = Lanes::new(&f);
+        for len in [1, 2, 3, 4, 5, 7, 8, 13, 64] {
+            for cut in [0.0, 0.25] {
+                let mut field = |s: f64| (0..len).map(|_| (rng.normal() * s) as f32).collect::<Vec<f32>>();
+                let (u, v) = (field(6.0), field(6.0));
+                let w: Vec<f32> = (0..len).map(|x| if x % 3 == 1 { 0.0 } else { (x as f32 * 0.37).sin().abs() + 0.1 }).collect();
+                let row = Row { y: 17, u: &u, v: &v, w: &w, k: 0.3, penalty: Penalty { eps2: 0.25, cut, ln_cut: if cut > 0.0 { f64::ln(cut) } else { 0.0 } } };
+                let (mut gu, mut gv) = (field(1.0), field(1.0));
+                let (mut hu, mut hv) = (gu.clone(), gv.clone());
+                let a = row.scalar(|_| Some(&f), &mut gu, &mut gv);
+                let b = lanes.row(&row, &mut hu, &mut hv);
+                assert!((a - b).abs() <= 1e-14 * a.abs(), "len {len} cut {cut}: {a} against {b}");
+                assert_eq!(gu.iter().map(|g| g.to_bits()).collect::<Vec<_>>(), hu.iter().map(|g| g.to_bits()).collect::<Vec<_>>(), "len {len} cut {cut}");
+                assert_eq!(gv.iter().map(|g| g.to_bits()).collect::<Vec<_>>(), hv.iter().map(|g| g.to_bits()).collect::<Vec<_>>(), "len {len} cut {cut}");
+                if cut == 0.0 {
+                    assert_eq!(a.to_bits(), b.to_bits(), "len {len}: without the logarithm the sums are the same bits");
+                }
+            }
+        }
+    }
 
     #[test]
     fn gradient_matches_finite_differences() {
