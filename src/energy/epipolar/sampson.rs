@@ -273,7 +273,10 @@ impl Lanes {
                 continue;
             }
             // A short last block repeats its last pixel, whose extra lanes are not read.
-            let lane = |s: &[f32]| f64x4::from(std::array::from_fn::<f64, 4, _>(|l| s[x0 + l.min(n - 1)] as f64));
+            let lane = |s: &[f32]| match s.get(x0..x0 + 4) {
+                Some(&[a, b, c, d]) => f64x4::from([a as f64, b as f64, c as f64, d as f64]),
+                _ => f64x4::from(std::array::from_fn::<f64, 4, _>(|l| s[x0 + l.min(n - 1)] as f64)),
+            };
             let xv = f64x4::from(std::array::from_fn::<f64, 4, _>(|l| (x0 + l.min(n - 1)) as f64));
             let wv = lane(row.w);
             let (r, dx, dy) = self.residual(xv, yv, xv + lane(row.u), yv + lane(row.v));
@@ -281,6 +284,15 @@ impl Lanes {
             let dr = f64x4::splat(row.k) * wv * drho;
             let (wrho, gx, gy) = ((wv * rho).to_array(), (dr * dx).to_array(), (dr * dy).to_array());
             let wa = wv.to_array();
+            if n == 4 && wa.iter().all(|&wi| wi != 0.0) {
+                // The common block, without a test per pixel.
+                for l in 0..4 {
+                    acc += wrho[l];
+                    gu[x0 + l] += gx[l] as f32;
+                    gv[x0 + l] += gy[l] as f32;
+                }
+                continue;
+            }
             for l in 0..n {
                 if wa[l] == 0.0 {
                     continue;
