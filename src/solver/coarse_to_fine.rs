@@ -806,7 +806,7 @@ mod tests {
         assert_eq!(cfg.rematch_join, 4);
         assert_eq!(join_level(&big, &cfg), 4);
         assert_eq!(join_level(&big, &RefineConfig::preset(crate::solver::Preset::Fast)), 0);
-        assert_eq!(join_level(&big, &RefineConfig::preset(crate::solver::Preset::Accurate)), 0);
+        assert_eq!(join_level(&big, &RefineConfig::preset(crate::solver::Preset::Accurate)), 4);
         // 40×28 at 0.85 down to 16 px a side: short sides 28, 24, 21, 18, 16, five levels, so none
         // above the join.
         assert_eq!(level_count(40, 28, cfg.min_side, cfg.scale_factor), 5);

@@ -140,8 +140,7 @@ pub struct RefineConfig {
     /// The second solve of `rematch` starts its backward flow from the same pass run on the first
     /// solve's backward flow, where that agrees with the pass's forward flow on clearly more pixels
     /// than the negated forward flow does (else from the negation). Measured on the 32 real pairs:
-    /// Sintel clean 3.803 → 3.230, final 10.644 → 9.764, Chairs 2.439 → 2.441. Off in
-    /// `Preset::Accurate`, whose two stages a level lost by it (Sintel clean 3.673 → 4.029).
+    /// Sintel clean 3.803 → 3.230, final 10.644 → 9.764, Chairs 2.439 → 2.441.
     #[serde(default = "yes")]
     pub rematch_backward: bool,
     /// The second solve of `rematch` runs this fraction of the first solve's iterations on each
@@ -322,10 +321,9 @@ pub enum Preset {
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
     /// The defaults with two warping stages a level (the occlusion masks recomputed between
-    /// them), and the second solve's backward flow started from the negated forward flow (see
-    /// `rematch_backward`). Two to three times the default's time; better on Flying Chairs, level
-    /// on Middlebury and Yosemite, worse on Sintel, KITTI 2012 and the stereo pair; its accuracy
-    /// per group is in the README.
+    /// them). About twice the default's time; better on Flying Chairs and Sintel final, level on
+    /// Middlebury and Yosemite, worse on Sintel clean, KITTI 2012 and the stereo pair; its
+    /// accuracy per group is in the README.
     Accurate,
 }
 
@@ -347,7 +345,7 @@ impl RefineConfig {
                 rematch_join: 0,
                 ..d
             },
-            Preset::Accurate => RefineConfig { stages: 2, rematch_backward: false, rematch_iteration_scale: 1.0, rematch_join: 0, ..d },
+            Preset::Accurate => RefineConfig { stages: 2, ..d },
         }
     }
 
@@ -463,18 +461,16 @@ impl RefineConfig {
 mod tests {
     use super::*;
 
-    /// The second solve's iterations are the first's scaled and rounded, never 0; the presets
-    /// that keep the whole budget (fast, accurate) give the first solve's own.
+    /// The second solve's iterations are the first's scaled and rounded, never 0; the fast
+    /// preset, which keeps the whole budget, gives the first solve's own.
     #[test]
     fn the_second_solve_runs_a_fraction_of_the_iterations() {
         let d = RefineConfig::default();
         assert_eq!((d.rematch_iterations(d.iterations), d.rematch_iterations(d.penultimate_iterations)), (7, 14));
         let few = RefineConfig { rematch_iteration_scale: 0.1, ..d.clone() };
         assert_eq!((few.rematch_iterations(1), few.rematch_iterations(4), few.rematch_iterations(16)), (1, 1, 2));
-        for p in [Preset::Fast, Preset::Accurate] {
-            let c = RefineConfig::preset(p);
-            assert_eq!((c.rematch_iterations(c.iterations), c.rematch_iterations(c.penultimate_iterations)), (c.iterations, c.penultimate_iterations), "{p:?}");
-        }
+        let c = RefineConfig::preset(Preset::Fast);
+        assert_eq!((c.rematch_iterations(c.iterations), c.rematch_iterations(c.penultimate_iterations)), (c.iterations, c.penultimate_iterations));
         for bad in [0.0, -0.5, 1.01, f32::NAN] {
             assert!(RefineConfig { rematch_iteration_scale: bad, ..d.clone() }.validate().is_err(), "{bad}");
         }

@@ -268,7 +268,7 @@ pub struct Settings {
     pub rematch_levels: Option<usize>,
     /// The level (0 the finest) where the re-match's pass starts from the first solve's flow and a
     /// clear win of the second solve is taken, its finer levels then solved once (default 4; 0 in
-    /// --preset fast and accurate: both solves always go on to the finest level).
+    /// --preset fast: both solves always go on to the finest level).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_join: Option<usize>,
     /// The second solve of the re-match runs only if the pass moved at least this fraction of
@@ -277,11 +277,11 @@ pub struct Settings {
     pub rematch_trigger: Option<f32>,
     /// Whether the second solve of the re-match may start its backward flow from the same pass
     /// run on the first solve's backward flow, where that agrees better with the forward flow
-    /// than its negation (default true; false in --preset accurate).
+    /// than its negation (default true).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_backward: Option<bool>,
     /// The fraction of the first solve's iterations that the second solve of the re-match runs
-    /// on each level but its finest, in (0, 1] (default 0.7; 1 in --preset fast and accurate).
+    /// on each level but its finest, in (0, 1] (default 0.7; 1 in --preset fast).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_iteration_scale: Option<f32>,
     /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
