@@ -8,10 +8,10 @@
 //! 90 % of the texture weight lies within [`RIGID_P90_PX`] of its epipolar lines:
 //!   q₀.₉ = min { r : Σ_{|rᵢ| ≤ r} wᵢ ≥ 0.9 Σ wᵢ },   rᵢ = Sampson distance / scale (full-res px).
 //! A moving object is an outlier to the camera's F wherever its motion leaves the epipolar lines;
-//! a tenth of the textured pixels more than 0.38 px off them is a second motion, not noise, on
+//! a tenth of the textured pixels more than 0.365 px off them is a second motion, not noise, on
 //! flows as accurate as the solver's on rigid scenes (KITTI 2012, Middlebury's static sequences:
-//! 0.07–0.35 px; moving parts: 0.41 px and up, measured on the first level of at least 0.7 of
-//! full resolution; see the README).
+//! 0.07–0.36 px; moving parts: 0.38 px and up, measured on the first level of at least 0.7 of
+//! full resolution; see [`RIGID_P90_PX`]).
 
 use rayon::prelude::*;
 use super::gram::Correspondences;
@@ -21,7 +21,14 @@ use crate::flow::Flow;
 
 /// Largest 90th percentile of the texture-weighted Sampson distances (full-resolution pixels) of
 /// a rigid scene.
-pub const RIGID_P90_PX: f64 = 0.38;
+///
+/// Measured at 1c8ab15 on the 32 pairs of `../shared/data`, on the level where the test is
+/// taken: the pairs found rigid measure up to 0.336 px under the default settings (Chairs
+/// 0000002), 0.356 under `Preset::Fast` (KITTI 2012 000045) and 0.315 under
+/// `Preset::Accurate`. The least of the others is Middlebury's Dimetrodon, 0.399 under the
+/// default and 0.376 under the accurate preset, where F costs it 0.108 → 0.291 px EPE. The bound
+/// lies in that narrow gap.
+pub const RIGID_P90_PX: f64 = 0.365;
 
 /// The weighted `q`-quantile of |Sampson distance| (full-resolution px) of `flow` (on a level of
 /// `scale`) to the F fitted to it; None when nothing moves or nothing can be fitted.
