@@ -321,8 +321,8 @@ pub enum Preset {
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
     /// The defaults with two warping stages a level (the occlusion masks recomputed between
-    /// them). About twice the default's time; better on Flying Chairs and Sintel final, level on
-    /// Middlebury and Yosemite, worse on Sintel clean, KITTI 2012 and the stereo pair; its
+    /// them). About twice the default's time; better on Middlebury, Flying Chairs and Sintel
+    /// final, level on Yosemite, worse on Sintel clean, KITTI 2012 and the stereo pair; its
     /// accuracy per group is in the README.
     Accurate,
 }
