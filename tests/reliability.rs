@@ -136,12 +136,12 @@ fn outputs_are_checked_before_the_work_and_written_all_together_or_not_at_all() 
 #[test]
 fn memory_is_checked_from_the_header_before_anything_is_decoded() {
     let d = Scratch::new("rel-memory");
-    // An all-black 8192×8192 pair: a few hundred KB on disk, about 18 GB to solve.
+    // An all-black 8192×8192 pair: a few hundred KB on disk, about 17 GiB to solve.
     let big = d.join("big.png");
     gray_png(&big, 8192, 8192, 0);
     let cap = 300 << 20;
     let out = capped(cap).arg("refine").arg("--pair").arg(&big).arg(&big).arg("-o").arg(d.join("o.flo")).args(["--max-memory", "4G"]).output().unwrap();
-    refused(out, "need about 18.2 GB");
+    refused(out, "need about 16.9 GiB of memory to solve, more than the 4.0 GiB that --max-memory allows");
     // Larger than any frame the reader takes: refused from the header, under the same cap.
     let huge = d.join("huge.png");
     std::fs::write(&huge, png_header_only(16384, 16384)).unwrap();

@@ -53,13 +53,19 @@ pub fn check(width: usize, height: usize, cfg: &RefineConfig) -> Result<()> {
     }
 }
 
-/// Bytes in the units a person reads: "1.5 GB", "320 MB".
+/// Bytes in the units a person reads, powers of 1024 as [`parse_size`] takes them, so that a
+/// bound given as `8G` reads back as "8.0 GiB": "1.5 GiB", "320 MiB", "4 KiB", "1000 bytes".
 pub fn human(bytes: u64) -> String {
     let b = bytes as f64;
-    if b >= 1e9 {
-        format!("{:.1} GB", b / 1e9)
+    let k = 1024.0;
+    if b >= k * k * k {
+        format!("{:.1} GiB", b / (k * k * k))
+    } else if b >= k * k {
+        format!("{:.0} MiB", b / (k * k))
+    } else if b >= k {
+        format!("{:.0} KiB", b / k)
     } else {
-        format!("{:.0} MB", (b / 1e6).max(1.0))
+        format!("{bytes} bytes")
     }
 }
 
@@ -97,10 +103,14 @@ mod tests {
         for bad in ["", "G", "-1G", "nan", "1e40", "8X"] {
             assert!(parse_size(bad).is_err(), "{bad}");
         }
+        // A size reads back in the units it was given in.
+        for (given, shown) in [("8G", "8.0 GiB"), ("1.5GiB", "1.5 GiB"), ("512M", "512 MiB"), ("1K", "1 KiB"), ("1000", "1000 bytes")] {
+            assert_eq!(human(parse_size(given).unwrap()), shown);
+        }
         let cfg = RefineConfig { max_memory: Some(1 << 30), ..Default::default() };
-        // 8192×8192 needs about 18 GB: refused, naming the estimate and the flag.
+        // 8192×8192 needs about 17 GiB: refused, naming the estimate, the bound and the flag.
         let m = check(8192, 8192, &cfg).unwrap_err().to_string();
-        assert!(m.contains("18.2 GB") && m.contains("--max-memory"), "{m}");
+        assert!(m.contains("need about 16.9 GiB") && m.contains("than the 1.0 GiB that --max-memory allows"), "{m}");
         assert!(check(640, 480, &cfg).is_ok());
         // The estimate grows with the pixels, and with the backward flow.
         let back = RefineConfig { backward: true, ..cfg.clone() };
