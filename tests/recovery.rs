@@ -165,7 +165,7 @@ fn initial_flow_is_used_when_right_and_rejected_when_wrong() {
 
 /// Each preset recovers the exact flow of data_synth scenes within its bound: the mean EPE over
 /// four 192×144 scenes (seed 77, 0–3 moving objects) from the built-in network's start, which is
-/// at 2.9 px alone. Measured: default 0.368, fast 0.578, accurate 0.350 (the bounds leave 17–22 %).
+/// at 2.9 px alone. Measured: default 0.368, fast 0.578, accurate 0.366 (the bounds leave 12–22 %).
 #[test]
 fn each_preset_recovers_synthetic_flows_within_its_bound() {
     let (w, h) = (192, 144);

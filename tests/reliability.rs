@@ -297,6 +297,8 @@ fn settings_that_would_run_without_end_are_refused() {
     let refine = |flag: &str, value: &str| bin().arg("refine").arg("--pair").arg(&a).arg(&b).arg("-o").arg(d.join("o.flo")).arg(format!("{flag}={value}")).output().unwrap();
     refused(refine("--median", "1000"), "median radius 1000 is more than the 10");
     refused(refine("--stages", "100000"), "stages 100000 is more than the 10");
+    refused(refine("--finest-stages", "100000"), "finest stages 100000 is more than the 10");
+    refused(refine("--finest-stages", "0"), "finest stages");
     refused(refine("--precondition-iterations", "100000"), "precondition iterations 100000 is more than the 200");
     refused(refine("--iterations", "1000000"), "is more than the 1000");
     for bad in ["NaN", "-3", "7"] {

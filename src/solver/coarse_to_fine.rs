@@ -493,7 +493,8 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             (false, _) => Backward::Carry,
         };
         let lr;
-        let solve = |f, b| solve_level(frames, f, b, cfg, iterations, scale, l, backward);
+        let stages = if l == finest { cfg.finest_stages } else { cfg.stages };
+        let solve = |f, b| solve_level(frames, f, b, cfg, (iterations, stages), scale, l, backward);
         let other;
         ((fwd, bwd, lr), other) = match alt.take() {
             // The two paths are independent until they are compared: side by side, since their
@@ -695,15 +696,15 @@ enum Backward {
     Output,
 }
 
-/// The warping stages of one level (the masks are recomputed between stages); `iterations` are
-/// the (forward, backward) L-BFGS iterations per stage.
+/// The `stages` warping stages of one level (the masks are recomputed between stages);
+/// `iterations` are the (forward, backward) L-BFGS iterations per stage.
 #[allow(clippy::too_many_arguments)]
-fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, (iterations, backward_iterations): (u64, u64), scale: f32, index: usize, backward: Backward) -> Result<LevelResult> {
+fn solve_level((f1, f2): &(Frame, Frame), mut fwd: Flow, mut bwd: Flow, cfg: &RefineConfig, ((iterations, backward_iterations), stages): ((u64, u64), usize), scale: f32, index: usize, backward: Backward) -> Result<LevelResult> {
     let t0 = Instant::now();
     let mut lr = LevelReport { level: index, width: f1.image.width, height: f1.image.height, ..Default::default() };
     let guided = cfg.guided_median.radius > 0 && scale >= cfg.guided_median.min_scale;
-    for stage in 0..cfg.stages {
-        let last = stage + 1 == cfg.stages;
+    for stage in 0..stages {
+        let last = stage + 1 == stages;
         // `Output`: the stage runs as `Drop` does, so the forward flow is Drop's to the bit; the
         // backward flow is then solved from the level's carried one (see `Output`).
         let output = (last && backward == Backward::Output && cfg.solves_backward()).then(|| bwd.clone());
@@ -793,6 +794,25 @@ mod tests {
         match refine(&a.image, &b.image, &cfg(most + 1), None) {
             Err(Error::Invalid(m)) => assert!(m.contains("at most 5 levels"), "{m}"),
             other => panic!("expected an error, got {:?}", other.map(|r| r.report.levels.len())),
+        }
+    }
+
+    /// `finest_stages` warping stages on the finest level and `stages` on the others (the
+    /// accurate preset's two and one), each stage a forward run of its own.
+    #[test]
+    fn the_finest_level_runs_its_own_number_of_stages() {
+        let mut rng = Rng::new(5);
+        let (a, b) = (check::random_frame(&mut rng, 48, 40), check::random_frame(&mut rng, 48, 40));
+        for (stages, finest_stages) in [(2, 1), (1, 2), (3, 3)] {
+            let cfg = RefineConfig { stages, finest_stages, rematch: false, ..RefineConfig::default() };
+            let report = refine(&a.image, &b.image, &cfg, None).unwrap().report;
+            let forward_stages = |l: &LevelReport| l.solves.iter().filter(|s| s.direction == "forward").map(|s| s.stage + 1).collect::<Vec<_>>();
+            let (finest, coarser) = report.levels.split_last().expect("levels");
+            assert_eq!((finest.level, forward_stages(finest)), (0, (1..=finest_stages).collect()), "{stages}/{finest_stages}");
+            assert!(coarser.len() >= 2);
+            for l in coarser {
+                assert_eq!(forward_stages(l), (1..=stages).collect::<Vec<_>>(), "level {}, {stages}/{finest_stages}", l.level);
+            }
         }
     }
 

@@ -30,6 +30,12 @@ pub struct RefineConfig {
     pub skip_finest: usize,
     /// Warping stages per level (occlusion masks are recomputed between stages).
     pub stages: usize,
+    /// Warping stages at the finest solved level. `Preset::Accurate` solves the other levels in
+    /// two stages and this one in one: measured at 0751817, a second stage there took half as
+    /// much time again, for Middlebury 0.222 → 0.219 and Chairs 2.342 → 2.329 while Sintel
+    /// clean, KITTI 2012 and the stereo pair lost as much (see `docs/findings.md`).
+    #[serde(default = "one")]
+    pub finest_stages: usize,
     /// With linearised data terms (`EnergyParams::linearize`): how many times each solve
     /// linearises them, at evenly spaced iterations (the first at its start). 3 by measurement
     /// (Middlebury, every level linearised, 10 iterations: 1 → 0.260, 2 → 0.252, 3 → 0.251;
@@ -275,6 +281,7 @@ impl Default for RefineConfig {
             levels: None,
             skip_finest: 0,
             stages: 1,
+            finest_stages: 1,
             linearizations: 3,
             linearize_min_scale: 0.3,
             iterations: 10,
@@ -320,10 +327,10 @@ pub enum Preset {
     /// DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo pair, 0.7 on
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
-    /// The defaults with two warping stages a level (the occlusion masks recomputed between
-    /// them). About twice the default's time; better on Middlebury, Flying Chairs and Sintel
-    /// final, level on Yosemite, worse on Sintel clean, KITTI 2012 and the stereo pair; its
-    /// accuracy per group is in the README.
+    /// The defaults with two warping stages on every level but the finest (the occlusion masks
+    /// recomputed between them). Better on Middlebury, Flying Chairs and Sintel final, level on
+    /// Yosemite, worse on Sintel clean, KITTI 2012 and the stereo pair; its accuracy and time
+    /// per group are in the README.
     Accurate,
 }
 
@@ -345,7 +352,7 @@ impl RefineConfig {
                 rematch_join: 0,
                 ..d
             },
-            Preset::Accurate => RefineConfig { stages: 2, ..d },
+            Preset::Accurate => RefineConfig { stages: 2, finest_stages: 1, ..d },
         }
     }
 
@@ -397,8 +404,8 @@ impl RefineConfig {
         if self.min_side < 4 {
             return Err(Error::Invalid("min_side must be at least 4".into()));
         }
-        if self.stages == 0 || self.memory == 0 || self.backward_every == 0 || self.rematch_levels == 0 {
-            return Err(Error::Invalid("stages, memory, backward_every and rematch_levels must be positive".into()));
+        if self.stages == 0 || self.finest_stages == 0 || self.memory == 0 || self.backward_every == 0 || self.rematch_levels == 0 {
+            return Err(Error::Invalid("stages, finest stages, memory, backward_every and rematch_levels must be positive".into()));
         }
         if self.rematch_join > 0 && self.rematch_join + 1 >= self.rematch_levels {
             return Err(Error::Invalid(format!(
@@ -430,8 +437,9 @@ impl RefineConfig {
         if self.levels == Some(0) {
             return Err(Error::Invalid("levels must be positive".into()));
         }
-        let bounded: [(&str, u64, u64); 9] = [
+        let bounded: [(&str, u64, u64); 10] = [
             ("stages", self.stages as u64, limits::STAGES as u64),
+            ("finest stages", self.finest_stages as u64, limits::STAGES as u64),
             ("iterations", self.iterations, limits::ITERATIONS),
             ("finest iterations", self.finest_iterations, limits::ITERATIONS),
             ("penultimate iterations", self.penultimate_iterations, limits::ITERATIONS),

@@ -162,6 +162,9 @@ pub struct Settings {
     /// Warping stages per level. [default: 1]
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub stages: Option<usize>,
+    /// Warping stages at the finest level. [default: 1]
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub finest_stages: Option<usize>,
     /// L-BFGS iterations per stage at the coarser levels. [default: 10]
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Pyramid and solver"))]
     pub iterations: Option<u64>,
@@ -324,6 +327,7 @@ impl Settings {
         set!(c.linearizations, self.linearizations);
         set!(c.linearize_min_scale, self.linearize_min_scale);
         set!(c.stages, self.stages);
+        set!(c.finest_stages, self.finest_stages);
         set!(c.iterations, self.iterations);
         set!(c.finest_iterations, self.finest_iterations);
         set!(c.skip_below_finest, self.skip_below_finest);
