@@ -31,8 +31,8 @@ pub struct RefineConfig {
     /// Warping stages per level (occlusion masks are recomputed between stages).
     pub stages: usize,
     /// Warping stages at the finest solved level. `Preset::Accurate` solves the other levels in
-    /// two stages and this one in one: measured at 0751817, a second stage there took half as
-    /// much time again, for Middlebury 0.222 → 0.219 and Chairs 2.342 → 2.329 while Sintel
+    /// two stages and this one in one: measured at e2c7741, a second stage there took a sixth
+    /// more time, for Middlebury 0.222 → 0.219 and Chairs 2.342 → 2.329 while Sintel
     /// clean, KITTI 2012 and the stereo pair lost as much (see `docs/findings.md`).
     #[serde(default = "one")]
     pub finest_stages: usize,
