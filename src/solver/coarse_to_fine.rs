@@ -447,12 +447,13 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             continue;
         }
         let penultimate = l == finest + cfg.skip_below_finest + 1;
-        let iterations = if l == finest {
-            (cfg.finest_iterations, cfg.finest_iterations)
+        // The level's work: (forward, backward) iterations per stage, and its stages.
+        let budget = if l == finest {
+            ((cfg.finest_iterations, cfg.finest_iterations), cfg.finest_stages)
         } else if penultimate {
-            (cfg.penultimate_iterations, cfg.iterations)
+            ((cfg.penultimate_iterations, cfg.iterations), cfg.stages)
         } else {
-            (cfg.iterations, cfg.iterations)
+            ((cfg.iterations, cfg.iterations), cfg.stages)
         };
         // The frames (with their derivatives) of this level, shared by both paths and the
         // comparison between them. A level is moved out of its pyramid once no restart can come
@@ -493,8 +494,7 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             (false, _) => Backward::Carry,
         };
         let lr;
-        let stages = if l == finest { cfg.finest_stages } else { cfg.stages };
-        let solve = |f, b| solve_level(frames, f, b, cfg, (iterations, stages), scale, l, backward);
+        let solve = |f, b| solve_level(frames, f, b, cfg, budget, scale, l, backward);
         let other;
         ((fwd, bwd, lr), other) = match alt.take() {
             // The two paths are independent until they are compared: side by side, since their
