@@ -17,7 +17,7 @@ use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::pyramid::{level_count, Pyramid};
+use crate::pyramid::{level_count, scaled, Pyramid};
 use std::borrow::Cow;
 use std::time::Instant;
 
@@ -200,7 +200,9 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // A pass that moved few pixels far found nothing the first solve lost (Middlebury: under 6 %
     // moved by more than 3 px on seven of eight pairs, and no second solve won there).
     if moved < cfg.rematch_trigger as f64 {
-        drop(start);
+        // The join level's frames would otherwise be held through the finer levels (592×444:
+        // about 4 MB, 15 B/px of the peak).
+        drop((start, frames_at_join));
         return finish(solve_on(first, second, cfg, upper, join, pyramids)?, RematchReport { moved, ..Default::default() }, rematch_seconds);
     }
     let t1 = Instant::now();
@@ -271,7 +273,7 @@ fn join_level(first: &Plane, cfg: &RefineConfig) -> usize {
     let join = cfg.rematch_join;
     // The start's fallback path from zero must be decided above the join (at the first level of
     // at least `init_fallback_scale`), since the descent hands over one path.
-    let width = (0..join).fold(first.width, |w, _| crate::pyramid::scaled(w, cfg.scale_factor));
+    let width = (0..join).fold(first.width, |w, _| scaled(w, cfg.scale_factor));
     let decided = width as f32 / first.width as f32 >= cfg.init_fallback_scale;
     // The levels passed through unsolved below it must lie inside the levels solved on from
     // it, which then skip them as a whole descent does.
@@ -388,12 +390,23 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
         _ => rayon::join(|| Pyramid::build(first, count, cfg.scale_factor), || Pyramid::build(second, count, cfg.scale_factor)),
     };
     let pyramid_seconds = tp.elapsed().as_secs_f64();
-    // The levels' sizes, kept apart from the planes: a skipped level's planes are dropped.
-    let mut sizes: Vec<(usize, usize)> = p1.levels.iter().map(|p| (p.width, p.height)).collect();
-    sizes[0] = (first.width, first.height);
+    // The levels' sizes by the pyramid's own rule, not from its planes: some are dropped below,
+    // or were by the descent that handed the pyramids over.
+    let sizes: Vec<(usize, usize)> =
+        std::iter::successors(Some((first.width, first.height)), |&(w, h)| Some((scaled(w, cfg.scale_factor), scaled(h, cfg.scale_factor)))).take(count).collect();
+    debug_assert!(p1.levels.iter().zip(&sizes).all(|(p, &s)| p.data.is_empty() || (p.width, p.height) == s));
+    let finest = cfg.skip_finest.min(count - 1);
+    // The levels just below the finest are passed through unsolved (`skip_below_finest`), as long
+    // as a coarser level was solved before them.
+    let passed = |l: usize| l > finest && l <= finest + cfg.skip_below_finest && l + 1 < count;
     // Level 0 is the caller's frames: the pyramid's copies are dropped here and taken again at the
-    // finest level, so that they are not held through the coarser ones (592×444: 2.1 MB).
-    (p1.levels[0], p2.levels[0]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
+    // finest level, so that they are not held through the coarser ones (592×444: 2.1 MB). The
+    // levels passed through are never read (not even after a restart, which passes them too):
+    // dropped now, since they would otherwise be held through the levels above them, the
+    // penultimate's two solves among them, where the memory peaks (592×444: 1.5 MB).
+    for l in std::iter::once(0).chain((1..count).filter(|&l| passed(l))) {
+        (p1.levels[l], p2.levels[l]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
+    }
     let (cw, ch) = sizes[count - 1];
     let init = init.map(|f| f.resized(cw, ch));
     let init_backward = init_backward.filter(|_| init.is_some()).map(|b| b.resized(cw, ch));
@@ -411,7 +424,6 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
     };
     let start = if init.is_some() { "init" } else { "zero" };
     let mut report = Report { optimizer: format!("{:?}", cfg.optimizer), start: start.into(), pyramid_seconds, rigid: span.verdict.0, rectified: span.verdict.1, ..Default::default() };
-    let finest = cfg.skip_finest.min(count - 1);
     let stop = span.stop.clamp(finest, count - 1);
     // A descent stops early only once `auto`'s rectified-stereo verdict is taken: one taken
     // below would restart the solve from the coarsest level, which a continuation from `stop`
@@ -435,13 +447,9 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             bwd = bwd.resized(w, h);
         }
         let scale = w as f32 / first.width as f32;
-        // The levels just below the finest are passed through unsolved (`skip_below_finest`),
-        // as long as a coarser level was solved before them: the flows have been resized to
-        // their grid above, and the next level resizes them on from it.
-        if l > finest && l <= finest + cfg.skip_below_finest && l + 1 < count {
-            // Never read again, not even after a restart, which skips it too: dropped, since it
-            // would otherwise be held through the finer levels (592×444: 1.5 MB of 78).
-            (p1.levels[l], p2.levels[l]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
+        // A level passed through unsolved: the flows have been resized to its grid above, and
+        // the next level resizes them on from it.
+        if passed(l) {
             // No frames of this level: a descent that stops here hands none over.
             held = None;
             continue;
