@@ -51,6 +51,12 @@ pub(crate) fn scaled(side: usize, factor: f32) -> usize {
     ((side as f32 * factor).ceil() as usize).max(1)
 }
 
+/// The sizes of the first `count` levels of a pyramid of `width`×`height` frames at factor η,
+/// finest first: the sizes [`Pyramid::build`] gives its planes, known without building them.
+pub fn level_sizes(width: usize, height: usize, count: usize, factor: f32) -> Vec<(usize, usize)> {
+    std::iter::successors(Some((width, height)), |&(w, h)| Some((scaled(w, factor), scaled(h, factor)))).take(count).collect()
+}
+
 /// Scales a plane by `factor` (sizes rounded up) after anti-alias blurring.
 pub fn downsample(src: &Plane, factor: f32) -> Plane {
     let sigma = ANTI_ALIAS * (1.0 / (factor * factor) - 1.0).max(0.0).sqrt();
@@ -144,6 +150,7 @@ mod tests {
         let p = Pyramid::build(&Plane::zeros(37, 20), 3, 0.5);
         let sizes: Vec<_> = p.levels.iter().map(|l| (l.width, l.height)).collect();
         assert_eq!(sizes, vec![(37, 20), (19, 10), (10, 5)]);
+        assert_eq!(level_sizes(37, 20, 3, 0.5), sizes);
     }
 
     #[test]

@@ -17,7 +17,7 @@ use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use crate::plane::Plane;
-use crate::pyramid::{level_count, scaled, Pyramid};
+use crate::pyramid::{level_count, level_sizes, Pyramid};
 use std::borrow::Cow;
 use std::time::Instant;
 
@@ -201,7 +201,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // moved by more than 3 px on seven of eight pairs, and no second solve won there).
     if moved < cfg.rematch_trigger as f64 {
         // The join level's frames would otherwise be held through the finer levels (592×444:
-        // about 4 MB, 15 B/px of the peak).
+        // 3.5 MB of the heap's peak).
         drop((start, frames_at_join));
         return finish(solve_on(first, second, cfg, upper, join, pyramids)?, RematchReport { moved, ..Default::default() }, rematch_seconds);
     }
@@ -273,7 +273,7 @@ fn join_level(first: &Plane, cfg: &RefineConfig) -> usize {
     let join = cfg.rematch_join;
     // The start's fallback path from zero must be decided above the join (at the first level of
     // at least `init_fallback_scale`), since the descent hands over one path.
-    let width = (0..join).fold(first.width, |w, _| scaled(w, cfg.scale_factor));
+    let width = level_sizes(first.width, first.height, join + 1, cfg.scale_factor)[join].0;
     let decided = width as f32 / first.width as f32 >= cfg.init_fallback_scale;
     // The levels passed through unsolved below it must lie inside the levels solved on from
     // it, which then skip them as a whole descent does.
@@ -392,8 +392,7 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
     let pyramid_seconds = tp.elapsed().as_secs_f64();
     // The levels' sizes by the pyramid's own rule, not from its planes: some are dropped below,
     // or were by the descent that handed the pyramids over.
-    let sizes: Vec<(usize, usize)> =
-        std::iter::successors(Some((first.width, first.height)), |&(w, h)| Some((scaled(w, cfg.scale_factor), scaled(h, cfg.scale_factor)))).take(count).collect();
+    let sizes = level_sizes(first.width, first.height, count, cfg.scale_factor);
     debug_assert!(p1.levels.iter().zip(&sizes).all(|(p, &s)| p.data.is_empty() || (p.width, p.height) == s));
     let finest = cfg.skip_finest.min(count - 1);
     // The levels just below the finest are passed through unsolved (`skip_below_finest`), as long
@@ -404,7 +403,7 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
     // levels passed through are never read (not even after a restart, which passes them too):
     // dropped now, since they would otherwise be held through the levels above them, the
     // penultimate's two solves among them, where the memory peaks (592×444: 1.5 MB).
-    for l in std::iter::once(0).chain((1..count).filter(|&l| passed(l))) {
+    for l in (0..count).filter(|&l| l == 0 || passed(l)) {
         (p1.levels[l], p2.levels[l]) = (Plane::zeros(0, 0), Plane::zeros(0, 0));
     }
     let (cw, ch) = sizes[count - 1];
