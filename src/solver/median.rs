@@ -2,6 +2,7 @@
 //! flow", 2010): it removes isolated outliers that the energy's local minima leave behind.
 
 use crate::flow::Flow;
+use super::median_window::{Sampling, Window};
 use crate::plane::{box_sum, Plane};
 use rayon::prelude::*;
 
@@ -164,8 +165,6 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
     }
     let (w, h) = (flow.width, flow.height);
     let n = w * h;
-    let r = p.radius as isize;
-    let side = 2 * p.radius + 1;
     let src = flow.data.clone();
     let (su, sv) = src.split_at(n);
     // Discontinuities, widened by the window: the pixels whose window crosses one.
@@ -178,89 +177,45 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
         })
         .collect();
     let near = box_sum(&edges, w, h, p.radius);
-    let spatial: Vec<f32> = (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f32) / (2.0 * p.sigma_space * p.sigma_space)).exp())).collect();
+    let (r, s) = (p.radius as isize, p.stride);
+    let k = 2 * p.radius / s + 1;
+    // Sample (row q, column c) lies at offset (s·c − r, s·q − r) from the centre.
+    let spatial: Vec<f32> = (0..k)
+        .flat_map(|q| (0..k).map(move |c| ((s * c) as isize - r, (s * q) as isize - r)))
+        .map(|(dx, dy)| (-((dx * dx + dy * dy) as f32) / (2.0 * p.sigma_space * p.sigma_space)).exp())
+        .collect();
     let k_int = 1.0 / (2.0 * p.sigma_intensity * p.sigma_intensity);
     let range: Vec<f32> = (0..=BINS).map(|b| {
         let d = b as f32 / BINS as f32;
         (-d * d * k_int).exp()
     }).collect();
+    let sampling = Sampling { size: (w, h), radius: p.radius, stride: s, u: su, v: sv, spatial: &spatial, range: &range, bins: BINS, guide: &guide.data, visible, negligible: NEGLIGIBLE };
     let (du, dv) = flow.data.split_at_mut(n);
     du.par_chunks_mut(w).zip(dv.par_chunks_mut(w)).enumerate().for_each_init(
-        || (vec![0u64; side * side], vec![0u64; side * side]),
-        |(bu, bv): &mut (Vec<u64>, Vec<u64>), (y, (ru, rv))| {
-            for x in 0..w {
-                let i = y * w + x;
-                if near[i] == 0.0 {
-                    continue;
-                }
-                // Each sample is written at `count`, which moves on only when the weight counts:
-                // branch-free compaction, since whether a neighbour is negligible depends on the
-                // image (about every other one near an edge) and a branch there mispredicts.
-                let mut count = 0;
-                let g0 = guide.data[i];
-                for dy in (-r..=r).step_by(p.stride) {
-                    let yy = y as isize + dy;
-                    if yy < 0 || yy >= h as isize {
+        || Window::new(k),
+        |win: &mut Window, (y, (ru, rv))| {
+            win.begin_row(&sampling, y);
+            // The centres x, x + s, x + 2s, … of a row share all but one column of their
+            // windows: along each such run of filtered pixels the window slides.
+            for class in 0..s.min(w) {
+                let mut last = None;
+                for x in (class..w).step_by(s) {
+                    if near[y * w + x] == 0.0 {
                         continue;
                     }
-                    for dx in (-r..=r).step_by(p.stride) {
-                        let xx = x as isize + dx;
-                        if xx < 0 || xx >= w as isize {
-                            continue;
-                        }
-                        let j = yy as usize * w + xx as usize;
-                        let d = ((guide.data[j] - g0).abs() * BINS as f32).min(BINS as f32) as usize;
-                        let o = if visible[j] > 0.0 { 1.0 } else { 0.01 };
-                        let wt = spatial[((dy + r) as usize) * side + (dx + r) as usize] * range[d] * o;
-                        bu[count] = pack(su[j], wt);
-                        bv[count] = pack(sv[j], wt);
-                        count += (wt >= NEGLIGIBLE) as usize;
+                    match last {
+                        Some(l) if l + s == x => win.slide(&sampling, x),
+                        _ => win.fill(&sampling, x),
+                    }
+                    last = Some(x);
+                    let half = win.weigh(&sampling, x, guide.data[y * w + x]);
+                    if let Some(m) = win.medians(half) {
+                        (ru[x], rv[x]) = m;
                     }
                 }
-                ru[x] = weighted_median(&mut bu[..count]);
-                rv[x] = weighted_median(&mut bv[..count]);
             }
         },
     );
-}
-
-/// A (value, weight) pair as one integer whose order is `f32::total_cmp`'s order of the value
-/// (the high half: the ordered bits with the sign bit flipped, so that unsigned order matches),
-/// the weight's bits below: the selection then compares plain integers.
-#[inline]
-fn pack(value: f32, weight: f32) -> u64 {
-    ((((ordered(value) as u32) ^ 0x8000_0000) as u64) << 32) | weight.to_bits() as u64
-}
-
-#[inline]
-fn unpack_value(k: u64) -> f32 {
-    from_ordered((((k >> 32) as u32) ^ 0x8000_0000) as i32)
-}
-
-#[inline]
-fn unpack_weight(k: u64) -> f64 {
-    f32::from_bits(k as u32) as f64
-}
-
-/// The smallest value at which the cumulative weight of the packed (value, weight) pairs (see
-/// [`pack`]), in value order, reaches half the total. Ties of value are ordered by weight, which
-/// leaves the value returned unchanged.
-///
-/// The keys are sorted and scanned: for the few dozen samples of a window, the standard library's
-/// small-array sort took 0.75 of the time of a weighted quickselect (docs/findings.md). Every
-/// partial sum is exact (at most 2¹⁶ weights of f32 in [10⁻⁴, 1] span fewer than 53 bits), so
-/// any order of summation gives this value.
-fn weighted_median(keys: &mut [u64]) -> f32 {
-    let target = 0.5 * keys.iter().map(|&k| unpack_weight(k)).sum::<f64>();
-    keys.sort_unstable();
-    let mut acc = 0.0f64;
-    for &k in keys.iter() {
-        acc += unpack_weight(k);
-        if acc >= target {
-            return unpack_value(k);
-        }
-    }
-    keys.last().map_or(0.0, |&k| unpack_value(k))
 }
 
 #[cfg(test)]
@@ -328,22 +283,10 @@ mod tests {
         }
     }
 
-    /// Packed pairs order as `total_cmp` orders their values, and unpack to the same bits.
-    #[test]
-    fn packed_pairs_keep_the_value_order_and_bits() {
-        let vals = [f32::NEG_INFINITY, -3.5, -1e-30, -0.0, 0.0, 1e-30, 0.25, 7.0, f32::INFINITY];
-        for &a in &vals {
-            for &b in &vals {
-                assert_eq!((pack(a, 0.3) >> 32).cmp(&(pack(b, 2.0) >> 32)), a.total_cmp(&b), "{a} vs {b}");
-            }
-            let k = pack(a, 0.125);
-            assert_eq!((unpack_value(k).to_bits(), unpack_weight(k)), (a.to_bits(), 0.125));
-        }
-    }
-
     /// The weighted median of (value, weight) pairs by its definition: sort by value, accumulate
     /// the weights, take the first value where the sum reaches half the total.
-    fn median_by_definition(pairs: &[(f32, f32)]) -> f32 {
+    /// None for no pairs.
+    fn median_by_definition(pairs: &[(f32, f32)]) -> Option<f32> {
         let mut sorted = pairs.to_vec();
         sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
         let half = 0.5 * sorted.iter().map(|p| p.1 as f64).sum::<f64>();
@@ -351,33 +294,27 @@ mod tests {
         sorted.iter().find(|p| {
             acc += p.1 as f64;
             acc >= half
-        }).expect("non-empty").0
-    }
-
-    /// The packed keys give the definition: sort the values, accumulate, stop at half the weight.
-    #[test]
-    fn weighted_median_matches_the_sorted_definition() {
-        let mut rng = data_synth::rng::Rng::new(4);
-        for n in [1usize, 2, 5, 13, 49, 121] {
-            for _ in 0..50 {
-                // Values with ties (rounded) and weights spanning four decades.
-                let pairs: Vec<(f32, f32)> = (0..n).map(|_| (((rng.normal() * 3.0) as f32).round() * 0.5, 10f32.powf(rng.uniform() as f32 * 4.0 - 2.0))).collect();
-                let expect = median_by_definition(&pairs);
-                let mut keys: Vec<u64> = pairs.iter().map(|&(v, wt)| pack(v, wt)).collect();
-                assert_eq!(weighted_median(&mut keys), expect, "n = {n}");
-            }
-        }
+        }).map(|p| p.0)
     }
 
     /// The filter by its definition, pixel by pixel: the pixels within the radius of a jump over
     /// the edge threshold (in the window clipped to the frame) take, per component, the weighted
     /// median of their window's samples (clipped, the negligible weights left out), by sorting
-    /// (value, weight) pairs; interior windows and clipped ones alike, to the bit.
+    /// (value, weight) pairs; interior windows and clipped ones alike, to the bit. The default
+    /// window, and radii and strides (a radius not a multiple of the stride among them) whose
+    /// windows slide along runs of filtered pixels broken by unfiltered ones.
     #[test]
     fn guided_median_is_its_definition_to_the_bit() {
         let mut rng = data_synth::rng::Rng::new(21);
-        let p = GuidedMedian::default();
-        for (w, h) in [(23usize, 17usize), (60, 45), (9, 40)] {
+        let default = GuidedMedian::default();
+        let settings = [
+            (23usize, 17usize, default),
+            (60, 45, default),
+            (9, 40, default),
+            (37, 29, GuidedMedian { radius: 4, stride: 1, ..default }),
+            (41, 26, GuidedMedian { radius: 7, stride: 3, ..default }),
+        ];
+        for (w, h, p) in settings {
             let n = w * h;
             // Blocks of motion with noise, so that some windows cross jumps and others do not.
             let block = |i: usize| ((i % w) / 20 + 3 * ((i / w) / 16)) as f32;
@@ -429,7 +366,8 @@ mod tests {
                                 }
                             }
                         }
-                        let want = median_by_definition(&pairs);
+                        // A window with no sample that counts leaves the pixel as it was.
+                        let want = median_by_definition(&pairs).unwrap_or(src.data[c * n + i]);
                         assert_eq!(got.to_bits(), want.to_bits(), "{w}x{h}, component {c}, pixel ({x}, {y})");
                         filtered += 1;
                     }

@@ -6,6 +6,7 @@ pub mod fusion;
 pub mod config;
 pub mod lbfgs;
 pub mod median;
+mod median_window;
 pub mod memory;
 pub mod minimize;
 pub mod precondition;
