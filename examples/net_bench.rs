@@ -1,4 +1,4 @@
-//! Forward-pass time of the network at 1024×436 (the budget: ≤ 0.15 s on 2 cores).
+//! Forward-pass time of the network at 1024×436 (its budget: ≤ 0.15 s on 2 cores).
 //! `cargo run --release --example net_bench [-- MODEL.safetensors]`: median of 7 runs after one warm-up.
 
 use epiflow::net::weights;
