@@ -4,8 +4,9 @@
 //!
 //! A window of radius r and stride s samples the k × k points (x − r + s·c, y − r + s·q),
 //! c, q ∈ 0..k, k = ⌊2r/s⌋ + 1, clipped to the frame. Moving the centre by s along the row drops
-//! the leftmost column and adds one on the right; the other k − 1 columns keep their values, and
-//! so their order. Only the weights change (the range weight follows the centre's intensity, the
+//! the leftmost column and adds one on the right (its k samples put in their places, each by
+//! counting the samples below it); the other k − 1 columns keep their values, and so their
+//! order. Only the weights change (the range weight follows the centre's intensity, the
 //! spatial one its offsets), and they are looked up per sample when the sorted values are
 //! scanned. A sample is a u64 whose high half orders as `f32::total_cmp` orders its value and
 //! whose low half names its slot: its column's place in a ring of k columns, and its row.
@@ -21,10 +22,10 @@ pub struct Window {
     /// The two components' samples, sorted, each list ending in [`END`].
     u: Vec<u64>,
     v: Vec<u64>,
-    /// An entering column's samples, and a merge's output.
+    /// An entering column's samples, and an insertion's output.
     fresh_u: Vec<u64>,
     fresh_v: Vec<u64>,
-    merged: Vec<u64>,
+    inserted: Vec<u64>,
     /// Each slot's weight at the current centre (0 for a sample left out).
     weights: Vec<f32>,
 }
@@ -82,22 +83,39 @@ fn slot(key: u64) -> usize {
 /// Past every key: a key's low half is a slot, below 2³².
 const END: u64 = u64::MAX;
 
-/// `a` and `b` (each sorted, no key in both, each ending in [`END`]) merged into `out`, which
-/// ends in `END` too. Branch-free: which side comes next depends on the values, and a branch
-/// there mispredicts about every other step. (Measured against it: a binary search per key of
-/// `b` with the runs of `a` between copied, 1.17 of its time on a stereo pair's flow.)
-fn merge(a: &[u64], b: &[u64], out: &mut Vec<u64>) {
-    let total = a.len() + b.len() - 2;
-    out.clear();
-    out.resize(total + 1, END);
-    let (mut i, mut j) = (0, 0);
-    for o in out[..total].iter_mut() {
-        let (x, y) = (a[i], b[j]);
-        let from_a = x < y;
-        *o = if from_a { x } else { y };
-        i += from_a as usize;
-        j += !from_a as usize;
+/// Keys put into a list by one pass of [`insert`].
+const LANES: usize = 8;
+
+/// `a` (sorted, ending in [`END`]) with the keys of `b` (at most [`LANES`], in any order, none
+/// in `a`) put in their places, into `out` (ending in `END`). Each key's place is counted, not
+/// searched: a key of `a` moves up by the keys of `b` below it, and a key of `b` lands after the
+/// keys of both lists below it. The counts are fixed-width compares against all of `b` at once,
+/// with no step waiting on the last one's outcome, as a merge's steps do (0.89 of a branch-free
+/// merge's time on a stereo pair's flow; dropping the leaving column in the same pass, 1.15).
+fn insert(a: &[u64], b: &[u64], out: &mut Vec<u64>) {
+    debug_assert!(b.len() <= LANES);
+    let mut fresh = [END; LANES];
+    fresh[..b.len()].copy_from_slice(b);
+    let a = &a[..a.len() - 1];
+    // Every place is written below: what a longer list left need not be cleared.
+    out.resize(a.len() + b.len() + 1, END);
+    out.truncate(a.len() + b.len() + 1);
+    // Keys of `a` below each key of `b` (the spare lanes, END, are not used).
+    let mut below = [0usize; LANES];
+    for (i, &x) in a.iter().enumerate() {
+        let mut shift = 0;
+        for (f, n) in fresh.iter().zip(below.iter_mut()) {
+            let lower = *f < x;
+            shift += lower as usize;
+            *n += !lower as usize;
+        }
+        out[i + shift] = x;
     }
+    for (t, &f) in b.iter().enumerate() {
+        let among = fresh.iter().map(|&g| (g < f) as usize).sum::<usize>();
+        out[below[t] + among] = f;
+    }
+    out[a.len() + b.len()] = END;
 }
 
 /// Keeps the keys (ending in [`END`]) for which `keep` holds, in order, `END` last; branch-free.
@@ -125,7 +143,7 @@ impl Window {
             v: Vec::with_capacity(cap),
             fresh_u: Vec::with_capacity(k + 1),
             fresh_v: Vec::with_capacity(k + 1),
-            merged: Vec::with_capacity(cap),
+            inserted: Vec::with_capacity(cap),
             weights: vec![0.0; k * k],
         }
     }
@@ -174,14 +192,12 @@ impl Window {
             self.fresh_u.clear();
             self.fresh_v.clear();
             Self::push_column(&self.rows, k, s, xx, leaving, &mut self.fresh_u, &mut self.fresh_v);
-            self.fresh_u.sort_unstable();
-            self.fresh_v.sort_unstable();
-            self.fresh_u.push(END);
-            self.fresh_v.push(END);
-            merge(&self.u, &self.fresh_u, &mut self.merged);
-            std::mem::swap(&mut self.u, &mut self.merged);
-            merge(&self.v, &self.fresh_v, &mut self.merged);
-            std::mem::swap(&mut self.v, &mut self.merged);
+            for (list, fresh) in [(&mut self.u, &self.fresh_u), (&mut self.v, &self.fresh_v)] {
+                for group in fresh.chunks(LANES) {
+                    insert(list, group, &mut self.inserted);
+                    std::mem::swap(list, &mut self.inserted);
+                }
+            }
         }
     }
 
