@@ -2,7 +2,7 @@
 //! flow", 2010): it removes isolated outliers that the energy's local minima leave behind.
 
 use crate::flow::Flow;
-use super::median_window::{Sampling, Window};
+use super::median_window::{samples_per_side, Sampling, Window};
 use crate::plane::{box_sum, Plane};
 use rayon::prelude::*;
 
@@ -81,13 +81,15 @@ fn toggle(b: i32) -> i32 {
     b ^ (((b >> 31) as u32) >> 1) as i32
 }
 
+/// An f32 as an integer in `f32::total_cmp`'s order (see [`toggle`]).
 #[inline]
-fn ordered(x: f32) -> i32 {
+pub(super) fn ordered(x: f32) -> i32 {
     toggle(x.to_bits() as i32)
 }
 
+/// The f32 of an [`ordered`] integer.
 #[inline]
-fn from_ordered(k: i32) -> f32 {
+pub(super) fn from_ordered(k: i32) -> f32 {
     f32::from_bits(toggle(k) as u32)
 }
 
@@ -178,7 +180,7 @@ pub fn guided_median_filter(flow: &mut Flow, guide: &Plane, visible: &[f32], p: 
         .collect();
     let near = box_sum(&edges, w, h, p.radius);
     let (r, s) = (p.radius as isize, p.stride);
-    let k = 2 * p.radius / s + 1;
+    let k = samples_per_side(p.radius, s);
     // Sample (row q, column c) lies at offset (s·c − r, s·q − r) from the centre.
     let spatial: Vec<f32> = (0..k)
         .flat_map(|q| (0..k).map(move |c| ((s * c) as isize - r, (s * q) as isize - r)))

@@ -11,6 +11,13 @@
 //! scanned. A sample is a u64 whose high half orders as `f32::total_cmp` orders its value and
 //! whose low half names its slot: its column's place in a ring of k columns, and its row.
 
+use super::median::{from_ordered, ordered};
+
+/// Samples a side of a window of this radius and stride: offsets −r, −r + s, … up to r.
+pub fn samples_per_side(radius: usize, stride: usize) -> usize {
+    2 * radius / stride + 1
+}
+
 /// Samples of the window within one pixel row of centres, in value order per component.
 pub struct Window {
     /// Samples per side.
@@ -60,19 +67,17 @@ impl Sampling<'_> {
     }
 }
 
-/// A sample as a u64 in the order of its value (`f32::total_cmp`'s), its slot below.
+/// A sample as a u64 in the order of its value (`f32::total_cmp`'s), its slot below: the
+/// ordered integer's sign bit flipped, so that unsigned order matches.
 #[inline]
 fn key(value: f32, slot: usize) -> u64 {
-    let b = value.to_bits() as i32;
-    let ordered = (b ^ (((b >> 31) as u32) >> 1) as i32) as u32 ^ 0x8000_0000;
-    ((ordered as u64) << 32) | slot as u64
+    (((ordered(value) as u32) ^ 0x8000_0000) as u64) << 32 | slot as u64
 }
 
 /// The value of a key.
 #[inline]
 fn value(key: u64) -> f32 {
-    let b = ((key >> 32) as u32 ^ 0x8000_0000) as i32;
-    f32::from_bits((b ^ (((b >> 31) as u32) >> 1) as i32) as u32)
+    from_ordered(((key >> 32) as u32 ^ 0x8000_0000) as i32)
 }
 
 #[inline]
@@ -287,7 +292,7 @@ mod tests {
             let v: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();
             let guide: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
             let visible: Vec<f32> = (0..n).map(|_| (rng.uniform() < 0.8) as u8 as f32).collect();
-            let k = 2 * radius / stride + 1;
+            let k = samples_per_side(radius, stride);
             let spatial: Vec<f32> = (0..k * k).map(|_| rng.uniform() as f32).collect();
             let range: Vec<f32> = (0..=64).map(|b| (-(b as f32) / 16.0).exp()).collect();
             let s = Sampling { size: (w, h), radius, stride, u: &u, v: &v, spatial: &spatial, range: &range, bins: 64, guide: &guide, visible: &visible, negligible: 0.05 };
