@@ -34,6 +34,8 @@ pub struct Template {
     gy: [f32; N],
     /// H⁻¹ (symmetric: [a, b; b, c]); None for a flat patch or an edge.
     h_inv: Option<[f64; 3]>,
+    /// Σ (T(x) − T̄)².
+    contrast: f64,
 }
 
 impl Template {
@@ -60,7 +62,8 @@ impl Template {
         let (det, trace) = (hxx * hyy - hxy * hxy, hxx + hyy);
         let textured = trace > N as f64 * MIN_GRADIENT * MIN_GRADIENT;
         let h_inv = (textured && det > MIN_CONDITION * trace * trace).then(|| [hyy / det, -hxy / det, hxx / det]);
-        Template { x0, y0, values, gx: tx, gy: ty, h_inv }
+        let contrast = values.iter().map(|&v| v as f64 * v as f64).sum();
+        Template { x0, y0, values, gx: tx, gy: ty, h_inv, contrast }
     }
 
     /// Mean-normalised SSD of the patch displaced by (u, v) in `second` (bilinear, clamped at the
@@ -81,6 +84,17 @@ impl Template {
             ssd += (*rk as f64) * (*rk as f64);
         }
         ssd
+    }
+
+    /// Σ (T(x) − T̄)²: the cost of a match that explains none of the patch's contrast, the scale
+    /// its costs are judged on.
+    pub fn contrast(&self) -> f64 {
+        self.contrast
+    }
+
+    /// Whether the patch is descended (it has texture in both directions).
+    pub fn textured(&self) -> bool {
+        self.h_inv.is_some()
     }
 
     /// The mean-normalised SSD at (u, v).

@@ -209,6 +209,10 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     let again_cfg = RefineConfig {
         init_levels: cfg.rematch_levels,
         rematch: false,
+        // The second solve follows the pass's flow: a path from zero beside it would redo the
+        // first solve's fallback, and where it won it dropped what the pass found (measured on
+        // every group, docs/findings.md, "Random search in the re-match's pass").
+        init_fallback: false,
         iterations: cfg.rematch_iterations(cfg.iterations),
         penultimate_iterations: cfg.rematch_iterations(cfg.penultimate_iterations),
         progress: cfg.progress.phase("second solve"),
