@@ -187,7 +187,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     let t0 = Instant::now();
     let (start, moved) = {
         let forward = full(&upper.forward, first);
-        let start = matching::rematch(first, second, &forward);
+        let start = matching::rematch_with(first, second, &forward, &random_search(cfg));
         let moved = matching::moved_fraction(&forward, &start);
         (start, moved)
     };
@@ -212,7 +212,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
         // The second solve follows the pass's flow: a path from zero beside it would redo the
         // first solve's fallback, and where it won it dropped what the pass found (measured on
         // every group, docs/findings.md, "Random search in the re-match's pass").
-        init_fallback: false,
+        init_fallback: cfg.init_fallback && !cfg.rematch_search,
         iterations: cfg.rematch_iterations(cfg.iterations),
         penultimate_iterations: cfg.rematch_iterations(cfg.penultimate_iterations),
         progress: cfg.progress.phase("second solve"),
@@ -329,10 +329,15 @@ fn judge_energies(frames: &(Frame, Frame), first: &Refined, again: &Refined, cfg
 /// negated start agrees better, it stays (Flying Chairs 0000000, where the pass's backward flow
 /// gives 5.03 px against 4.33).
 fn backward_start(first: &Plane, second: &Plane, forward: &Flow, first_backward: &Flow, cfg: &RefineConfig) -> Option<Flow> {
-    let searched = matching::rematch(second, first, first_backward);
+    let searched = matching::rematch_with(second, first, first_backward, &random_search(cfg));
     let negated = forward.negated();
     let agreeing = |backward: &Flow| visibility(forward, backward, cfg.occlusion, 1.0).iter().map(|&v| v as f64).sum::<f64>();
     (agreeing(&searched) > agreeing(&negated) + AGREEMENT_MARGIN * forward.pixels() as f64).then_some(searched)
+}
+
+/// The re-match pass's random search under `cfg` ([`RefineConfig::rematch_search`]).
+fn random_search(cfg: &RefineConfig) -> matching::RandomSearch {
+    if cfg.rematch_search { matching::RandomSearch::DEFAULT } else { matching::RandomSearch::NONE }
 }
 
 /// How many more of the pixels (a fraction) the searched backward start must agree on than the

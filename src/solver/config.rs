@@ -160,6 +160,14 @@ pub struct RefineConfig {
     /// 2 % tie, 0.7 with 1.2 % lower energy, short of the tie by a margin of 0.8 %.
     #[serde(default = "seven_tenths")]
     pub rematch_iteration_scale: f32,
+    /// The re-match's pass runs its random search for the patches that still match poorly
+    /// (`matching::RandomSearch`), and the second solve follows the pass's flow alone, with no
+    /// path from zero beside it. Measured together on the 32 real pairs (docs/findings.md,
+    /// "Random search in the re-match's pass"): Chairs 2.486 → 2.455, Sintel clean 3.167 →
+    /// 3.044, final 9.468 → 9.152, the stereo pair 1.257 → 1.222. Off in the fast and accurate
+    /// presets, where Sintel final lost (12.098 → 12.604 and 8.997 → 9.215).
+    #[serde(default = "yes")]
+    pub rematch_search: bool,
     /// Bytes the solve may take at its peak ([`super::memory::estimate`]); a larger frame is
     /// refused before anything is allocated. `None`: the memory available when the solve starts.
     #[serde(default)]
@@ -307,6 +315,7 @@ impl Default for RefineConfig {
             rematch_trigger: 0.1,
             rematch_backward: true,
             rematch_iteration_scale: seven_tenths(),
+            rematch_search: true,
             max_memory: None,
             progress: Progress::default(),
         }
@@ -350,9 +359,10 @@ impl RefineConfig {
                 precondition_iterations: 6,
                 rematch_iteration_scale: 1.0,
                 rematch_join: 0,
+                rematch_search: false,
                 ..d
             },
-            Preset::Accurate => RefineConfig { stages: 2, finest_stages: 1, ..d },
+            Preset::Accurate => RefineConfig { stages: 2, finest_stages: 1, rematch_search: false, ..d },
         }
     }
 

@@ -287,6 +287,11 @@ pub struct Settings {
     /// on each level but its finest, in (0, 1] (default 0.7; 1 in --preset fast).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_iteration_scale: Option<f32>,
+    /// Whether the re-match's pass searches at random for the patches that still match poorly,
+    /// and its second solve follows the pass's flow alone (default true; false in --preset fast
+    /// and accurate).
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub rematch_search: Option<bool>,
     /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
     /// frames are decoded (default: the memory available).
     #[cfg_attr(feature = "cli", arg(long, value_parser = crate::solver::memory::parse_size, value_name = "SIZE", help_heading = "Pyramid and solver"))]
@@ -350,6 +355,7 @@ impl Settings {
         set!(c.rematch_trigger, self.rematch_trigger);
         set!(c.rematch_backward, self.rematch_backward);
         set!(c.rematch_iteration_scale, self.rematch_iteration_scale);
+        set!(c.rematch_search, self.rematch_search);
         c.rematch = !self.no_rematch;
         if self.levels.is_some() {
             c.levels = self.levels;
