@@ -66,16 +66,17 @@ impl RandomSearch {
     pub const DEFAULT: RandomSearch = RandomSearch { tries: 12, radius: 0.25, poor: 0.5, good: 0.1, margin: 0.25, least_contrast: 4.0 / 255.0 };
 
     /// The better of `best` (a displacement and its cost) and the random displacements around
-    /// it, for `template` in `second`. `patch` (the patch's index) and `forward` (the sweep) seed
-    /// the draws, so that they do not depend on the order in which patches run.
-    fn improve(&self, template: &Template, second: &Plane, mut best: ((f32, f32), f64), patch: usize, forward: bool) -> ((f32, f32), f64) {
+    /// it, for `template` in `second`: the displacement. `patch` (the patch's index) and
+    /// `forward` (the sweep) seed the draws, so that they do not depend on the order in which
+    /// patches run.
+    fn improve(&self, template: &Template, second: &Plane, mut best: ((f32, f32), f64), patch: usize, forward: bool) -> (f32, f32) {
         let contrast = template.contrast();
         let searches = self.tries > 0
             && template.textured()
             && contrast > (PATCH * PATCH) as f64 * self.least_contrast * self.least_contrast
             && best.1 > self.poor * contrast;
         if !searches {
-            return best;
+            return best.0;
         }
         let unit = |bits: u64| (bits & 0xffff) as f32 / 32767.5 - 1.0;
         let mut radius = self.radius * second.width.max(second.height) as f32;
@@ -92,7 +93,7 @@ impl RandomSearch {
             }
             radius *= 0.5;
         }
-        best
+        best.0
     }
 }
 
@@ -116,13 +117,8 @@ pub const MOVED_PX: f32 = 3.0;
 pub const MIN_SIDE: usize = 4 * PATCH;
 
 /// The flow `flow` (from `first` to `second`, all of one size) after one inverse-search pass at
-/// half resolution, at full resolution.
-pub fn rematch(first: &Plane, second: &Plane, flow: &Flow) -> Flow {
-    rematch_with(first, second, flow, &RandomSearch::DEFAULT)
-}
-
-/// [`rematch`] with the random search `random`.
-pub fn rematch_with(first: &Plane, second: &Plane, flow: &Flow, random: &RandomSearch) -> Flow {
+/// half resolution, with the random search `random`, at full resolution.
+pub fn rematch(first: &Plane, second: &Plane, flow: &Flow, random: &RandomSearch) -> Flow {
     if first.width.min(first.height) < MIN_SIDE {
         return flow.clone();
     }
@@ -201,7 +197,7 @@ fn search(first: &Plane, second: &Plane, init: &Flow, random: &RandomSearch) -> 
                             best = (f, cost);
                         }
                     }
-                    let (start, _) = random.improve(&cell.template, second, best, k, forward);
+                    let start = random.improve(&cell.template, second, best, k, forward);
                     let end = cell.template.descend(second, start, ITERATIONS);
                     let moved = ((end.0 - start.0).powi(2) + (end.1 - start.1).powi(2)).sqrt();
                     if moved <= PATCH as f32 { end } else { start }
@@ -312,8 +308,8 @@ mod tests {
                 start.data[i] = du;
             }
         }
-        let (c, b0) = within_1px(&rematch_with(&a, &b, &start, &RandomSearch::NONE), du);
-        let (cs, bs) = within_1px(&rematch(&a, &b, &start), du);
+        let (c, b0) = within_1px(&rematch(&a, &b, &start, &RandomSearch::NONE), du);
+        let (cs, bs) = within_1px(&rematch(&a, &b, &start, &RandomSearch::DEFAULT), du);
         println!("square moving {du} px from a seed on a ninth of it: {:.1} % of its core and {:.1} % of the background within 1 px; with the random search {:.1} % and {:.1} %", 100.0 * c, 100.0 * b0, 100.0 * cs, 100.0 * bs);
         // From a ninth of the square to most of it, and the background kept.
         assert!(c > 0.5, "{c}");
@@ -332,8 +328,8 @@ mod tests {
         let du = 31.0f32;
         let (a, b) = moving_square(du);
         let start = Flow::zeros(a.width, a.height);
-        let (c0, b0) = within_1px(&rematch_with(&a, &b, &start, &RandomSearch::NONE), du);
-        let (c1, b1) = within_1px(&rematch(&a, &b, &start), du);
+        let (c0, b0) = within_1px(&rematch(&a, &b, &start, &RandomSearch::NONE), du);
+        let (c1, b1) = within_1px(&rematch(&a, &b, &start, &RandomSearch::DEFAULT), du);
         println!("square moving {du} px from zero: core within 1 px {:.1} % without the random search, {:.1} % with it; background {:.1} % and {:.1} %", 100.0 * c0, 100.0 * c1, 100.0 * b0, 100.0 * b1);
         assert!(c0 < 0.05, "{c0}");
         assert!(c1 > 0.5, "{c1}");
@@ -348,7 +344,7 @@ mod tests {
         let a = Plane::from_vec(w, h, (0..w * h).map(|i| texture((i % w) as f32, (i / w) as f32)).collect());
         let b = Plane::from_vec(w, h, (0..w * h).map(|i| texture((i % w) as f32 - 27.0, (i / w) as f32 + 5.0)).collect());
         let start = Flow::zeros(w, h);
-        let on = |threads: usize| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| rematch(&a, &b, &start));
+        let on = |threads: usize| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| rematch(&a, &b, &start, &RandomSearch::DEFAULT));
         let (one, three) = (on(1), on(3));
         assert!(one.data.iter().zip(&three.data).all(|(p, q)| p.to_bits() == q.to_bits()));
         // The search did act: the start was zero, the shift is 27 px.
@@ -360,6 +356,6 @@ mod tests {
     fn small_frames_come_back_unchanged() {
         let a = Plane::zeros(24, 40);
         let f = Flow::constant(24, 40, 1.5, -0.5);
-        assert_eq!(rematch(&a, &a, &f).data, f.data);
+        assert_eq!(rematch(&a, &a, &f, &RandomSearch::DEFAULT).data, f.data);
     }
 }

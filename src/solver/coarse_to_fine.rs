@@ -187,7 +187,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     let t0 = Instant::now();
     let (start, moved) = {
         let forward = full(&upper.forward, first);
-        let start = matching::rematch_with(first, second, &forward, &random_search(cfg));
+        let start = matching::rematch(first, second, &forward, &random_search(cfg));
         let moved = matching::moved_fraction(&forward, &start);
         (start, moved)
     };
@@ -329,7 +329,7 @@ fn judge_energies(frames: &(Frame, Frame), first: &Refined, again: &Refined, cfg
 /// negated start agrees better, it stays (Flying Chairs 0000000, where the pass's backward flow
 /// gives 5.03 px against 4.33).
 fn backward_start(first: &Plane, second: &Plane, forward: &Flow, first_backward: &Flow, cfg: &RefineConfig) -> Option<Flow> {
-    let searched = matching::rematch_with(second, first, first_backward, &random_search(cfg));
+    let searched = matching::rematch(second, first, first_backward, &random_search(cfg));
     let negated = forward.negated();
     let agreeing = |backward: &Flow| visibility(forward, backward, cfg.occlusion, 1.0).iter().map(|&v| v as f64).sum::<f64>();
     (agreeing(&searched) > agreeing(&negated) + AGREEMENT_MARGIN * forward.pixels() as f64).then_some(searched)
@@ -976,7 +976,7 @@ mod tests {
             let negated = fwd.negated();
             let contradicting = |back: &Flow| occluded_fraction(&visibility(&fwd, back, cfg.occlusion, 1.0));
             let taken = backward_start(&plane(&s.frame1), &plane(&s.frame2), &fwd, &bwd, &cfg);
-            let searched = contradicting(&matching::rematch(&plane(&s.frame2), &plane(&s.frame1), &bwd));
+            let searched = contradicting(&matching::rematch(&plane(&s.frame2), &plane(&s.frame1), &bwd, &matching::RandomSearch::DEFAULT));
             (taken.map(|b| contradicting(&b)), searched, contradicting(&negated))
         };
         let (taken, searched, negated) = start(2.0, 2);
