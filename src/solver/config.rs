@@ -137,11 +137,12 @@ pub struct RefineConfig {
     pub rematch_join: usize,
     /// The second solve of `rematch` runs only if the pass moved at least this fraction of the
     /// pixels by more than `matching::MOVED_PX` (0 = always). Where the pass only jitters a
-    /// flow that was right, the second solve cannot win and would double the time. 0.1 by
-    /// measurement on the 32 real pairs: every second solve that won had moved 11 % or more
-    /// (Chairs 0000003 11.4 %, the Sintel ones 14–76 %), and 7 of 8 Middlebury pairs moved
-    /// under 6 %.
-    #[serde(default = "tenth")]
+    /// flow that was right, the second solve cannot win and would double the time. 0.05 by
+    /// measurement on the 32 real pairs (docs/findings.md, "A lower re-match trigger"): with the
+    /// pass's random search, Chairs 0000002 (a table leaving the frame, 8.1 % moved) gains
+    /// 3.283 → 2.680 px and Urban2 (5.5 %) 0.269 → 0.237; at 0.03 Grove3 (3.9 %) is solved
+    /// again for nothing, and 7 of 8 Middlebury pairs move under 4 %.
+    #[serde(default = "twentieth")]
     pub rematch_trigger: f32,
     /// The second solve of `rematch` starts its backward flow from the same pass run on the first
     /// solve's backward flow, where that agrees with the pass's forward flow on clearly more pixels
@@ -248,8 +249,8 @@ fn four() -> usize {
     4
 }
 
-fn tenth() -> f32 {
-    0.1
+fn twentieth() -> f32 {
+    0.05
 }
 
 fn seven_tenths() -> f32 {
@@ -312,7 +313,7 @@ impl Default for RefineConfig {
             rematch: true,
             rematch_levels: 8,
             rematch_join: 4,
-            rematch_trigger: 0.1,
+            rematch_trigger: 0.05,
             rematch_backward: true,
             rematch_iteration_scale: seven_tenths(),
             rematch_search: true,
@@ -360,6 +361,9 @@ impl RefineConfig {
                 rematch_iteration_scale: 1.0,
                 rematch_join: 0,
                 rematch_search: false,
+                // At 0.05 two more pairs are solved again and Chairs goes 3.115 → 3.117 (docs/findings.md, "A
+                // lower re-match trigger").
+                rematch_trigger: 0.1,
                 ..d
             },
             Preset::Accurate => RefineConfig { stages: 2, finest_stages: 1, rematch_search: false, ..d },

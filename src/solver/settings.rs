@@ -275,7 +275,7 @@ pub struct Settings {
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_join: Option<usize>,
     /// The second solve of the re-match runs only if the pass moved at least this fraction of
-    /// the pixels by more than 3 px (0 = always; default 0.1).
+    /// the pixels by more than 3 px (0 = always; default 0.05; 0.1 in --preset fast).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_trigger: Option<f32>,
     /// Whether the second solve of the re-match may start its backward flow from the same pass
