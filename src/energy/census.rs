@@ -53,6 +53,25 @@ impl Census {
         let offsets = (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dx, dy))).filter(|&o| o != (0, 0)).collect();
         Census { weight, penalty, offsets }
     }
+
+    /// S(x) of pixel (x, y): the soft Hamming distance between the first frame's census and the
+    /// warped second frame's, over the window's offsets inside the image.
+    #[inline]
+    fn distance(&self, (w, h): (usize, usize), i1: &[f32], i2: &[f32], x: usize, y: usize) -> f32 {
+        let i = y * w + x;
+        let mut s = 0.0f32;
+        for &(dx, dy) in &self.offsets {
+            let (xn, yn) = (x as isize + dx, y as isize + dy);
+            if xn < 0 || yn < 0 || xn as usize >= w || yn as usize >= h {
+                continue;
+            }
+            let j = yn as usize * w + xn as usize;
+            let (t1, _) = ternary(i1[j] - i1[i]);
+            let (t2, _) = ternary(i2[j] - i2[i]);
+            s += hamming(t1 - t2).0;
+        }
+        s
+    }
 }
 
 impl Term for Census {
@@ -81,17 +100,7 @@ impl Term for Census {
                     if m == 0.0 {
                         continue;
                     }
-                    let mut s = 0.0f32;
-                    for &(dx, dy) in &self.offsets {
-                        let (xn, yn) = (x as isize + dx, y as isize + dy);
-                        if !inside(xn, yn) {
-                            continue;
-                        }
-                        let j = yn as usize * w + xn as usize;
-                        let (t1, _) = ternary(i1[j] - i1[i]);
-                        let (t2, _) = ternary(i2[j] - i2[i]);
-                        s += hamming(t1 - t2).0;
-                    }
+                    let s = self.distance((w, h), i1, i2, x, y);
                     let (rv, rd) = self.penalty.value_derivative(s);
                     acc += (m * rv) as f64;
                     arow[x] = scale as f32 * m * rd;
@@ -135,6 +144,26 @@ impl Term for Census {
         });
         value
     }
+
+    /// A pixel's cost is ρ(S) of its own window, warped by the whole flow: S depends on the
+    /// neighbours' vectors too, so a fusion that takes pixels from several flows prices the
+    /// pixels at a seam by each candidate's own neighbourhood. Summed over the pixels it is the
+    /// term's value.
+    fn add_pixel_costs(&self, level: &Level, flow: &Flow, costs: &mut [f32]) {
+        let (w, h) = (level.width(), level.height());
+        let i1 = &level.first.image.data;
+        let warped = Warped::new(&level.second.image, flow);
+        let scale = (self.weight as f64 / level.visible_count) as f32;
+        costs.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, c) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                let m = level.visible[i] * warped.inside[i];
+                if m != 0.0 {
+                    *c += scale * m * self.penalty.value_derivative(self.distance((w, h), i1, &warped.value, x, y)).0;
+                }
+            }
+        });
+    }
 }
 
 #[cfg(test)]
@@ -149,6 +178,27 @@ mod tests {
             let fd = (ternary(d + hh).0 as f64 - ternary(d - hh).0 as f64) / (2.0 * hh as f64);
             let an = ternary(d).1 as f64;
             assert!((an - fd).abs() < 2e-2 * (1.0 + an.abs()), "{d}: {an} vs {fd}");
+        }
+    }
+
+    /// Each pixel's cost sums to the term's value (f32 costs against the f64 sum: a relative
+    /// 1e-5), with occluded pixels and targets outside the frame.
+    #[test]
+    fn pixel_costs_sum_to_the_value() {
+        let mut rng = data_synth::rng::Rng::new(13);
+        let (w, h) = (23, 17);
+        let (a, b) = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
+        let mut level = Level::new(&a, &b);
+        level.set_visible((0..w * h).map(|i| if i % 7 == 0 { 0.0 } else { 1.0 }).collect());
+        let flow = check::random_flow(&mut rng, w, h, 4.0);
+        for radius in [1, 3] {
+            let t = Census::new(0.7, radius, Charbonnier::new(0.01, 0.45));
+            let value = t.eval(&level, &flow, &mut Flow::zeros(w, h));
+            let mut costs = vec![0.0f32; w * h];
+            t.add_pixel_costs(&level, &flow, &mut costs);
+            let sum: f64 = costs.iter().map(|&c| c as f64).sum();
+            assert!(value > 0.0 && (sum - value).abs() <= 1e-5 * value, "radius {radius}: {sum} against {value}");
+            assert!(costs.iter().step_by(7).all(|&c| c == 0.0), "an occluded pixel has a cost");
         }
     }
 

@@ -152,18 +152,22 @@ pub const MOTIONS_LEVELS: usize = 3;
 
 /// Where a descent stops, and the `--epipolar auto` verdicts it starts with.
 #[derive(Clone, Copy, Default)]
-struct Span {
+struct Span<'g> {
     /// The last level solved, once `auto`'s rectified-stereo verdict is taken (else the descent
     /// goes on to the finest). Above the configured finest level, the flows are handed over at
     /// that level's grid, to be solved on by [`solve_on`].
     stop: usize,
     /// (rigid, rectified), as the descent that went before found them.
     verdict: (Option<bool>, Option<bool>),
+    /// Forward and backward flows at the grid of level `stop`, fused into the flows that enter
+    /// it (`fusion::fuse_flows`, each direction under its own energy) before it is solved, when
+    /// it is not the coarsest.
+    guide: Option<(&'g Flow, &'g Flow)>,
 }
 
-impl Span {
+impl Span<'_> {
     /// Every level, down to the configured finest.
-    const WHOLE: Span = Span { stop: 0, verdict: (None, None) };
+    const WHOLE: Span<'static> = Span { stop: 0, verdict: (None, None), guide: None };
 }
 
 fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>) -> Result<Refined> {
@@ -179,7 +183,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // then solved once, from the winner.
     let t_all = Instant::now();
     let join = join_level(first, cfg);
-    let (upper, handover) = descend_with(first, second, cfg, init, None, Span { stop: join, verdict: (None, None) }, None)?;
+    let (upper, handover) = descend_with(first, second, cfg, init, None, Span { stop: join, verdict: (None, None), guide: None }, None)?;
     let (pyramids, frames_at_join) = handover.map_or((None, None), |h| (Some(h.pyramids), h.frames));
     fn full<'a>(f: &'a Flow, first: &Plane) -> Cow<'a, Flow> {
         if (f.width, f.height) == (first.width, first.height) { Cow::Borrowed(f) } else { Cow::Owned(f.resized(first.width, first.height)) }
@@ -218,13 +222,22 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
         progress: cfg.progress.phase("second solve"),
         ..cfg.clone()
     };
-    let backward_start = (cfg.rematch_backward && cfg.solves_backward()).then(|| backward_start(first, second, &start, &full(&upper.backward, first), cfg)).flatten();
+    // The same pass on the first solve's backward flow: the second solve's backward start where
+    // it agrees better, and the backward guide.
+    let guided = cfg.rematch_guide && cfg.solves_backward() && join > 0 && upper.forward.pixels() < first.width * first.height;
+    let searched = (cfg.solves_backward() && (cfg.rematch_backward || guided)).then(|| matching::rematch(second, first, &full(&upper.backward, first), &random_search(cfg)));
+    // The guide ([`RefineConfig::rematch_guide`]): the pass's two flows at the join's grid.
+    let (w, h) = (upper.forward.width, upper.forward.height);
+    let guide = searched.as_ref().filter(|_| guided).map(|backward| (start.resized(w, h), backward.resized(w, h)));
+    let backward_start = searched.filter(|_| cfg.rematch_backward).and_then(|searched| better_backward_start(&start, searched, cfg));
     let backward_searched = backward_start.is_some();
     // The pass's flow is moved in: the solve keeps only its coarsest level's copy, so that the
     // peak is the first solve's plus the flows it returned (1184×888: 286 B/px, 315 with the
     // full-size start held and the finest frames copied).
-    let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start, Span { stop: join, verdict: (None, None) })?;
-    let mut report = RematchReport { moved, solved_again: true, backward_searched, ..Default::default() };
+    let span = Span { stop: join, verdict: (None, None), guide: guide.as_ref().map(|(f, b)| (f, b)) };
+    let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start, span)?;
+    drop(guide);
+    let mut report = RematchReport { moved, solved_again: true, backward_searched, guide: again.report.guided, ..Default::default() };
     let at_join = |r: &Refined| r.forward.pixels() < first.width * first.height;
     if let (Some(frames), true) = (&frames_at_join, at_join(&upper) && at_join(&again)) {
         let scale = frames.0.image.width as f32 / first.width as f32;
@@ -261,7 +274,7 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // are taken; a clear win stays whole, since a fast object's textureless inside gives the
     // data terms nothing to choose by, and a fusion would give it back to the first solve
     // (market_5 13.5 → 18.4). The backward flow and the occlusion mask stay the first solve's.
-    let (fused, shares) = super::fusion::fuse_flows(&frames, &cfg.energy, &[&solved.forward, &again.forward]);
+    let (fused, shares) = super::fusion::fuse_flows((&frames.0, &frames.1), &cfg.energy, &[&solved.forward, &again.forward]);
     report.fusion = Some([shares[0], shares[1]]);
     finish(Refined { forward: fused, ..solved }, report, rematch_seconds + t2.elapsed().as_secs_f64())
 }
@@ -294,7 +307,7 @@ fn solve_on(first: &Plane, second: &Plane, cfg: &RefineConfig, upper: Refined, j
     }
     let cfg = RefineConfig { init_levels: join, init_fallback: false, rematch: false, progress: cfg.progress.phase("finest levels"), ..cfg.clone() };
     let verdict = (upper.report.rigid, upper.report.rectified);
-    let (mut lower, _) = descend_with(first, second, &cfg, Some(Cow::Owned(upper.forward)), Some(upper.backward), Span { stop: 0, verdict }, pyramids)?;
+    let (mut lower, _) = descend_with(first, second, &cfg, Some(Cow::Owned(upper.forward)), Some(upper.backward), Span { stop: 0, verdict, guide: None }, pyramids)?;
     let mut report = upper.report;
     (report.rigid, report.rectified) = (lower.report.rigid, lower.report.rectified);
     report.levels.append(&mut lower.report.levels);
@@ -328,8 +341,7 @@ fn judge_energies(frames: &(Frame, Frame), first: &Refined, again: &Refined, cfg
 /// backward flow as in the forward one (Sintel market_5, final: 12.48 → 11.37 px). Where the
 /// negated start agrees better, it stays (Flying Chairs 0000000, where the pass's backward flow
 /// gives 5.03 px against 4.33).
-fn backward_start(first: &Plane, second: &Plane, forward: &Flow, first_backward: &Flow, cfg: &RefineConfig) -> Option<Flow> {
-    let searched = matching::rematch(second, first, first_backward, &random_search(cfg));
+fn better_backward_start(forward: &Flow, searched: Flow, cfg: &RefineConfig) -> Option<Flow> {
     let negated = forward.negated();
     let agreeing = |backward: &Flow| visibility(forward, backward, cfg.occlusion, 1.0).iter().map(|&v| v as f64).sum::<f64>();
     (agreeing(&searched) > agreeing(&negated) + AGREEMENT_MARGIN * forward.pixels() as f64).then_some(searched)
@@ -351,7 +363,7 @@ const AGREEMENT_MARGIN: f64 = 0.02;
 /// it is resized to the coarsest level: at full size it would be held through the finest level's
 /// solve, where the memory peaks. A borrowed one (the caller's) is only read. The backward flow
 /// starts from `init`'s negation, or from `init_backward` when given (with `init`).
-fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span) -> Result<Refined> {
+fn descend(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span<'_>) -> Result<Refined> {
     descend_with(first, second, cfg, init, init_backward, span, None).map(|(refined, _)| refined)
 }
 
@@ -368,7 +380,7 @@ struct Handover {
 /// [`descend`], on the pyramids given (a descent that stopped above has its levels below the
 /// stop left, the same bytes as built again), or built here. A descent that stops early hands
 /// over its unused levels and its last frames.
-fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span, pyramids: Option<Pyramids>) -> Result<(Refined, Option<Handover>)> {
+fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<Cow<'_, Flow>>, init_backward: Option<Flow>, span: Span<'_>, pyramids: Option<Pyramids>) -> Result<(Refined, Option<Handover>)> {
     cfg.validate()?;
     // A partial descent's continuation starts from the grid of the level it stopped at.
     let at_level = init.as_deref().is_some_and(|f| (f.width, f.height) != (first.width, first.height));
@@ -496,6 +508,12 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
             continue;
         }
         let cfg = level_cfg.as_ref().unwrap_or(cfg);
+        if let Some((forward, backward)) = span.guide.filter(|_| l == stop && l + 1 < count) {
+            debug_assert_eq!((forward.width, forward.height, backward.width, backward.height), (w, h, w, h));
+            let (f, forward_shares) = super::fusion::fuse_flows((&frames.0, &frames.1), &cfg.energy, &[&fwd, forward]);
+            let (b, backward_shares) = super::fusion::fuse_flows((&frames.1, &frames.0), &direction_params(cfg, true), &[&bwd, backward]);
+            (fwd, bwd, report.guided) = (f, b, Some([forward_shares[1], backward_shares[1]]));
+        }
         // The backward flow only feeds the occlusion masks (and the fallback's consistency
         // test). It is solved on every `backward_every`-th level and carried up from the
         // coarser level on the others: neighbouring levels' masks differ little, and it is
@@ -880,7 +898,7 @@ mod tests {
         let count = level_count(96, 64, cfg.min_side, cfg.scale_factor);
         let built = Pyramid::build(&a.image, count, cfg.scale_factor);
         for join in [1, 2, 4] {
-            let (upper, handover) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
+            let (upper, handover) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None), guide: None }, None).unwrap();
             assert_eq!((upper.forward.width, upper.forward.height), (built.levels[join].width, built.levels[join].height));
             let handover = handover.expect("a stopped descent hands its pyramids over");
             let p = handover.pyramids;
@@ -909,12 +927,48 @@ mod tests {
             let cfg = RefineConfig { skip_below_finest: skip, rematch_join: join, ..base.clone() };
             assert_eq!(join_level(&a.image, &cfg), join, "skip {skip}, join {join}");
             let whole = descend(&a.image, &b.image, &cfg, None, None, Span::WHOLE).unwrap();
-            let (upper, handover) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None) }, None).unwrap();
+            let (upper, handover) = descend_with(&a.image, &b.image, &cfg, None, None, Span { stop: join, verdict: (None, None), guide: None }, None).unwrap();
             let on = solve_on(&a.image, &b.image, &cfg, upper, join, handover.map(|h| h.pyramids)).unwrap();
             let same = |x: &[f32], y: &[f32]| x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
             assert!(same(&whole.forward.data, &on.forward.data) && same(&whole.backward.data, &on.backward.data), "skip {skip}, join {join}");
             assert_eq!(whole.report.levels.len(), on.report.levels.len());
         }
+    }
+
+    /// The guide is fused in at the level a descent stops at. On a scene that the descent from
+    /// zero loses (data_synth seed 1, motion ×6: 22.8 px at the join's grid, in its pixels), a
+    /// guide that is the true motion brings it back (2.4 px). On one it recovers (seed 3: 0.70
+    /// px), the true guide gains (0.46 px) and a wrong one (the truth shifted by 12 px) is left
+    /// out (0.70 px).
+    #[test]
+    fn the_guide_is_fused_in_at_the_join_where_the_data_agree() {
+        let (w, h) = (192, 144);
+        let cfg = RefineConfig { energy: EnergyParams { epipolar: EpipolarParams::default(), ..RefineConfig::default().energy }, ..RefineConfig::default() };
+        let join = 2;
+        let (jw, jh) = level_sizes(w, h, join + 1, cfg.scale_factor)[join];
+        let epes = |seed: u64| {
+            let mut sc = data_synth::Config::default();
+            (sc.scene.width, sc.scene.height) = (w, h);
+            sc.scene.scale_motion(6.0);
+            let s = data_synth::generate(&sc, seed, 0);
+            let plane = |d: &[f32]| crate::plane::Plane::new(w, h, d.to_vec()).unwrap();
+            let (a, b) = (plane(&s.frame1), plane(&s.frame2));
+            let truth = (Flow::new(w, h, s.forward.clone()).unwrap().resized(jw, jh), Flow::new(w, h, s.backward.clone()).unwrap().resized(jw, jh));
+            let shifted = |f: &Flow| Flow::new(jw, jh, f.data.iter().map(|&x| x + 12.0).collect()).unwrap();
+            let wrong = (shifted(&truth.0), shifted(&truth.1));
+            let epe = |guide: Option<(&Flow, &Flow)>| {
+                let (upper, _) = descend_with(&a, &b, &cfg, None, None, Span { stop: join, verdict: (None, None), guide }, None).unwrap();
+                let n = jw * jh;
+                (0..n).map(|p| ((upper.forward.data[p] - truth.0.data[p]).hypot(upper.forward.data[n + p] - truth.0.data[n + p])) as f64).sum::<f64>() / n as f64
+            };
+            let e = (epe(None), epe(Some((&truth.0, &truth.1))), epe(Some((&wrong.0, &wrong.1))));
+            println!("seed {seed}, EPE at the join: no guide {:.3}, the truth as guide {:.3}, a wrong guide {:.3}", e.0, e.1, e.2);
+            e
+        };
+        let (none, right, _) = epes(1);
+        assert!(none > 10.0 && right < 0.2 * none, "a lost scene: no guide {none}, the truth {right}");
+        let (none, right, wrong) = epes(3);
+        assert!(none < 1.0 && right <= none && wrong <= 1.02 * none, "a recovered scene: no guide {none}, the truth {right}, a wrong guide {wrong}");
     }
 
     /// Between paths of tied energy the consistent one wins; otherwise, and between equally
@@ -975,9 +1029,9 @@ mod tests {
             let (fwd, bwd) = (Flow::new(w, h, s.forward.clone()).unwrap(), Flow::new(w, h, s.backward.clone()).unwrap());
             let negated = fwd.negated();
             let contradicting = |back: &Flow| occluded_fraction(&visibility(&fwd, back, cfg.occlusion, 1.0));
-            let taken = backward_start(&plane(&s.frame1), &plane(&s.frame2), &fwd, &bwd, &cfg);
-            let searched = contradicting(&matching::rematch(&plane(&s.frame2), &plane(&s.frame1), &bwd, &matching::RandomSearch::DEFAULT));
-            (taken.map(|b| contradicting(&b)), searched, contradicting(&negated))
+            let searched = matching::rematch(&plane(&s.frame2), &plane(&s.frame1), &bwd, &matching::RandomSearch::DEFAULT);
+            let taken = better_backward_start(&fwd, searched.clone(), &cfg);
+            (taken.map(|b| contradicting(&b)), contradicting(&searched), contradicting(&negated))
         };
         let (taken, searched, negated) = start(2.0, 2);
         assert!(searched < negated - 0.1, "searched {searched}, negated {negated}");
@@ -988,6 +1042,7 @@ mod tests {
         let mut rng = Rng::new(5);
         let a = check::random_frame(&mut rng, w, h).image;
         let zero = Flow::zeros(w, h);
-        assert!(backward_start(&a, &a, &zero, &zero, &cfg).is_none());
+        let searched = matching::rematch(&a, &a, &zero, &matching::RandomSearch::DEFAULT);
+        assert!(better_backward_start(&zero, searched, &cfg).is_none());
     }
 }

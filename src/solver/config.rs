@@ -144,6 +144,18 @@ pub struct RefineConfig {
     /// again for nothing, and 7 of 8 Middlebury pairs move under 4 %.
     #[serde(default = "twentieth")]
     pub rematch_trigger: f32,
+    /// At the join (`rematch_join`), the pass's forward flow and the same pass's backward flow
+    /// (on the first solve's backward flow) are fused into the second solve's two flows
+    /// (`solver::fusion`, each direction under its own data terms and first-order smoothness)
+    /// before the join level is solved. The levels above the join smooth away a fast object
+    /// that the pass found, and the fusion takes it back where the data terms can tell: Chairs
+    /// 0000002, a table moving (21, −70) px and mostly leaving the frame, 2.680 → 1.779 px. On
+    /// the 32 real pairs (docs/findings.md, "The pass's flows fused in at the join"): Chairs
+    /// 2.388 → 2.275, the stereo pair 1.222 → 1.202, Sintel final 9.152 → 9.243 (temple_3 26.57 →
+    /// 27.11), Middlebury 0.237 → 0.239. Needs a join and the backward flow (not in the fast
+    /// preset).
+    #[serde(default = "yes")]
+    pub rematch_guide: bool,
     /// The second solve of `rematch` starts its backward flow from the same pass run on the first
     /// solve's backward flow, where that agrees with the pass's forward flow on clearly more pixels
     /// than the negated forward flow does (else from the negation). Measured on the 32 real pairs:
@@ -317,6 +329,7 @@ impl Default for RefineConfig {
             rematch_backward: true,
             rematch_iteration_scale: seven_tenths(),
             rematch_search: true,
+            rematch_guide: true,
             max_memory: None,
             progress: Progress::default(),
         }
@@ -366,7 +379,9 @@ impl RefineConfig {
                 rematch_trigger: 0.1,
                 ..d
             },
-            Preset::Accurate => RefineConfig { stages: 2, finest_stages: 1, rematch_search: false, ..d },
+            // The guide cost it Sintel final 8.997 → 9.310 (docs/findings.md, "The pass's flows fused
+            // in at the join").
+            Preset::Accurate => RefineConfig { stages: 2, finest_stages: 1, rematch_search: false, rematch_guide: false, ..d },
         }
     }
 

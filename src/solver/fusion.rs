@@ -24,13 +24,13 @@ use crate::energy::{Energy, EnergyParams, Frame, Level};
 use crate::flow::Flow;
 use crate::segment::maxflow::Graph;
 
-/// Fuses two forward flows of the frames (`frames`, full resolution) under `params`' energy:
-/// the data costs of its pointwise terms (census, which has no per-pixel form, is left out),
+/// Fuses flows of `from` onto `to` (frames of any one level) under `params`' energy: the data
+/// costs of its data terms (census's of each pixel's window under the candidate's whole flow),
 /// every pixel counted (so that a candidate gains nothing by calling pixels occluded; a target
 /// outside the frame costs nothing), and its first-order smoothness. Returns the fused flow and
 /// each candidate's share of its pixels.
-pub fn fuse_flows(frames: &(Frame, Frame), params: &EnergyParams, flows: &[&Flow]) -> (Flow, Vec<f64>) {
-    let level = Level::new(&frames.0, &frames.1);
+pub fn fuse_flows((from, to): (&Frame, &Frame), params: &EnergyParams, flows: &[&Flow]) -> (Flow, Vec<f64>) {
+    let level = Level::new(from, to);
     let data = EnergyParams { smooth1: 0.0, smooth2: 0.0, linearize: false, epipolar: Default::default(), ..params.clone() };
     let energy = Energy::from_params(&data, &level);
     let costs: Vec<Vec<f32>> = flows.iter().map(|f| energy.pixel_costs(&level, f)).collect();
@@ -229,7 +229,7 @@ mod tests {
         let (a, b) = (off(true), off(false));
         let frame = |d: &[f32]| Frame::new(crate::plane::Plane::new(w, h, d.to_vec()).unwrap());
         let frames = (frame(&s.frame1), frame(&s.frame2));
-        let (fused, shares) = fuse_flows(&frames, &crate::RefineConfig::default().energy, &[&a, &b]);
+        let (fused, shares) = fuse_flows((&frames.0, &frames.1), &crate::RefineConfig::default().energy, &[&a, &b]);
         let visible: Vec<usize> = (0..w * h).filter(|&p| !s.occluded[p]).collect();
         let right = visible.iter().filter(|&&p| (fused.u()[p] - truth.u()[p]).abs() < 0.5 && (fused.v()[p] - truth.v()[p]).abs() < 0.5).count() as f64 / visible.len() as f64;
         println!("fusion: {:.1} % of the visible pixels within 0.5 px, shares {shares:?}", 100.0 * right);

@@ -87,6 +87,10 @@ pub struct Report {
     /// (the levels above are the second solve's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motions: Option<MotionsReport>,
+    /// In a descent with a guide (the re-match's second solve): the share of the stop level's
+    /// pixels that the fusion took from the guide, forward then backward.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guided: Option<[f64; 2]>,
 }
 
 /// The outcome of mode `motions`.
@@ -129,6 +133,10 @@ pub struct RematchReport {
     /// When the re-matched solve was not taken whole: the share of the pixels the fusion
     /// (`solver::fusion`) took from each candidate, the first solve's then the re-matched one's.
     pub fusion: Option<[f64; 2]>,
+    /// With `RefineConfig::rematch_guide`: the share of the join level's pixels that the second
+    /// solve took from the pass's flows there, forward then backward.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guide: Option<[f64; 2]>,
     /// Seconds of the re-match pass, the second solve and the judging (the fusion included); when
     /// the second solve is taken at the join, the levels below it count as the solve's.
     pub seconds: f64,

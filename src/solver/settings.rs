@@ -292,6 +292,11 @@ pub struct Settings {
     /// and accurate).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_search: Option<bool>,
+    /// Whether the re-match's pass's flows (forward and backward) are fused into the second
+    /// solve's at the join level, before it is solved (default true; without effect where there
+    /// is no join or no backward flow, as in --preset fast).
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub rematch_guide: Option<bool>,
     /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
     /// frames are decoded (default: the memory available).
     #[cfg_attr(feature = "cli", arg(long, value_parser = crate::solver::memory::parse_size, value_name = "SIZE", help_heading = "Pyramid and solver"))]
@@ -356,6 +361,7 @@ impl Settings {
         set!(c.rematch_backward, self.rematch_backward);
         set!(c.rematch_iteration_scale, self.rematch_iteration_scale);
         set!(c.rematch_search, self.rematch_search);
+        set!(c.rematch_guide, self.rematch_guide);
         c.rematch = !self.no_rematch;
         if self.levels.is_some() {
             c.levels = self.levels;
