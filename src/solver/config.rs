@@ -351,9 +351,9 @@ pub enum Preset {
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
     /// The defaults with two warping stages on every level but the finest (the occlusion masks
-    /// recomputed between them). Better on Middlebury, Flying Chairs and Sintel final, level on
-    /// Yosemite, worse on Sintel clean, KITTI 2012 and the stereo pair; its accuracy and time
-    /// per group are in the README.
+    /// recomputed between them). Better on Middlebury and Sintel final, level on Yosemite, worse
+    /// on Flying Chairs, Sintel clean, KITTI 2012 and the stereo pair; its accuracy and time per
+    /// group are in the README.
     Accurate,
 }
 
