@@ -39,6 +39,12 @@ fn hamming(z: f32) -> (f32, f32) {
     (z * z / q, 2.0 * HAMMING_EPS * z / (q * q))
 }
 
+/// Whether (x, y) lies in a `w × h` image.
+#[inline]
+fn inside((w, h): (usize, usize), x: isize, y: isize) -> bool {
+    x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h
+}
+
 /// The soft-census term.
 pub struct Census {
     weight: f32,
@@ -62,7 +68,7 @@ impl Census {
         let mut s = 0.0f32;
         for &(dx, dy) in &self.offsets {
             let (xn, yn) = (x as isize + dx, y as isize + dy);
-            if xn < 0 || yn < 0 || xn as usize >= w || yn as usize >= h {
+            if !inside((w, h), xn, yn) {
                 continue;
             }
             let j = yn as usize * w + xn as usize;
@@ -85,7 +91,6 @@ impl Term for Census {
         let warped = Warped::new(&level.second.image, flow);
         let i2 = &warped.value;
         let scale = self.weight as f64 / level.visible_count;
-        let inside = |x: isize, y: isize| x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h;
 
         // Pass 1: S(x), the energy, and A(x) = scale·o·in·ρ'(S(x)).
         let mut a = vec![0.0f32; w * h];
@@ -129,11 +134,11 @@ impl Term for Census {
                 let mut g = 0.0f32;
                 for &(dx, dy) in &self.offsets {
                     let (xn, yn) = (x as isize + dx, y as isize + dy);
-                    if inside(xn, yn) {
+                    if inside((w, h), xn, yn) {
                         g -= b(i, yn as usize * w + xn as usize);
                     }
                     let (xp, yp) = (x as isize - dx, y as isize - dy);
-                    if inside(xp, yp) {
+                    if inside((w, h), xp, yp) {
                         g += b(yp as usize * w + xp as usize, i);
                     }
                 }
@@ -185,20 +190,10 @@ mod tests {
     /// 1e-5), with occluded pixels and targets outside the frame.
     #[test]
     fn pixel_costs_sum_to_the_value() {
-        let mut rng = data_synth::rng::Rng::new(13);
-        let (w, h) = (23, 17);
-        let (a, b) = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
-        let mut level = Level::new(&a, &b);
-        level.set_visible((0..w * h).map(|i| if i % 7 == 0 { 0.0 } else { 1.0 }).collect());
-        let flow = check::random_flow(&mut rng, w, h, 4.0);
         for radius in [1, 3] {
-            let t = Census::new(0.7, radius, Charbonnier::new(0.01, 0.45));
-            let value = t.eval(&level, &flow, &mut Flow::zeros(w, h));
-            let mut costs = vec![0.0f32; w * h];
-            t.add_pixel_costs(&level, &flow, &mut costs);
-            let sum: f64 = costs.iter().map(|&c| c as f64).sum();
+            let (sum, value, occluded_free) = check::pixel_costs_check(&Census::new(0.7, radius, Charbonnier::new(0.01, 0.45)), 13);
             assert!(value > 0.0 && (sum - value).abs() <= 1e-5 * value, "radius {radius}: {sum} against {value}");
-            assert!(costs.iter().step_by(7).all(|&c| c == 0.0), "an occluded pixel has a cost");
+            assert!(occluded_free, "an occluded pixel has a cost");
         }
     }
 

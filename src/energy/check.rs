@@ -54,6 +54,23 @@ pub fn term_gradient_error(make: &dyn Fn(&Level) -> Box<dyn Term>, seed: u64) ->
     gradient_error(term.as_ref(), &level, &flow)
 }
 
+/// `term`'s pixel costs (`Term::add_pixel_costs`) against its value, on a random 23×17 level
+/// whose every 7th pixel is occluded, at a random flow of up to 4 px (some targets outside the
+/// frame): the costs' f64 sum, the value, and whether every occluded pixel costs nothing.
+pub fn pixel_costs_check(term: &dyn Term, seed: u64) -> (f64, f64, bool) {
+    let mut rng = Rng::new(seed);
+    let (w, h) = (23, 17);
+    let (a, b) = (random_frame(&mut rng, w, h), random_frame(&mut rng, w, h));
+    let mut level = Level::new(&a, &b);
+    level.set_visible((0..w * h).map(|i| if i % 7 == 0 { 0.0 } else { 1.0 }).collect());
+    let flow = random_flow(&mut rng, w, h, 4.0);
+    let value = term.eval(&level, &flow, &mut Flow::zeros(w, h));
+    let mut costs = vec![0.0f32; w * h];
+    term.add_pixel_costs(&level, &flow, &mut costs);
+    let sum = costs.iter().map(|&c| c as f64).sum();
+    (sum, value, costs.iter().step_by(7).all(|&c| c == 0.0))
+}
+
 /// Relative error of `term`'s gradient at `flow`.
 pub fn gradient_error(term: &dyn Term, level: &Level, flow: &Flow) -> f64 {
     let mut grad = Flow::zeros(flow.width, flow.height);

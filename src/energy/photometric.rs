@@ -704,24 +704,14 @@ mod tests {
     /// 1e-5), for both terms and kernels, with occluded pixels and targets outside the frame.
     #[test]
     fn pixel_costs_sum_to_the_value() {
-        use crate::energy::{Level, Term};
-        use crate::flow::Flow;
-        let mut rng = data_synth::rng::Rng::new(12);
-        let (w, h) = (23, 17);
-        let (a, b) = (check::random_frame(&mut rng, w, h), check::random_frame(&mut rng, w, h));
-        let mut level = Level::new(&a, &b);
-        level.set_visible((0..w * h).map(|i| if i % 7 == 0 { 0.0 } else { 1.0 }).collect());
-        let flow = check::random_flow(&mut rng, w, h, 4.0);
+        use crate::energy::Term;
         let penalty = Charbonnier::new(0.01, 0.5);
         for kernel in [Kernel::Bilinear, Kernel::Bicubic] {
             let terms: [Box<dyn Term>; 2] = [Box::new(Intensity::normalised(0.5, penalty, 0.01, kernel)), Box::new(GradientConstancy::normalised(1.0, penalty, 0.01, kernel))];
             for t in &terms {
-                let value = t.eval(&level, &flow, &mut Flow::zeros(w, h));
-                let mut costs = vec![0.0f32; w * h];
-                t.add_pixel_costs(&level, &flow, &mut costs);
-                let sum: f64 = costs.iter().map(|&c| c as f64).sum();
+                let (sum, value, occluded_free) = check::pixel_costs_check(t.as_ref(), 12);
                 assert!((sum - value).abs() <= 1e-5 * value.abs(), "{} {kernel:?}: {sum} against {value}", t.name());
-                assert!(costs.iter().step_by(7).all(|&c| c == 0.0), "an occluded pixel has a cost");
+                assert!(occluded_free, "an occluded pixel has a cost");
             }
         }
     }

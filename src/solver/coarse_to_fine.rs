@@ -224,7 +224,8 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     };
     // The same pass on the first solve's backward flow: the second solve's backward start where
     // it agrees better, and the backward guide.
-    let guided = cfg.rematch_guide && cfg.solves_backward() && join > 0 && upper.forward.pixels() < first.width * first.height;
+    let at_join = |r: &Refined| r.forward.pixels() < first.width * first.height;
+    let guided = cfg.rematch_guide && cfg.solves_backward() && join > 0 && at_join(&upper);
     let searched = (cfg.solves_backward() && (cfg.rematch_backward || guided)).then(|| matching::rematch(second, first, &full(&upper.backward, first), &random_search(cfg)));
     // The guide ([`RefineConfig::rematch_guide`]): the pass's two flows at the join's grid.
     let (w, h) = (upper.forward.width, upper.forward.height);
@@ -238,7 +239,6 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     let again = descend(first, second, &again_cfg, Some(Cow::Owned(start)), backward_start, span)?;
     drop(guide);
     let mut report = RematchReport { moved, solved_again: true, backward_searched, guide: again.report.guided, ..Default::default() };
-    let at_join = |r: &Refined| r.forward.pixels() < first.width * first.height;
     if let (Some(frames), true) = (&frames_at_join, at_join(&upper) && at_join(&again)) {
         let scale = frames.0.image.width as f32 / first.width as f32;
         let (energy_first, energy_rematched) = judge_energies(frames, &upper, &again, cfg, scale);
@@ -334,7 +334,7 @@ fn judge_energies(frames: &(Frame, Frame), first: &Refined, again: &Refined, cfg
     (energy(&first.forward), energy(&again.forward))
 }
 /// The backward flow the second solve starts from, when it is not the negated forward start:
-/// the same pass run on the first solve's backward flow, where that agrees with the pass's
+/// `searched`, the same pass run on the first solve's backward flow, where that agrees with the pass's
 /// forward flow on clearly more pixels under the occlusion test ([`AGREEMENT_MARGIN`]). A fast object that the first solve
 /// lost is lost in both directions, and the negated forward flow puts the object's backward
 /// vectors where the object was, not where it went; the pass brings the object back in the
