@@ -301,10 +301,12 @@ fn auto_epipolar_finds_rectified_stereo_pairs_and_lowers_their_error() {
 }
 
 /// `rematch` returns the re-matched solve whole when its data terms are lower by more than the
-/// 2 % tie margin, which the report shows, and otherwise the fusion of the two: each pixel's
-/// vector the first solve's (bit for bit, on at least the share the report gives it) or the
-/// second's. With a join level the margin is asked there first, and a second solve that meets it
-/// there is taken without the finest level's judging. Either way the run is deterministic, and
+/// 2 % tie margin, which the report shows, and otherwise the fusion of the two: at full size,
+/// each pixel's vector the first solve's (bit for bit, on at least the share the report gives
+/// it) or the second's. With a join level the margin is asked there first, and a second solve
+/// that meets it there is taken without the finest level's judging; one that does not is fused
+/// with the first there (`rematch_fuse_at_join`), with no judging at full size, or, without that
+/// setting, both are solved on and judged at full size. Either way the run is deterministic, and
 /// `rematch_trigger` skips the second solve exactly when the pass moved fewer pixels than it
 /// asks: the first solve then comes back bit for bit, also when it stopped at the join and was
 /// solved on from there. The scene moves fast (data_synth's motion ×3).
@@ -313,11 +315,11 @@ fn rematch_takes_the_second_solve_whole_on_a_clear_win_and_fuses_it_in_otherwise
     let (w, h) = (160, 120);
     let mut sc = synth_config(w, h, (1, 2));
     sc.scene.scale_motion(3.0);
-    for (seed, join) in [(4, 0), (5, 0), (4, 4), (5, 4)] {
+    for (seed, join, at_join) in [(4, 0, true), (5, 0, true), (4, 4, true), (5, 4, true), (4, 4, false), (5, 4, false)] {
         let s = data_synth::generate(&sc, seed, 0);
         let (a, b) = (Plane::new(w, h, s.frame1.clone()).unwrap(), Plane::new(w, h, s.frame2.clone()).unwrap());
         let plain = refine(&a, &b, &RefineConfig { rematch: false, ..Default::default() }, None).unwrap();
-        let cfg = RefineConfig { rematch_trigger: 0.0, rematch_join: join, ..Default::default() };
+        let cfg = RefineConfig { rematch_trigger: 0.0, rematch_join: join, rematch_fuse_at_join: at_join, ..Default::default() };
         let r = refine(&a, &b, &cfg, None).unwrap();
         let again = refine(&a, &b, &cfg, None).unwrap();
         assert!(bit_identical(&r.forward.data, &again.forward.data), "scene {seed}: not deterministic");
@@ -328,8 +330,11 @@ fn rematch_takes_the_second_solve_whole_on_a_clear_win_and_fuses_it_in_otherwise
             assert_eq!(m.taken_at_join, j2 < 0.98 * j1, "scene {seed}: {m:?}");
             println!("scene {seed}, join {join}: data energy at the join {j1:.5} first, {j2:.5} re-matched");
         }
-        let (e1, e2) = if m.taken_at_join {
-            assert!(m.taken && m.fusion.is_none() && m.energy_first.is_none(), "scene {seed}: {m:?}");
+        // Judged at the join: taken there, or fused there with the setting.
+        let judged_at_join = m.taken_at_join || (join > 0 && at_join);
+        assert_eq!(m.fused_at_join, judged_at_join && !m.taken, "scene {seed}, join {join}: {m:?}");
+        let (e1, e2) = if judged_at_join {
+            assert!(m.energy_first.is_none(), "scene {seed}: no judging at full size after the join's: {m:?}");
             (m.join_energy_first.unwrap(), m.join_energy_rematched.unwrap())
         } else {
             (m.energy_first.unwrap(), m.energy_rematched.unwrap())
@@ -342,10 +347,17 @@ fn rematch_takes_the_second_solve_whole_on_a_clear_win_and_fuses_it_in_otherwise
             assert!(e2 >= 0.98 * e1);
             let [first, second] = m.fusion.expect("a fusion when the second solve is not taken whole");
             assert!((first + second - 1.0).abs() < 1e-9, "scene {seed}: shares {first} {second}");
-            let n = w * h;
-            let same = (0..n).filter(|&p| r.forward.data[p].to_bits() == plain.forward.data[p].to_bits() && r.forward.data[n + p].to_bits() == plain.forward.data[n + p].to_bits()).count();
-            assert!(same as f64 >= first * n as f64 - 0.5, "scene {seed}: {same} of {n} pixels are the first solve's, the report says {first}");
-            println!("scene {seed}: fused, {:.1} % of the pixels from the first solve", 100.0 * first);
+            if m.fused_at_join {
+                // Solved on from the fused flows: no pixel need be either solve's at full size.
+                let [bf, bs] = m.fusion_backward.expect("the backward flows are fused at the join too");
+                assert!((bf + bs - 1.0).abs() < 1e-9, "scene {seed}: backward shares {bf} {bs}");
+                println!("scene {seed}: fused at the join, {:.1} % of its pixels from the first solve", 100.0 * first);
+            } else {
+                let n = w * h;
+                let same = (0..n).filter(|&p| r.forward.data[p].to_bits() == plain.forward.data[p].to_bits() && r.forward.data[n + p].to_bits() == plain.forward.data[n + p].to_bits()).count();
+                assert!(same as f64 >= first * n as f64 - 0.5, "scene {seed}: {same} of {n} pixels are the first solve's, the report says {first}");
+                println!("scene {seed}: fused, {:.1} % of the pixels from the first solve", 100.0 * first);
+            }
         }
         // The trigger: just above the fraction the pass moved, the second solve does not run and
         // the first solve comes back bit for bit; at that fraction, it runs and gives the same

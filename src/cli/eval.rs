@@ -328,7 +328,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let kept: Vec<&str> = rows.iter().filter(|r| r.rematch.as_ref().is_some_and(|m| m.taken)).map(|r| r.id.as_str()).collect();
         let fused = reports.iter().filter(|m| m.fusion.is_some()).count();
         let at_join = reports.iter().filter(|m| m.taken_at_join).count();
-        println!("\nre-match: second solve on {again} of {} pairs, kept whole on {} ({at_join} at the join level){}, fused with the first on {fused}", reports.len(), kept.len(), if kept.is_empty() { String::new() } else { format!(": {}", kept.join(", ")) });
+        let fused_at_join = reports.iter().filter(|m| m.fused_at_join).count();
+        println!("\nre-match: second solve on {again} of {} pairs, kept whole on {} ({at_join} at the join level){}, fused with the first on {fused} ({fused_at_join} at the join level)", reports.len(), kept.len(), if kept.is_empty() { String::new() } else { format!(": {}", kept.join(", ")) });
     }
     if a.confidence {
         println!("\n| group | pairs | AUSE | EPE of the most confident half | oracle's half | EPE |\n|---|---|---|---|---|---|");

@@ -130,7 +130,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
             match m.fusion {
                 _ if m.taken_at_join => "kept at the join level".to_string(),
                 _ if m.taken => "kept".to_string(),
-                Some([_, taken]) => format!("fused in ({:.0} % of the pixels)", 100.0 * taken),
+                Some([_, taken]) => format!("fused in ({:.0} % of the pixels{})", 100.0 * taken, if m.fused_at_join { " at the join level" } else { "" }),
                 None => "not kept".to_string(),
             }
         ),

@@ -252,6 +252,19 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
             drop((upper, frames_at_join));
             return finish(solve_on(first, second, cfg, again, join, pyramids)?, report, rematch_seconds);
         }
+        if cfg.rematch_fuse_at_join {
+            // No clear win at the join: the two solves are fused there pixel by pixel, each
+            // direction under its own data terms, and the finer levels are solved once, from the
+            // fused flows, which smooths the seams. Where neither wins whole, each has regions the
+            // other lost (Chairs 0000005 4.555 → 4.478 px, Urban2 0.252 → 0.239), and the finer
+            // levels, most of a solve's cost, are not solved twice.
+            let (forward, shares) = super::fusion::fuse_flows((&frames.0, &frames.1), &cfg.energy, &[&upper.forward, &again.forward]);
+            let (backward, backward_shares) = super::fusion::fuse_flows((&frames.1, &frames.0), &direction_params(cfg, true), &[&upper.backward, &again.backward]);
+            (report.fusion, report.fusion_backward, report.fused_at_join) = (Some([shares[0], shares[1]]), Some([backward_shares[0], backward_shares[1]]), true);
+            rematch_seconds += t1.elapsed().as_secs_f64();
+            drop((again, frames_at_join));
+            return finish(solve_on(first, second, cfg, Refined { forward, backward, ..upper }, join, pyramids)?, report, rematch_seconds);
+        }
     }
     // No clear win at the join (or no join): both flows are solved on to the finest level and
     // judged there, as wholes or pixel by pixel.

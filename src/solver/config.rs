@@ -125,8 +125,9 @@ pub struct RefineConfig {
     /// The level (counted from the finest, 0) where `rematch` meets the first solve: the pass
     /// starts from the first solve's flow there, the second solve runs down to it, and where its
     /// data energy is clearly lower there (by 2 %, as at the finest level) it is taken and the
-    /// levels below are solved once, from it alone. Otherwise both solves go on to the finest
-    /// level and are judged there, as wholes or fused (0: always so). Used where the pyramid has
+    /// levels below are solved once, from it alone. Otherwise the two are fused there
+    /// (`rematch_fuse_at_join`), or both go on to the finest level and are judged there, as
+    /// wholes or fused (0: always the latter). Used where the pyramid has
     /// a level above it within `rematch_levels` and a solved level lies between it and the
     /// levels passed through unsolved (`skip_below_finest`), else 0. 4 by measurement on the 32
     /// real pairs (mean EPE Middlebury / Chairs / Sintel clean / final / KITTI 2012 / stereo):
@@ -156,6 +157,16 @@ pub struct RefineConfig {
     /// preset).
     #[serde(default = "yes")]
     pub rematch_guide: bool,
+    /// Where the second solve of `rematch` does not win clearly at the join (`rematch_join`),
+    /// the two solves' flows are fused there, each direction under its own data terms and
+    /// first-order smoothness (`solver::fusion`), and the finer levels are solved once, from the
+    /// fused flows. Else (false) both are solved on to the finest level and judged there, as
+    /// wholes or fused. On the 32 real pairs at cb1076f (docs/findings.md, "The two solves fused
+    /// at the join"): Chairs 2.275 → 2.249, Middlebury 0.239 → 0.237, KITTI 2012 0.441 → 0.459,
+    /// the other groups' flows unchanged, and the 7 pairs it changes take about two thirds of
+    /// their time; under `Preset::Accurate` Chairs 2.341 → 2.305, no group worse.
+    #[serde(default = "yes")]
+    pub rematch_fuse_at_join: bool,
     /// The second solve of `rematch` starts its backward flow from the same pass run on the first
     /// solve's backward flow, where that agrees with the pass's forward flow on clearly more pixels
     /// than the negated forward flow does (else from the negation). Measured on the 32 real pairs:
@@ -330,6 +341,7 @@ impl Default for RefineConfig {
             rematch_iteration_scale: seven_tenths(),
             rematch_search: true,
             rematch_guide: true,
+            rematch_fuse_at_join: true,
             max_memory: None,
             progress: Progress::default(),
         }

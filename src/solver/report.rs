@@ -130,15 +130,23 @@ pub struct RematchReport {
     pub join_energy_first: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub join_energy_rematched: Option<f64>,
-    /// When the re-matched solve was not taken whole: the share of the pixels the fusion
-    /// (`solver::fusion`) took from each candidate, the first solve's then the re-matched one's.
+    /// When the re-matched solve was not taken whole: the share of the pixels (of the join level
+    /// with `fused_at_join`, else of full size) that the fusion (`solver::fusion`) took from each
+    /// candidate's forward flow, the first solve's then the re-matched one's.
     pub fusion: Option<[f64; 2]>,
+    /// Whether that fusion was done at the join level (`RefineConfig::rematch_fuse_at_join`),
+    /// where the finer levels were then solved once, from the fused flows; else at full size.
+    #[serde(default)]
+    pub fused_at_join: bool,
+    /// With a fusion at the join: the same shares for the backward flow.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fusion_backward: Option<[f64; 2]>,
     /// With `RefineConfig::rematch_guide`: the share of the join level's pixels that the second
     /// solve took from the pass's flows there, forward then backward.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub guide: Option<[f64; 2]>,
     /// Seconds of the re-match pass, the second solve and the judging (the fusion included); when
-    /// the second solve is taken at the join, the levels below it count as the solve's.
+    /// the second solve is taken or fused at the join, the levels below it count as the solve's.
     pub seconds: f64,
 }
 

@@ -297,6 +297,11 @@ pub struct Settings {
     /// is no join or no backward flow, as in --preset fast).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub rematch_guide: Option<bool>,
+    /// Whether the re-match's two solves are fused at the join level where the second does not
+    /// win clearly there, and the finer levels solved once (default true); false solves both to
+    /// full size and judges them there.
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub rematch_fuse_at_join: Option<bool>,
     /// Refuse a solve whose estimated peak memory exceeds this (e.g. 8G, 512M), before the
     /// frames are decoded (default: the memory available).
     #[cfg_attr(feature = "cli", arg(long, value_parser = crate::solver::memory::parse_size, value_name = "SIZE", help_heading = "Pyramid and solver"))]
@@ -362,6 +367,7 @@ impl Settings {
         set!(c.rematch_iteration_scale, self.rematch_iteration_scale);
         set!(c.rematch_search, self.rematch_search);
         set!(c.rematch_guide, self.rematch_guide);
+        set!(c.rematch_fuse_at_join, self.rematch_fuse_at_join);
         c.rematch = !self.no_rematch;
         if self.levels.is_some() {
             c.levels = self.levels;
