@@ -123,9 +123,9 @@ def flow(first, second, *, preset="default", init=None, model=None, backward=Fal
 
     Args:
         first, second: the frames, numpy arrays of one size (see the module's notes).
-        preset: ``"default"``, ``"fast"`` (about a third of the time) or ``"accurate"`` (1.7–1.9
-            times the time; better on Middlebury, Flying Chairs and Sintel final, worse on Sintel
-            clean, KITTI and the stereo pair).
+        preset: ``"default"``, ``"fast"`` (about two fifths of the time) or ``"accurate"`` (1.7–2.0
+            times the time; better on Middlebury, Sintel final and KITTI 2012, worse on Flying
+            Chairs, Sintel clean and the stereo pair).
         init: where the solve starts: ``None``/``"net"`` the built-in network (or ``model``),
             ``"zero"``, a flow file (.flo, KITTI .png, .npy) or an H×W×2 array.
         model: network weights (.safetensors) for ``init="net"``.

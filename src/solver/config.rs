@@ -358,14 +358,14 @@ pub enum Preset {
     Default,
     /// For video and bulk work: a coarser pyramid (0.8), 5 iterations a level (2 at the finest,
     /// 8 before it), no occlusion test (so no backward flow), no guided median, 6 preconditioner
-    /// sweeps; the re-match stays. About a third of the default's time, and more accurate than
+    /// sweeps; the re-match stays. About two fifths of the default's time, and more accurate than
     /// DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo pair, 0.7 on
     /// KITTI 2012 too); its accuracy per group is in the README.
     Fast,
     /// The defaults with two warping stages on every level but the finest (the occlusion masks
-    /// recomputed between them). Better on Middlebury and Sintel final, level on Yosemite, worse
-    /// on Flying Chairs, Sintel clean, KITTI 2012 and the stereo pair; its accuracy and time per
-    /// group are in the README.
+    /// recomputed between them). Better on Middlebury, Sintel final and KITTI 2012, level on
+    /// Yosemite, worse on Flying Chairs, Sintel clean and the stereo pair; its accuracy and time
+    /// per group are in the README.
     Accurate,
 }
 
