@@ -259,11 +259,16 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
             // other lost (Chairs 0000005 4.555 → 4.478 px, Urban2 0.252 → 0.239), and the finer
             // levels, most of a solve's cost, are not solved twice.
             let (forward, shares) = super::fusion::fuse_flows((&frames.0, &frames.1), &cfg.energy, &[&upper.forward, &again.forward]);
-            let (backward, backward_shares) = super::fusion::fuse_flows((&frames.1, &frames.0), &direction_params(cfg, true), &[&upper.backward, &again.backward]);
-            (report.fusion, report.fusion_backward, report.fused_at_join) = (Some([shares[0], shares[1]]), Some([backward_shares[0], backward_shares[1]]), true);
+            (report.fusion, report.fused_at_join) = (Some([shares[0], shares[1]]), true);
+            let mut joined = Refined { forward, ..upper };
+            // Without the occlusion test nothing solved the backward flows: nothing to fuse.
+            if cfg.solves_backward() {
+                let (backward, shares) = super::fusion::fuse_flows((&frames.1, &frames.0), &direction_params(cfg, true), &[&joined.backward, &again.backward]);
+                (joined.backward, report.fusion_backward) = (backward, Some([shares[0], shares[1]]));
+            }
             rematch_seconds += t1.elapsed().as_secs_f64();
             drop((again, frames_at_join));
-            return finish(solve_on(first, second, cfg, Refined { forward, backward, ..upper }, join, pyramids)?, report, rematch_seconds);
+            return finish(solve_on(first, second, cfg, joined, join, pyramids)?, report, rematch_seconds);
         }
     }
     // No clear win at the join (or no join): both flows are solved on to the finest level and
