@@ -163,8 +163,9 @@ pub struct RefineConfig {
     /// fused flows. Else (false) both are solved on to the finest level and judged there, as
     /// wholes or fused. On the 32 real pairs at cb1076f (docs/findings.md, "The two solves fused
     /// at the join"): Chairs 2.275 → 2.249, Middlebury 0.239 → 0.237, KITTI 2012 0.441 → 0.459,
-    /// the other groups' flows unchanged, and the 7 pairs it changes take about two thirds of
-    /// their time; under `Preset::Accurate` Chairs 2.341 → 2.305, no group worse.
+    /// the other groups' flows unchanged, and the 7 pairs it changes take 0.74 of their time
+    /// (median, alternated with the old build); under `Preset::Accurate` Chairs 2.341 → 2.305, no
+    /// group worse.
     #[serde(default = "yes")]
     pub rematch_fuse_at_join: bool,
     /// The second solve of `rematch` starts its backward flow from the same pass run on the first
