@@ -373,6 +373,28 @@ fn rematch_takes_the_second_solve_whole_on_a_clear_win_and_fuses_it_in_otherwise
     }
 }
 
+/// Without the occlusion test no backward flow is solved, and the fusion at the join takes the
+/// forward flows alone: no backward shares are reported. The scenes are those of the test above;
+/// the first whose second solve does not win at the join is checked.
+#[test]
+fn without_the_occlusion_test_the_join_fuses_the_forward_flows_alone() {
+    let (w, h) = (160, 120);
+    let mut sc = synth_config(w, h, (1, 2));
+    sc.scene.scale_motion(3.0);
+    let cfg = RefineConfig { rematch_trigger: 0.0, rematch_join: 4, occlusion: epiflow::energy::occlusion::OcclusionCheck::None, ..Default::default() };
+    let fused = (1..=8).find_map(|seed| {
+        let s = data_synth::generate(&sc, seed, 0);
+        let (a, b) = (Plane::new(w, h, s.frame1.clone()).unwrap(), Plane::new(w, h, s.frame2.clone()).unwrap());
+        let r = refine(&a, &b, &cfg, None).unwrap();
+        let m = r.report.rematch.clone().expect("a rematch report");
+        assert!(m.solved_again && m.fusion_backward.is_none(), "scene {seed}: {m:?}");
+        m.fused_at_join.then_some((seed, m, r.forward))
+    });
+    let (seed, m, forward) = fused.expect("a scene whose second solve is fused at the join");
+    println!("scene {seed}: fused at the join, shares {:?}", m.fusion);
+    assert!(!m.taken && m.fusion.is_some() && forward.is_finite(), "scene {seed}: {m:?}");
+}
+
 /// The flow does not depend on the number of threads: every parallel sum adds fixed chunks in a
 /// fixed order, and the network's GEMM splits its work over outputs, not over the sums. (Across
 /// machines this is not promised: the GEMM picks its kernel and blocking from the CPU.)
