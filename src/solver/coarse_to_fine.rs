@@ -258,13 +258,13 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
             // fused flows, which smooths the seams. Where neither wins whole, each has regions the
             // other lost (Chairs 0000005 4.555 → 4.478 px, Urban2 0.252 → 0.239), and the finer
             // levels, most of a solve's cost, are not solved twice.
-            let (forward, shares) = super::fusion::fuse_flows((&frames.0, &frames.1), &cfg.energy, &[&upper.forward, &again.forward]);
-            (report.fusion, report.fused_at_join) = (Some([shares[0], shares[1]]), true);
+            let (forward, shares) = fuse_direction(frames, cfg, false, [&upper.forward, &again.forward]);
+            (report.fusion, report.fused_at_join) = (Some(shares), true);
             let mut joined = Refined { forward, ..upper };
             // Without the occlusion test nothing solved the backward flows: nothing to fuse.
             if cfg.solves_backward() {
-                let (backward, shares) = super::fusion::fuse_flows((&frames.1, &frames.0), &direction_params(cfg, true), &[&joined.backward, &again.backward]);
-                (joined.backward, report.fusion_backward) = (backward, Some([shares[0], shares[1]]));
+                let (backward, shares) = fuse_direction(frames, cfg, true, [&joined.backward, &again.backward]);
+                (joined.backward, report.fusion_backward) = (backward, Some(shares));
             }
             rematch_seconds += t1.elapsed().as_secs_f64();
             drop((again, frames_at_join));
@@ -292,8 +292,8 @@ fn solve_and_rematch(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Op
     // are taken; a clear win stays whole, since a fast object's textureless inside gives the
     // data terms nothing to choose by, and a fusion would give it back to the first solve
     // (market_5 13.5 → 18.4). The backward flow and the occlusion mask stay the first solve's.
-    let (fused, shares) = super::fusion::fuse_flows((&frames.0, &frames.1), &cfg.energy, &[&solved.forward, &again.forward]);
-    report.fusion = Some([shares[0], shares[1]]);
+    let (fused, shares) = fuse_direction(&frames, cfg, false, [&solved.forward, &again.forward]);
+    report.fusion = Some(shares);
     finish(Refined { forward: fused, ..solved }, report, rematch_seconds + t2.elapsed().as_secs_f64())
 }
 
@@ -528,8 +528,8 @@ fn descend_with(first: &Plane, second: &Plane, cfg: &RefineConfig, init: Option<
         let cfg = level_cfg.as_ref().unwrap_or(cfg);
         if let Some((forward, backward)) = span.guide.filter(|_| l == stop && l + 1 < count) {
             debug_assert_eq!((forward.width, forward.height, backward.width, backward.height), (w, h, w, h));
-            let (f, forward_shares) = super::fusion::fuse_flows((&frames.0, &frames.1), &cfg.energy, &[&fwd, forward]);
-            let (b, backward_shares) = super::fusion::fuse_flows((&frames.1, &frames.0), &direction_params(cfg, true), &[&bwd, backward]);
+            let (f, forward_shares) = fuse_direction(frames, cfg, false, [&fwd, forward]);
+            let (b, backward_shares) = fuse_direction(frames, cfg, true, [&bwd, backward]);
             (fwd, bwd, report.guided) = (f, b, Some([forward_shares[1], backward_shares[1]]));
         }
         // The backward flow only feeds the occlusion masks (and the fallback's consistency
@@ -713,6 +713,15 @@ fn direction_params(cfg: &RefineConfig, backward: bool) -> EnergyParams {
         p.epipolar = p.epipolar.reversed();
     }
     p
+}
+
+/// Two candidate flows of one direction fused pixel by pixel (`fusion::fuse_flows`, under that
+/// direction's energy, on `frames`: the backward flows map the second frame onto the first): the
+/// fused flow and each candidate's share of its pixels.
+fn fuse_direction(frames: &(Frame, Frame), cfg: &RefineConfig, backward: bool, [a, b]: [&Flow; 2]) -> (Flow, [f64; 2]) {
+    let (from, to) = if backward { (&frames.1, &frames.0) } else { (&frames.0, &frames.1) };
+    let (fused, shares) = super::fusion::fuse_flows((from, to), &direction_params(cfg, backward), &[a, b]);
+    (fused, [shares[0], shares[1]])
 }
 
 /// One L-BFGS run of one direction: `flow` maps `from` onto `to`, `other` is the opposite flow
