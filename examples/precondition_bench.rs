@@ -47,6 +47,14 @@ fn bench() {
     let reps = std::env::var("REPS").ok().and_then(|r| r.parse().ok()).unwrap_or(15);
     let t_energy = median((0..reps).map(|_| time(&mut || { energy.eval(&level, &flow, &mut grad); })).collect());
     println!("584x388: red-black (16 iterations) {:.2} ms, energy + gradient {:.2} ms", t_apply * 1e3, t_energy * 1e3);
+    for k in [1, 2] {
+        let mut m = Preconditioner::multigrid(&c, k);
+        let t_mg = median((0..15).map(|_| { v.copy_from_slice(&flow.data); time(&mut || m.apply(&mut v)) }).collect());
+        let t_mg_build = median((0..15).map(|_| time(&mut || drop(Preconditioner::multigrid(&c, k)))).collect());
+        let mut s = Preconditioner::red_black(&c, k);
+        let t_s = median((0..15).map(|_| { v.copy_from_slice(&flow.data); time(&mut || s.apply(&mut v)) }).collect());
+        println!("  multigrid ({k} smoothing) {:.2} ms, set-up {:.2} ms; red-black ({k}) alone {:.2} ms", t_mg * 1e3, t_mg_build * 1e3, t_s * 1e3);
+    }
     // What each solve pays once: the Hessian model and the preconditioner's set-up.
     let t_build = median((0..15).map(|_| time(&mut || drop(Preconditioner::red_black(&c, 16)))).collect());
     let t_curv = median((0..15).map(|_| time(&mut || { let mut c2 = Curvature::zeros(w, h); energy.curvature(&level, &flow, &mut c2); })).collect());

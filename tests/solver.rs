@@ -98,10 +98,11 @@ fn data_synth_ground_truth_warps_frame2_onto_frame1() {
     }
 }
 
-/// The Gauss–Seidel preconditioner exists to converge faster than the diagonal one: at the same
-/// iteration budget on one level it must reach a lower energy and a smaller error.
+/// The Gauss–Seidel preconditioner and the multigrid cycle exist to converge faster than the
+/// diagonal one: at the same iteration budget on one level each must reach a lower energy and
+/// a smaller error.
 #[test]
-fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
+fn gauss_seidel_and_multigrid_preconditioners_beat_jacobi_at_equal_iterations() {
     let tex = texture(6);
     let (w, h) = (96, 72);
     let f1 = render(&tex, w, h, |x, y| (x, y));
@@ -120,8 +121,17 @@ fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
             gt.data[w * h + y * w + x] = (qy - py) as f32;
         }
     }
-    let solve = |k: usize| {
-        let cfg = RefineConfig { levels: Some(1), iterations: 12, finest_iterations: 12, median_radius: 0, precondition_iterations: k, ..Default::default() };
+    let solve = |k: usize, multigrid: usize| {
+        let cfg = RefineConfig {
+            levels: Some(1),
+            iterations: 12,
+            finest_iterations: 12,
+            median_radius: 0,
+            precondition_iterations: k,
+            multigrid_smoothing: multigrid,
+            multigrid_below_width: usize::MAX,
+            ..Default::default()
+        };
         let r = refine(&f1, &f2, &cfg, None).unwrap();
         let (fr1, fr2) = (Frame::new(f1.clone()), Frame::new(f2.clone()));
         let level = Level::new(&fr1, &fr2);
@@ -129,10 +139,12 @@ fn gauss_seidel_preconditioner_beats_jacobi_at_equal_iterations() {
         let e = Energy::from_params(&cfg.energy, &level).eval(&level, &r.forward, &mut g);
         (e, common::epe(&r.forward, &gt, 4))
     };
-    let ((e_j, epe_j), (e_gs, epe_gs)) = (solve(0), solve(16));
-    println!("12 iterations: Jacobi energy {e_j:.6} EPE {epe_j:.3}; Gauss–Seidel energy {e_gs:.6} EPE {epe_gs:.3}");
+    let ((e_j, epe_j), (e_gs, epe_gs), (e_mg, epe_mg)) = (solve(0, 0), solve(16, 0), solve(16, 1));
+    println!("12 iterations: Jacobi energy {e_j:.6} EPE {epe_j:.3}; Gauss–Seidel energy {e_gs:.6} EPE {epe_gs:.3}; multigrid energy {e_mg:.6} EPE {epe_mg:.3}");
     assert!(e_gs < e_j, "energy: Gauss–Seidel {e_gs} against Jacobi {e_j}");
     assert!(epe_gs < epe_j, "EPE: Gauss–Seidel {epe_gs} against Jacobi {epe_j}");
+    assert!(e_mg < e_j, "energy: multigrid {e_mg} against Jacobi {e_j}");
+    assert!(epe_mg < epe_j, "EPE: multigrid {epe_mg} against Jacobi {epe_j}");
 }
 
 /// With occlusion masking, the backward flow is solved on every 2nd level (counting from the
@@ -407,19 +419,23 @@ fn thread_count_does_not_change_the_flow() {
     let f1 = render(&tex, w, h, |x, y| (x, y));
     let f2 = render(&tex, w, h, |x, y| (x - 2.0 + 0.02 * y, y + 0.7));
     let model = epiflow::net::default_model::default_model().unwrap();
+    // The fast preset preconditions its levels under 250 px wide with the multigrid cycle.
+    let fast = RefineConfig::preset(epiflow::solver::Preset::Fast);
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
             let init = model.net.infer(&model.params, &f1, &f2).unwrap();
             let refined = refine(&f1, &f2, &RefineConfig::default(), Some(&init)).unwrap();
-            (init, refined.forward)
+            let quick = refine(&f1, &f2, &fast, Some(&init)).unwrap();
+            (init, refined.forward, quick.forward)
         })
     };
-    let (init1, flow1) = run(1);
+    let (init1, flow1, fast1) = run(1);
     for threads in [2, 3] {
-        let (init, flow) = run(threads);
+        let (init, flow, quick) = run(threads);
         assert!(bit_identical(&init1.data, &init.data), "the network's flow differs with {threads} threads");
         assert!(bit_identical(&flow1.data, &flow.data), "the refined flow differs with {threads} threads");
+        assert!(bit_identical(&fast1.data, &quick.data), "the fast preset's flow differs with {threads} threads");
     }
     // Handing the start over (the CLI's way, which frees it early) solves the same.
     let owned = refine_owned(&f1, &f2, &RefineConfig::default(), Some(init1)).unwrap();

@@ -94,6 +94,14 @@ pub struct RefineConfig {
     /// Hessian model (0 = its diagonal only, Jacobi).
     #[serde(default)]
     pub precondition_iterations: usize,
+    /// On the levels narrower than `multigrid_below_width`, a multigrid V-cycle replaces the
+    /// red-black iterations as the preconditioner (`solver::multigrid`), with this many
+    /// red-black iterations before and after each coarse correction (0 = no multigrid).
+    #[serde(default)]
+    pub multigrid_smoothing: usize,
+    /// The level width (pixels) from which up the red-black iterations precondition again.
+    #[serde(default)]
+    pub multigrid_below_width: usize,
     /// Solve the backward flow even when the energy's occlusion test does not need it (for
     /// `--backward` and `--occ` outputs).
     pub backward: bool,
@@ -330,6 +338,8 @@ impl Default for RefineConfig {
             optimizer: Optimizer::InPlace,
             precondition: true,
             precondition_iterations: 16,
+            multigrid_smoothing: 0,
+            multigrid_below_width: 0,
             backward: false,
             init_levels: 0,
             init_fallback: true,
@@ -380,10 +390,16 @@ impl RefineConfig {
                 occlusion: OcclusionCheck::None,
                 scale_factor: 0.8,
                 iterations: 5,
-                finest_iterations: 2,
                 penultimate_iterations: 8,
                 guided_median: super::median::GuidedMedian { radius: 0, ..d.guided_median },
                 precondition_iterations: 6,
+                // The V-cycle on the levels under 250 px wide (all the levels of small frames)
+                // buys what the finest level's second iteration did: Middlebury 0.448 → 0.349,
+                // Chairs 3.115 → 2.949, at about the same time (docs/findings.md, "The multigrid
+                // preconditioner").
+                multigrid_smoothing: 1,
+                multigrid_below_width: 250,
+                finest_iterations: 1,
                 rematch_iteration_scale: 1.0,
                 rematch_join: 0,
                 rematch_search: false,
@@ -479,7 +495,7 @@ impl RefineConfig {
         if self.levels == Some(0) {
             return Err(Error::Invalid("levels must be positive".into()));
         }
-        let bounded: [(&str, u64, u64); 10] = [
+        let bounded: [(&str, u64, u64); 11] = [
             ("stages", self.stages as u64, limits::STAGES as u64),
             ("finest stages", self.finest_stages as u64, limits::STAGES as u64),
             ("iterations", self.iterations, limits::ITERATIONS),
@@ -488,6 +504,7 @@ impl RefineConfig {
             ("median radius", self.median_radius as u64, limits::MEDIAN_RADIUS as u64),
             ("guided median radius", self.guided_median.radius as u64, limits::GUIDED_RADIUS as u64),
             ("precondition iterations", self.precondition_iterations as u64, limits::PRECONDITION_ITERATIONS as u64),
+            ("multigrid smoothing", self.multigrid_smoothing as u64, limits::PRECONDITION_ITERATIONS as u64),
             ("L-BFGS memory", self.memory as u64, limits::MEMORY as u64),
             ("linearizations", self.linearizations as u64, limits::LINEARIZATIONS as u64),
         ];

@@ -175,7 +175,7 @@ impl Lbfgs {
             _ => None,
         };
         let (sy, mut ypy) = difference_pair(&x.data, &x_old.data, &g.data, &g_old.data, diagonal, &mut self.s[i], &mut self.y[i]);
-        if let Some(p @ Preconditioner::RedBlack(_)) = self.precond.as_mut() {
+        if let Some(p @ (Preconditioner::RedBlack(_) | Preconditioner::Multigrid(_))) = self.precond.as_mut() {
             // γ = sᵀy/yᵀPy from the first pair of the solve, then held: yᵀPy costs a whole
             // application of the preconditioner, and the scale the Hessian model misses (its
             // IRLS weights are floored, so it underestimates the curvature of small residuals;

@@ -13,13 +13,18 @@ use crate::error::{Error, Result};
 pub const BYTES_PER_PIXEL: u64 = 270;
 /// Further bytes per pixel when the finest level's backward flow is solved too.
 pub const BACKWARD_BYTES_PER_PIXEL: u64 = 20;
+/// Further bytes per pixel when the multigrid cycle preconditions the finest level (frames
+/// narrower than `multigrid_below_width`): its grids and iterates. Measured at 1184×888 with
+/// `--multigrid-below-width 100000`: +29 B/px over the default's peak, +53 B/px over `fast`'s.
+pub const MULTIGRID_BYTES_PER_PIXEL: u64 = 60;
 /// What a solve holds whatever the size: the program, the network's weights, thread stacks.
 pub const FIXED_BYTES: u64 = 40 << 20;
 
 /// The estimated peak of a solve of `width`×`height` frames with `cfg`.
 pub fn estimate(width: usize, height: usize, cfg: &RefineConfig) -> u64 {
     let px = (width as u64).saturating_mul(height as u64);
-    let per = BYTES_PER_PIXEL + if cfg.backward { BACKWARD_BYTES_PER_PIXEL } else { 0 };
+    let multigrid = cfg.multigrid_smoothing > 0 && width < cfg.multigrid_below_width;
+    let per = BYTES_PER_PIXEL + if cfg.backward { BACKWARD_BYTES_PER_PIXEL } else { 0 } + if multigrid { MULTIGRID_BYTES_PER_PIXEL } else { 0 };
     FIXED_BYTES.saturating_add(px.saturating_mul(per))
 }
 
@@ -116,5 +121,9 @@ mod tests {
         let back = RefineConfig { backward: true, ..cfg.clone() };
         assert!(estimate(640, 480, &back) > estimate(640, 480, &cfg));
         assert!(estimate(1280, 960, &cfg) > 2 * estimate(640, 480, &cfg));
+        // And with the multigrid cycle, where it reaches the finest level.
+        let cycle = RefineConfig { multigrid_smoothing: 1, multigrid_below_width: 1000, ..cfg.clone() };
+        assert_eq!(estimate(640, 480, &cycle), estimate(640, 480, &cfg) + 640 * 480 * MULTIGRID_BYTES_PER_PIXEL);
+        assert_eq!(estimate(1280, 960, &cycle), estimate(1280, 960, &cfg));
     }
 }

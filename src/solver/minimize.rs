@@ -36,7 +36,7 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
                 // The Hessian model comes with the first evaluation, which the solver then reuses.
                 let mut c = Curvature::zeros(w, h);
                 problem.prime(&init, &mut c);
-                solver = solver.with_preconditioner(preconditioner(&c, cfg.precondition_iterations));
+                solver = solver.with_preconditioner(preconditioner(&c, cfg));
             }
             let res = Executor::new(problem, solver)
                 .configure(|s| s.param(init).max_iters(iterations))
@@ -97,13 +97,16 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
     Ok((flow, report))
 }
 
-/// H₀ from the energy's Hessian model `c` at the level's starting flow: Jacobi, or `iterations`
+/// H₀ from the energy's Hessian model `c` at the level's starting flow: a multigrid V-cycle on
+/// the levels narrower than `multigrid_below_width`, else Jacobi or `precondition_iterations`
 /// red-black Gauss–Seidel iterations (see `precondition`).
-fn preconditioner(c: &Curvature, iterations: usize) -> Preconditioner {
-    if iterations == 0 {
+fn preconditioner(c: &Curvature, cfg: &RefineConfig) -> Preconditioner {
+    if cfg.multigrid_smoothing > 0 && c.width < cfg.multigrid_below_width {
+        Preconditioner::multigrid(c, cfg.multigrid_smoothing)
+    } else if cfg.precondition_iterations == 0 {
         Preconditioner::diagonal(c)
     } else {
-        Preconditioner::red_black(c, iterations)
+        Preconditioner::red_black(c, cfg.precondition_iterations)
     }
 }
 

@@ -9,6 +9,7 @@ pub mod median;
 mod median_window;
 pub mod memory;
 pub mod minimize;
+pub mod multigrid;
 pub mod precondition;
 pub mod problem;
 pub mod report;

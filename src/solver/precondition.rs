@@ -18,6 +18,7 @@
 //! Diagonals are floored at 1e-3 of their mean so that pixels without curvature (no texture,
 //! no smoothness pull) do not get unbounded steps.
 
+use super::multigrid::Multigrid;
 use crate::energy::{rows_per_task, Curvature};
 use rayon::prelude::*;
 use wide::f32x8;
@@ -28,6 +29,8 @@ pub enum Preconditioner {
     Diagonal(Vec<f32>),
     /// Red-black symmetric Gauss–Seidel.
     RedBlack(Box<RedBlack>),
+    /// A multigrid V-cycle with red-black smoothing (see `multigrid`).
+    Multigrid(Box<Multigrid>),
 }
 
 impl Preconditioner {
@@ -43,11 +46,18 @@ impl Preconditioner {
         Preconditioner::RedBlack(Box::new(RedBlack::new(c, iterations.max(1))))
     }
 
+    /// One symmetric V-cycle: `smoothing` red-black iterations before and after each coarse
+    /// correction, down to a grid of at most [`super::multigrid::COARSEST_PIXELS`] pixels.
+    pub fn multigrid(c: &Curvature, smoothing: usize) -> Self {
+        Preconditioner::Multigrid(Box::new(Multigrid::new(c, smoothing.max(1), super::multigrid::COARSE_EDGES)))
+    }
+
     /// v ← H₀ v.
     pub fn apply(&mut self, v: &mut [f32]) {
         match self {
             Preconditioner::Diagonal(d) => v.par_iter_mut().zip(d.par_iter()).for_each(|(x, &di)| *x *= di),
             Preconditioner::RedBlack(rb) => rb.apply(v),
+            Preconditioner::Multigrid(mg) => mg.apply(v),
         }
     }
 
@@ -132,7 +142,7 @@ pub struct RedBlack {
 const MIN_BAND_SWEEPS: usize = 2;
 
 impl RedBlack {
-    fn new(c: &Curvature, iterations: usize) -> Self {
+    pub(super) fn new(c: &Curvature, iterations: usize) -> Self {
         Self::with_bands(c, iterations, rayon::current_num_threads())
     }
 
@@ -211,7 +221,7 @@ impl RedBlack {
     /// reaches one row further out per earlier half-sweep (the halo), so bands need nothing from
     /// each other: every value is computed from the same inputs in the same order as by whole
     /// sweeps, and the result is the same bit for bit whatever the bands.
-    fn apply(&mut self, v: &mut [f32]) {
+    pub(super) fn apply(&mut self, v: &mut [f32]) {
         let (w, h, half, blocks) = (self.width, self.height, self.half, self.blocks);
         let n = w * h;
         let (vu, vv) = v.split_at_mut(n);
@@ -237,6 +247,123 @@ impl RedBlack {
         }
         let (colours, sweeps) = (&self.colours, 2 * self.iterations + 1);
         self.bands.par_iter_mut().zip(outputs).for_each(|(band, (ou, ov))| band.solve(colours, (w, h, half, blocks), sweeps, ou, ov));
+    }
+    /// res ← res − Ã z over the grid, then `coarse` = Pᵀ res (each coarse cell the sum of its
+    /// up to 2×2 children), in one pass over pairs of rows. Ã is the matrix whose Gauss–Seidel
+    /// iterations `apply` runs. Pixels of colour `zeroed` get a residual of 0: a half-sweep of
+    /// that colour has just solved them exactly. The multigrid cycle's first residual.
+    pub(super) fn residual_restricted(&self, res: &mut [f32], z: &[f32], zeroed: Option<usize>, coarse: &mut [f32]) {
+        let (w, h) = (self.width, self.height);
+        let (wc, nc) = (w.div_ceil(2), w.div_ceil(2) * h.div_ceil(2));
+        let (ru, rv) = res.split_at_mut(w * h);
+        let (cu, cv) = coarse.split_at_mut(nc);
+        let fine = ru.par_chunks_mut(2 * w).zip(rv.par_chunks_mut(2 * w));
+        fine.zip(cu.par_chunks_mut(wc).zip(cv.par_chunks_mut(wc))).enumerate().with_min_len(rows_per_task(2 * w)).for_each(|(yc, ((ru, rv), (cu, cv)))| {
+            for (j, (ru, rv)) in ru.chunks_mut(w).zip(rv.chunks_mut(w)).enumerate() {
+                self.residual_row(2 * yc + j, z, 0, zeroed, ru, rv);
+            }
+            let rows = ru.len() / w;
+            for xc in 0..wc {
+                let (mut su, mut sv) = (0.0f32, 0.0f32);
+                for j in 0..rows {
+                    for x in 2 * xc..(2 * xc + 2).min(w) {
+                        su += ru[j * w + x];
+                        sv += rv[j * w + x];
+                    }
+                }
+                (cu[xc], cv[xc]) = (su, sv);
+            }
+        });
+    }
+
+    /// res ← res − Ã P e and z ← z + P e, P copying each cell of `e` (planar over the grid one
+    /// coarser) to its 2×2 children: the multigrid cycle's coarse correction, in one pass.
+    pub(super) fn residual_prolonged(&self, res: &mut [f32], e: &[f32], z: &mut [f32]) {
+        let (w, h) = (self.width, self.height);
+        let (wc, nc) = (w.div_ceil(2), w.div_ceil(2) * h.div_ceil(2));
+        let (ru, rv) = res.split_at_mut(w * h);
+        let (zu, zv) = z.split_at_mut(w * h);
+        let fine = ru.par_chunks_mut(w).zip(rv.par_chunks_mut(w));
+        fine.zip(zu.par_chunks_mut(w).zip(zv.par_chunks_mut(w))).enumerate().with_min_len(rows_per_task(w)).for_each(|(y, ((ru, rv), (zu, zv)))| {
+            self.residual_row(y, e, 1, None, ru, rv);
+            let (eu, ev) = (&e[(y / 2) * wc..(y / 2) * wc + wc], &e[nc + (y / 2) * wc..nc + (y / 2) * wc + wc]);
+            for x in 0..w {
+                zu[x] += eu[x / 2];
+                zv[x] += ev[x / 2];
+            }
+        });
+    }
+
+    /// Row y of res ← res − Ã x, `x` planar over this grid (`shift` 0) or over one 2^shift
+    /// times coarser, each of its cells standing for its 2^shift × 2^shift pixels. Each pixel's
+    /// 2×2 block is taken back from its stored inverse.
+    fn residual_row(&self, y: usize, x: &[f32], shift: u32, zeroed: Option<usize>, ru: &mut [f32], rv: &mut [f32]) {
+        let (w, h, blocks) = (self.width, self.height, self.blocks);
+        let (wx, hx) = (w.div_ceil(1 << shift), h.div_ceil(1 << shift));
+        let (xu, xv) = x.split_at(wx * hx);
+        let row = |y: usize| (y >> shift) * wx..(y >> shift) * wx + wx;
+        let (up, dn) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        let (cu, uu, du) = (&xu[row(y)], &xu[row(up)], &xu[row(dn)]);
+        let (cv, uv, dv) = (&xv[row(y)], &xv[row(up)], &xv[row(dn)]);
+        let own = [&self.colours[0].blocks[y * blocks..(y + 1) * blocks], &self.colours[1].blocks[y * blocks..(y + 1) * blocks]];
+        for xx in 0..w {
+            let col = (xx + y) & 1;
+            if zeroed == Some(col) {
+                (ru[xx], rv[xx]) = (0.0, 0.0);
+                continue;
+            }
+            let k = xx >> 1;
+            let (m, l) = (&own[col][k / LANES], k % LANES);
+            let (p, q, r) = (m[INV][l], m[INV + 1][l], m[INV + 2][l]);
+            let inv = 1.0 / (p * r - q * q);
+            let (a, b, d) = (r * inv, -q * inv, p * inv);
+            let (c, left, right) = (xx >> shift, xx.saturating_sub(1) >> shift, (xx + 1).min(w - 1) >> shift);
+            let (el, er, eu, ed) = (m[EDGES][l], m[EDGES + 1][l], m[EDGES + 2][l], m[EDGES + 3][l]);
+            let su = a * cu[c] + b * cv[c] - (el * cu[left] + er * cu[right] + eu * uu[c] + ed * du[c]);
+            let sv = b * cu[c] + d * cv[c] - (el * cv[left] + er * cv[right] + eu * uv[c] + ed * dv[c]);
+            ru[xx] -= su;
+            rv[xx] -= sv;
+        }
+    }
+
+    /// PᵀÃP one grid coarser (⌈w/2⌉ × ⌈h/2⌉) as a `Curvature`, P copying each coarse cell to
+    /// its up to 2×2 children: each coarse block is the sum of the children's blocks of Ã less
+    /// their edges (the data blocks), and each coarse edge the sum of the fine edges between the
+    /// two cells, times `coarse_edges` (1 = Galerkin), on both channels.
+    pub(super) fn coarsened(&self, coarse_edges: f32) -> Curvature {
+        let (w, h, blocks) = (self.width, self.height, self.blocks);
+        let (wc, hc) = (w.div_ceil(2), h.div_ceil(2));
+        let nc = wc * hc;
+        let mut out = Curvature::zeros(wc, hc);
+        let (du, dv) = out.diag.data.split_at_mut(nc);
+        let (wx, wy) = (&mut out.wx.data[..nc], &mut out.wy.data[..nc]);
+        let rows = du.par_chunks_mut(wc).zip(dv.par_chunks_mut(wc)).zip(out.cross.par_chunks_mut(wc)).zip(wx.par_chunks_mut(wc).zip(wy.par_chunks_mut(wc)));
+        rows.enumerate().with_min_len(rows_per_task(2 * w)).for_each(|(yc, (((du, dv), cr), (wx, wy)))| {
+            for y in 2 * yc..(2 * yc + 2).min(h) {
+                let own = [&self.colours[0].blocks[y * blocks..(y + 1) * blocks], &self.colours[1].blocks[y * blocks..(y + 1) * blocks]];
+                for x in 0..w {
+                    let (k, xc) = (x >> 1, x >> 1);
+                    let (m, l) = (&own[(x + y) & 1][k / LANES], k % LANES);
+                    let (p, q, r) = (m[INV][l], m[INV + 1][l], m[INV + 2][l]);
+                    let inv = 1.0 / (p * r - q * q);
+                    let edges = [m[EDGES][l], m[EDGES + 1][l], m[EDGES + 2][l], m[EDGES + 3][l]];
+                    let sum = edges[0] + edges[1] + edges[2] + edges[3];
+                    du[xc] += r * inv - sum;
+                    dv[xc] += p * inv - sum;
+                    cr[xc] -= q * inv;
+                    if x & 1 == 1 {
+                        wx[xc] += coarse_edges * edges[1];
+                    }
+                    if y & 1 == 1 {
+                        wy[xc] += coarse_edges * edges[3];
+                    }
+                }
+            }
+        });
+        let (wx, wy) = (out.wx.data.split_at_mut(nc), out.wy.data.split_at_mut(nc));
+        wx.1.copy_from_slice(wx.0);
+        wy.1.copy_from_slice(wy.0);
+        out
     }
 }
 
@@ -316,24 +443,30 @@ impl Band {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A random SPD model: PSD 2×2 blocks and positive edge weights, some regions flat. The
     /// channels share their edge weights, as the preconditioner's Laplacian does (it takes the
     /// channel mean), so that A⁻¹ is what many iterations must converge to.
     fn random_model(w: usize, h: usize, seed: u64) -> Curvature {
+        random_model_with(w, h, seed, 1.0, 0.05, true)
+    }
+
+    /// A random SPD model: data blocks k s sᵀ with k uniform in [0, `data`) (1e-4 on the left
+    /// third where `flat_third`), edge weights uniform in [`edges`, `edges` + 1).
+    pub(crate) fn random_model_with(w: usize, h: usize, seed: u64, data: f32, edges: f32, flat_third: bool) -> Curvature {
         let mut rng = data_synth::rng::Rng::new(seed);
         let n = w * h;
         let mut c = Curvature::zeros(w, h);
         for i in 0..n {
-            let flat = (i % w) < w / 3;
+            let flat = flat_third && (i % w) < w / 3;
             let (sx, sy) = (rng.uniform() as f32 - 0.5, rng.uniform() as f32 - 0.5);
-            let k = if flat { 1e-4 } else { rng.uniform() as f32 };
+            let k = if flat { 1e-4 } else { data * rng.uniform() as f32 };
             c.diag.data[i] = k * sx * sx;
             c.diag.data[n + i] = k * sy * sy;
             c.cross[i] = k * sx * sy;
-            let (ex, ey) = (0.05 + rng.uniform() as f32, 0.05 + rng.uniform() as f32);
+            let (ex, ey) = (edges + rng.uniform() as f32, edges + rng.uniform() as f32);
             for p in 0..2 {
                 if i % w + 1 < w {
                     c.wx.data[p * n + i] = ex;
@@ -346,12 +479,12 @@ mod tests {
         c
     }
 
-    fn random_field(n: usize, seed: u64) -> Vec<f32> {
+    pub(crate) fn random_field(n: usize, seed: u64) -> Vec<f32> {
         let mut rng = data_synth::rng::Rng::new(seed);
         (0..n).map(|_| rng.uniform() as f32 - 0.5).collect()
     }
 
-    fn dot(a: &[f32], b: &[f32]) -> f64 {
+    pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
         a.iter().zip(b).map(|(&x, &y)| x as f64 * y as f64).sum()
     }
 

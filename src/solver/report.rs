@@ -27,7 +27,7 @@ pub struct SolveReport {
     /// Seconds spent inside energy evaluations (the rest is the optimiser and the framework).
     pub seconds_in_energy: f64,
     /// Applications of the preconditioner (each `precondition_iterations` symmetric red-black
-    /// sweeps, or one Jacobi scaling); 0 without it.
+    /// sweeps, one multigrid V-cycle, or one Jacobi scaling); 0 without it.
     #[serde(default)]
     pub preconditioner_applications: u64,
     /// Seconds spent applying the preconditioner (its set-up, from the Hessian model, is in

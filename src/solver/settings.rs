@@ -245,6 +245,14 @@ pub struct Settings {
     /// Red-black Gauss–Seidel iterations of the preconditioner (0 = diagonal only). [default: 16]
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub precondition_iterations: Option<usize>,
+    /// Multigrid preconditioner: red-black iterations before and after each coarse correction,
+    /// on the levels narrower than --multigrid-below-width (0 = off). [default: 0; fast: 1]
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub multigrid_smoothing: Option<usize>,
+    /// Level width (px) from which up red-black iterations precondition instead of the
+    /// multigrid cycle. [default: 0; fast: 250]
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub multigrid_below_width: Option<usize>,
     /// With an initial flow (--init): solve only the finest N pyramid levels (0 = all). [default: 0]
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub init_levels: Option<usize>,
@@ -392,6 +400,8 @@ impl Settings {
         if let Some(k) = self.precondition_iterations {
             c.precondition_iterations = k;
         }
+        set!(c.multigrid_smoothing, self.multigrid_smoothing);
+        set!(c.multigrid_below_width, self.multigrid_below_width);
         match self.optimizer {
             Some(OptimizerArg::Inplace) => c.optimizer = Optimizer::InPlace,
             Some(OptimizerArg::Stock) => c.optimizer = Optimizer::Stock,
