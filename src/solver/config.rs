@@ -367,11 +367,12 @@ pub enum Preset {
     /// The defaults: the best accuracy this solver gives on the benchmark groups.
     #[default]
     Default,
-    /// For video and bulk work: a coarser pyramid (0.8), 5 iterations a level (2 at the finest,
-    /// 8 before it), no occlusion test (so no backward flow), no guided median, 6 preconditioner
-    /// sweeps; the re-match stays. About two fifths of the default's time, and more accurate than
-    /// DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo pair, 0.7 on
-    /// KITTI 2012 too); its accuracy per group is in the README.
+    /// For video and bulk work: a coarser pyramid (0.8), 5 iterations a level (1 at the finest,
+    /// 8 before it), no occlusion test (so no backward flow), no guided median, a multigrid
+    /// V-cycle as the preconditioner on the levels under 250 px wide and 6 red-black iterations
+    /// on the others; the re-match stays. About two fifths of the default's time, and more
+    /// accurate than DIS-medium on every benchmark group (0.75 and 0.7 lose to it on the stereo
+    /// pair, 0.7 on KITTI 2012 too); its accuracy per group is in the README.
     Fast,
     /// The defaults with two warping stages on every level but the finest (the occlusion masks
     /// recomputed between them). Better on Middlebury, Sintel final and KITTI 2012, level on

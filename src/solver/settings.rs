@@ -265,10 +265,9 @@ pub struct Settings {
     /// Do not re-match: by default, one pass of inverse search at half resolution starts from
     /// the solve's flow at a level near half size, and where it moved at least --rematch-trigger
     /// of the pixels by more than 3 px the finest levels are solved again from its result. A
-    /// clear win of the data terms at that level is kept and solved on alone; otherwise both
-    /// flows are solved to full size, where the clearly better is kept or the two are fused
-    /// (large motions; about 1.4× the time on pairs kept at that level, 1.9× on the other
-    /// such pairs, about 2.5 % on the rest).
+    /// clear win of the data terms at that level is kept and solved on alone; otherwise the two
+    /// solves are fused there, pixel by pixel, and solved on once (large motions; about 1.4×
+    /// the time on the pairs solved again, about 2.5 % on the rest).
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Pyramid and solver"))]
     pub no_rematch: bool,
     /// Re-match (the default; kept so that older command lines still run).
