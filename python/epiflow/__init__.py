@@ -123,7 +123,7 @@ def flow(first, second, *, preset="default", init=None, model=None, backward=Fal
 
     Args:
         first, second: the frames, numpy arrays of one size (see the module's notes).
-        preset: ``"default"``, ``"fast"`` (about two fifths of the time) or ``"accurate"`` (1.4–2.0
+        preset: ``"default"``, ``"fast"`` (about two fifths of the time) or ``"accurate"`` (1.6–1.9
             times the time; better on Middlebury, Sintel final and KITTI 2012, worse on Flying
             Chairs, Sintel clean and the stereo pair).
         init: where the solve starts: ``None``/``"net"`` the built-in network (or ``model``),
