@@ -415,6 +415,12 @@ impl RefineConfig {
         }
     }
 
+    /// Whether the multigrid V-cycle preconditions a level `width` pixels wide
+    /// (`multigrid_smoothing`, `multigrid_below_width`).
+    pub fn multigrid_at(&self, width: usize) -> bool {
+        self.multigrid_smoothing > 0 && width < self.multigrid_below_width
+    }
+
     /// The second solve's iterations on a level where the first solve runs `first`
     /// (`rematch_iteration_scale`).
     pub fn rematch_iterations(&self, first: u64) -> u64 {

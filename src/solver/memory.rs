@@ -23,8 +23,7 @@ pub const FIXED_BYTES: u64 = 40 << 20;
 /// The estimated peak of a solve of `width`×`height` frames with `cfg`.
 pub fn estimate(width: usize, height: usize, cfg: &RefineConfig) -> u64 {
     let px = (width as u64).saturating_mul(height as u64);
-    let multigrid = cfg.multigrid_smoothing > 0 && width < cfg.multigrid_below_width;
-    let per = BYTES_PER_PIXEL + if cfg.backward { BACKWARD_BYTES_PER_PIXEL } else { 0 } + if multigrid { MULTIGRID_BYTES_PER_PIXEL } else { 0 };
+    let per = BYTES_PER_PIXEL + if cfg.backward { BACKWARD_BYTES_PER_PIXEL } else { 0 } + if cfg.multigrid_at(width) { MULTIGRID_BYTES_PER_PIXEL } else { 0 };
     FIXED_BYTES.saturating_add(px.saturating_mul(per))
 }
 

@@ -101,7 +101,7 @@ pub fn minimize(energy: &mut Energy, level: &Level, init: Flow, cfg: &RefineConf
 /// the levels narrower than `multigrid_below_width`, else Jacobi or `precondition_iterations`
 /// red-black Gauss–Seidel iterations (see `precondition`).
 fn preconditioner(c: &Curvature, cfg: &RefineConfig) -> Preconditioner {
-    if cfg.multigrid_smoothing > 0 && c.width < cfg.multigrid_below_width {
+    if cfg.multigrid_at(c.width) {
         Preconditioner::multigrid(c, cfg.multigrid_smoothing)
     } else if cfg.precondition_iterations == 0 {
         Preconditioner::diagonal(c)

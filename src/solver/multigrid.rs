@@ -97,7 +97,7 @@ fn cycle(grids: &mut [Grid], coarsest: &mut RedBlack, v: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::solver::precondition::tests::{dot, random_field, random_model_with};
+    use crate::solver::precondition::tests::{asymmetry, dot, random_field, random_model_with};
     use crate::solver::precondition::Preconditioner;
 
     /// A random SPD model where Gauss–Seidel is slow: strong edges, weak data (the channels
@@ -159,13 +159,9 @@ mod tests {
         let (x, y) = (random_field(2 * w * h, 1), random_field(2 * w * h, 2));
         for edges in [1.0, COARSE_EDGES] {
             let mut mg = Preconditioner::Multigrid(Box::new(Multigrid::new(&c, 1, edges)));
-            let (mut px, mut py) = (x.clone(), y.clone());
-            mg.apply(&mut px);
-            mg.apply(&mut py);
-            let (a, b) = (dot(&y, &px), dot(&x, &py));
-            let asym = (a - b).abs() / a.abs().max(b.abs());
+            let (asym, _, _) = asymmetry(&mut mg, &x, &y);
             println!("coarse edges {edges}: |yᵀHx − xᵀHy| / |yᵀHx| = {asym:.1e}");
-            assert!(asym < 1e-4, "not symmetric: {a} against {b}");
+            assert!(asym < 1e-4, "not symmetric: {asym}");
             let (mut z, mut r) = (vec![0.0f32; x.len()], x.clone());
             let mut norms = Vec::new();
             for _ in 0..30 {

@@ -294,31 +294,35 @@ impl RedBlack {
         });
     }
 
+    /// Ã at pixel (x, y): its 2×2 block [[a, b], [b, d]], taken back from the stored inverse,
+    /// and its edge weights (left, right, up, down).
+    #[inline]
+    fn model_at(&self, x: usize, y: usize) -> ([f32; 3], [f32; 4]) {
+        let k = x >> 1;
+        let (m, l) = (&self.colours[(x + y) & 1].blocks[y * self.blocks + k / LANES], k % LANES);
+        let (p, q, r) = (m[INV][l], m[INV + 1][l], m[INV + 2][l]);
+        let inv = 1.0 / (p * r - q * q);
+        ([r * inv, -q * inv, p * inv], [m[EDGES][l], m[EDGES + 1][l], m[EDGES + 2][l], m[EDGES + 3][l]])
+    }
+
     /// Row y of res ← res − Ã x, `x` planar over this grid (`shift` 0) or over one 2^shift
     /// times coarser, each of its cells standing for its 2^shift × 2^shift pixels. Each pixel's
     /// 2×2 block is taken back from its stored inverse.
     fn residual_row(&self, y: usize, x: &[f32], shift: u32, zeroed: Option<usize>, ru: &mut [f32], rv: &mut [f32]) {
-        let (w, h, blocks) = (self.width, self.height, self.blocks);
+        let (w, h) = (self.width, self.height);
         let (wx, hx) = (w.div_ceil(1 << shift), h.div_ceil(1 << shift));
         let (xu, xv) = x.split_at(wx * hx);
         let row = |y: usize| (y >> shift) * wx..(y >> shift) * wx + wx;
         let (up, dn) = (y.saturating_sub(1), (y + 1).min(h - 1));
         let (cu, uu, du) = (&xu[row(y)], &xu[row(up)], &xu[row(dn)]);
         let (cv, uv, dv) = (&xv[row(y)], &xv[row(up)], &xv[row(dn)]);
-        let own = [&self.colours[0].blocks[y * blocks..(y + 1) * blocks], &self.colours[1].blocks[y * blocks..(y + 1) * blocks]];
         for xx in 0..w {
-            let col = (xx + y) & 1;
-            if zeroed == Some(col) {
+            if zeroed == Some((xx + y) & 1) {
                 (ru[xx], rv[xx]) = (0.0, 0.0);
                 continue;
             }
-            let k = xx >> 1;
-            let (m, l) = (&own[col][k / LANES], k % LANES);
-            let (p, q, r) = (m[INV][l], m[INV + 1][l], m[INV + 2][l]);
-            let inv = 1.0 / (p * r - q * q);
-            let (a, b, d) = (r * inv, -q * inv, p * inv);
+            let ([a, b, d], [el, er, eu, ed]) = self.model_at(xx, y);
             let (c, left, right) = (xx >> shift, xx.saturating_sub(1) >> shift, (xx + 1).min(w - 1) >> shift);
-            let (el, er, eu, ed) = (m[EDGES][l], m[EDGES + 1][l], m[EDGES + 2][l], m[EDGES + 3][l]);
             let su = a * cu[c] + b * cv[c] - (el * cu[left] + er * cu[right] + eu * uu[c] + ed * du[c]);
             let sv = b * cu[c] + d * cv[c] - (el * cv[left] + er * cv[right] + eu * uv[c] + ed * dv[c]);
             ru[xx] -= su;
@@ -331,7 +335,7 @@ impl RedBlack {
     /// their edges (the data blocks), and each coarse edge the sum of the fine edges between the
     /// two cells, times `coarse_edges` (1 = Galerkin), on both channels.
     pub(super) fn coarsened(&self, coarse_edges: f32) -> Curvature {
-        let (w, h, blocks) = (self.width, self.height, self.blocks);
+        let (w, h) = (self.width, self.height);
         let (wc, hc) = (w.div_ceil(2), h.div_ceil(2));
         let nc = wc * hc;
         let mut out = Curvature::zeros(wc, hc);
@@ -340,17 +344,13 @@ impl RedBlack {
         let rows = du.par_chunks_mut(wc).zip(dv.par_chunks_mut(wc)).zip(out.cross.par_chunks_mut(wc)).zip(wx.par_chunks_mut(wc).zip(wy.par_chunks_mut(wc)));
         rows.enumerate().with_min_len(rows_per_task(2 * w)).for_each(|(yc, (((du, dv), cr), (wx, wy)))| {
             for y in 2 * yc..(2 * yc + 2).min(h) {
-                let own = [&self.colours[0].blocks[y * blocks..(y + 1) * blocks], &self.colours[1].blocks[y * blocks..(y + 1) * blocks]];
                 for x in 0..w {
-                    let (k, xc) = (x >> 1, x >> 1);
-                    let (m, l) = (&own[(x + y) & 1][k / LANES], k % LANES);
-                    let (p, q, r) = (m[INV][l], m[INV + 1][l], m[INV + 2][l]);
-                    let inv = 1.0 / (p * r - q * q);
-                    let edges = [m[EDGES][l], m[EDGES + 1][l], m[EDGES + 2][l], m[EDGES + 3][l]];
+                    let xc = x >> 1;
+                    let ([a, b, d], edges) = self.model_at(x, y);
                     let sum = edges[0] + edges[1] + edges[2] + edges[3];
-                    du[xc] += r * inv - sum;
-                    dv[xc] += p * inv - sum;
-                    cr[xc] -= q * inv;
+                    du[xc] += a - sum;
+                    dv[xc] += d - sum;
+                    cr[xc] += b;
                     if x & 1 == 1 {
                         wx[xc] += coarse_edges * edges[1];
                     }
@@ -484,6 +484,15 @@ pub(crate) mod tests {
         (0..n).map(|_| rng.uniform() as f32 - 0.5).collect()
     }
 
+    /// |yᵀPx − xᵀPy| / max(|yᵀPx|, |xᵀPy|), and Px, Py.
+    pub(crate) fn asymmetry(p: &mut Preconditioner, x: &[f32], y: &[f32]) -> (f64, Vec<f32>, Vec<f32>) {
+        let (mut px, mut py) = (x.to_vec(), y.to_vec());
+        p.apply(&mut px);
+        p.apply(&mut py);
+        let (a, b) = (dot(y, &px), dot(x, &py));
+        ((a - b).abs() / a.abs().max(b.abs()), px, py)
+    }
+
     pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
         a.iter().zip(b).map(|(&x, &y)| x as f64 * y as f64).sum()
     }
@@ -496,13 +505,9 @@ pub(crate) mod tests {
         let mut residuals = Vec::new();
         for iters in [1, 3, 10, 40, 1000] {
             let mut p = Preconditioner::red_black(&c, iters);
-            let (mut px, mut py) = (x.clone(), y.clone());
-            p.apply(&mut px);
-            p.apply(&mut py);
-            let (a, b) = (dot(&y, &px), dot(&x, &py));
-            let asym = (a - b).abs() / a.abs().max(b.abs());
+            let (asym, px, py) = asymmetry(&mut p, &x, &y);
             println!("red-black, {iters} iterations: |yᵀPx − xᵀPy| / |yᵀPx| = {asym:.1e}");
-            assert!(asym < 1e-5, "not symmetric: {a} against {b}");
+            assert!(asym < 1e-5, "not symmetric: {asym}");
             assert!(dot(&x, &px) > 0.0 && dot(&y, &py) > 0.0, "not positive");
             // ‖A P x − x‖ / ‖x‖ must fall towards 0 as the iterations grow.
             let mut apx = vec![0.0; x.len()];
