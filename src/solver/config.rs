@@ -68,7 +68,11 @@ pub struct RefineConfig {
     pub penultimate_iterations: u64,
     /// L-BFGS memory.
     pub memory: usize,
-    /// Relative cost decrease below which a stage stops.
+    /// Relative cost decrease in one iteration below which a stage stops, in [0, 1). 1e-6, so
+    /// that the runs take their whole budgets: the budgets were tuned with them, and an earlier
+    /// stop moves the re-match's decisions (1e-4: Sintel final 9.243 → 9.756; 1e-3: Middlebury
+    /// 0.237 → 0.253, Sintel clean 3.046 → 4.481) with no time saved beyond the noise
+    /// (docs/findings.md, "An earlier stop, and the budgets within the speed target's bounds").
     pub tol_cost: f64,
     /// Forward-backward occlusion test. On by default (τ = 3 px, the paper's): with the
     /// Gauss–Seidel preconditioner it lowers the error on Chairs (3.08 → 2.81), Sintel clean
@@ -524,6 +528,9 @@ impl RefineConfig {
         if !self.rematch_trigger.is_finite() || !self.linearize_min_scale.is_finite() {
             return Err(Error::Invalid("rematch trigger and linearize min scale must be finite".into()));
         }
+        if !(self.tol_cost.is_finite() && (0.0..1.0).contains(&self.tol_cost)) {
+            return Err(Error::Invalid(format!("tol_cost is a relative decrease of the energy, in [0, 1), got {}", self.tol_cost)));
+        }
         if self.max_memory == Some(0) {
             return Err(Error::Invalid("max memory must be positive".into()));
         }
@@ -547,6 +554,19 @@ mod tests {
         assert_eq!((c.rematch_iterations(c.iterations), c.rematch_iterations(c.penultimate_iterations)), (c.iterations, c.penultimate_iterations));
         for bad in [0.0, -0.5, 1.01, f32::NAN] {
             assert!(RefineConfig { rematch_iteration_scale: bad, ..d.clone() }.validate().is_err(), "{bad}");
+        }
+    }
+
+    /// The stop tolerance is a relative decrease: 0 (never stop early) up to, not including, 1.
+    #[test]
+    fn the_stop_tolerance_is_a_fraction() {
+        let d = RefineConfig::default();
+        for good in [0.0, 1e-6, 1e-3, 0.5] {
+            assert!(RefineConfig { tol_cost: good, ..d.clone() }.validate().is_ok(), "{good}");
+        }
+        for bad in [-1e-6, 1.0, 2.0, f64::NAN, f64::INFINITY] {
+            let e = RefineConfig { tol_cost: bad, ..d.clone() }.validate().expect_err("refused");
+            assert!(e.to_string().contains("tol_cost"), "{bad}: {e}");
         }
     }
 }

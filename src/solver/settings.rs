@@ -239,6 +239,9 @@ pub struct Settings {
     /// L-BFGS memory (correction pairs). [default: 5]
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub memory: Option<usize>,
+    /// Relative energy decrease in one L-BFGS iteration below which a run stops early. [default: 1e-6]
+    #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
+    pub tol_cost: Option<f64>,
     /// Turn off the preconditioning of the in-place L-BFGS.
     #[cfg_attr(feature = "cli", arg(long, help_heading = "Advanced", hide = true))]
     pub no_precondition: bool,
@@ -364,6 +367,7 @@ impl Settings {
         set!(c.guided_median.min_scale, self.guided_min_scale);
         set!(c.backward_every, self.backward_every);
         set!(c.memory, self.memory);
+        set!(c.tol_cost, self.tol_cost);
         set!(c.scale_factor, self.scale_factor);
         set!(c.init_levels, self.init_levels);
         set!(c.init_fallback_scale, self.init_fallback_scale);
