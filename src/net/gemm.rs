@@ -31,9 +31,7 @@ pub fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize,
         }
         return;
     }
-    // (row stride, column stride) of each operand as stored.
-    let (a_rs, a_cs) = if ta { (1, m as isize) } else { (k as isize, 1) };
-    let (b_rs, b_cs) = if tb { (1, k as isize) } else { (n as isize, 1) };
+    let ((a_rs, a_cs), (b_rs, b_cs)) = strides(m, n, k, ta, tb);
     let par = if m * n * k >= PARALLEL_WORK { Parallelism::Rayon(rayon::current_num_threads()) } else { Parallelism::None };
     let blocks = if blocked_by_cache(m, n, k, a_rs, a_cs, b_rs, b_cs) { k.div_ceil(DEPTH_BLOCK) } else { 1 };
     let depth = k.div_ceil(blocks);
@@ -70,6 +68,13 @@ pub fn matmul(c: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize,
         }
         p0 += kb;
     }
+}
+
+/// The (row stride, column stride) of op(A) and of op(B) as `matmul` stores them.
+fn strides(m: usize, n: usize, k: usize, ta: bool, tb: bool) -> ((isize, isize), (isize, isize)) {
+    let a = if ta { (1, m as isize) } else { (k as isize, 1) };
+    let b = if tb { (1, k as isize) } else { (n as isize, 1) };
+    (a, b)
 }
 
 /// Whether gemm 0.19 (as locked) would block this product's inner dimension by the cache, given
@@ -154,8 +159,7 @@ mod tests {
         for &(m, n, k) in &[(100, 70, 700), (90, 130, 1100), (300, 8, 576)] {
             let (a, b) = operands(&mut rng, m, n, k);
             for &(ta, tb) in &[(false, false), (true, false), (false, true), (true, true)] {
-                let (a_rs, a_cs) = if ta { (1, m as isize) } else { (k as isize, 1) };
-                let (b_rs, b_cs) = if tb { (1, k as isize) } else { (n as isize, 1) };
+                let ((a_rs, a_cs), (b_rs, b_cs)) = strides(m, n, k, ta, tb);
                 assert!(blocked_by_cache(m, n, k, a_rs, a_cs, b_rs, b_cs), "{m}x{n}x{k} {ta} {tb} takes gemm's general path");
                 for c0 in [None, Some(1.0)] {
                     let want = blocked_fma_chain(c0, &a, &b, m, n, k, ta, tb);
