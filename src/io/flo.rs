@@ -1,7 +1,7 @@
 //! Middlebury `.flo`: f32 magic 202021.25, i32 width, i32 height, then height·width interleaved
 //! (u, v) f32, row-major, little endian. |u| or |v| > 1e9 marks an unknown vector.
 
-use super::atomic;
+use super::{atomic, interleaved};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use std::path::Path;
@@ -38,13 +38,7 @@ pub fn decode(bytes: &[u8]) -> std::result::Result<Flow, String> {
     if bytes.len() != need {
         return Err(format!("truncated or oversized .flo: {} bytes, {w}x{h} needs {need}", bytes.len()));
     }
-    let n = w * h;
-    let mut data = vec![0.0f32; 2 * n];
-    for i in 0..n {
-        data[i] = f32::from_le_bytes(word(12 + 8 * i));
-        data[n + i] = f32::from_le_bytes(word(16 + 8 * i));
-    }
-    Ok(Flow::from_vec(w, h, data))
+    Ok(interleaved::decode(w, h, &bytes[12..]))
 }
 
 /// Encodes a field as `.flo` bytes (values written as they are, bit for bit).
@@ -54,11 +48,7 @@ pub fn encode(flow: &Flow) -> Vec<u8> {
     out.extend_from_slice(&MAGIC.to_le_bytes());
     out.extend_from_slice(&(flow.width as i32).to_le_bytes());
     out.extend_from_slice(&(flow.height as i32).to_le_bytes());
-    let (u, v) = (flow.u(), flow.v());
-    for i in 0..n {
-        out.extend_from_slice(&u[i].to_le_bytes());
-        out.extend_from_slice(&v[i].to_le_bytes());
-    }
+    interleaved::push(&mut out, flow);
     out
 }
 

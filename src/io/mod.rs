@@ -4,6 +4,7 @@
 pub mod atomic;
 pub mod flo;
 pub mod image;
+mod interleaved;
 pub mod kitti;
 pub mod npy;
 pub mod outputs;

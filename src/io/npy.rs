@@ -1,7 +1,7 @@
 //! NumPy `.npy` (format 1.0), float32 little endian, C order, shape (H, W, 2) — what
 //! `np.load` gives as `flow[y, x] = (u, v)`.
 
-use super::atomic;
+use super::{atomic, interleaved};
 use crate::error::{Error, Result};
 use crate::flow::Flow;
 use std::path::Path;
@@ -24,11 +24,7 @@ pub fn encode(flow: &Flow) -> Vec<u8> {
     out.extend_from_slice(&[1, 0]);
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
-    let (u, v) = (flow.u(), flow.v());
-    for i in 0..n {
-        out.extend_from_slice(&u[i].to_le_bytes());
-        out.extend_from_slice(&v[i].to_le_bytes());
-    }
+    interleaved::push(&mut out, flow);
     out
 }
 
@@ -72,12 +68,5 @@ pub fn decode(bytes: &[u8]) -> std::result::Result<Flow, String> {
     if body.len() != 8 * w.checked_mul(h).ok_or("shape overflow")? {
         return Err(format!("data of {} bytes does not match shape ({h}, {w}, 2)", body.len()));
     }
-    let n = w * h;
-    let mut data = vec![0.0f32; 2 * n];
-    for i in 0..n {
-        let at = |k: usize| f32::from_le_bytes([body[k], body[k + 1], body[k + 2], body[k + 3]]);
-        data[i] = at(8 * i);
-        data[n + i] = at(8 * i + 4);
-    }
-    Ok(Flow::from_vec(w, h, data))
+    Ok(interleaved::decode(w, h, body))
 }
