@@ -30,21 +30,30 @@ use crate::flow::Flow;
 /// lies in that narrow gap.
 pub const RIGID_P90_PX: f64 = 0.365;
 
+/// Each textured pixel's |Sampson distance| (full-resolution px) of `flow` (on a level of
+/// `scale`) to the F fitted to it, with its texture weight, in pixel order; None when nothing
+/// moves or nothing can be fitted.
+fn weighted_residuals(flow: &Flow, first: &Frame, visible: &[f32], scale: f64) -> Option<Vec<(f64, f64)>> {
+    let (f, corr) = fit_textured(flow, first, &Correspondences::new(flow, visible))?;
+    let w = flow.width;
+    // In parallel: the collected order is the pixels' order whatever the thread count.
+    Some(
+        (0..flow.pixels())
+            .into_par_iter()
+            .filter(|&i| corr.w[i] > 0.0)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                (residual(&f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs() / scale, corr.w[i] as f64)
+            })
+            .collect(),
+    )
+}
+
 /// The weighted `q`-quantile of |Sampson distance| (full-resolution px) of `flow` (on a level of
 /// `scale`) to the F fitted to it; None when nothing moves or nothing can be fitted.
 pub fn residual_quantile(flow: &Flow, first: &Frame, visible: &[f32], scale: f64, q: f64) -> Option<f64> {
-    let (f, corr) = fit_textured(flow, first, &Correspondences::new(flow, visible))?;
-    let w = flow.width;
-    // In parallel: the collected order is the pixels' order, and the sort is stable, so the
-    // quantile is the serial one.
-    let mut r: Vec<(f64, f64)> = (0..flow.pixels())
-        .into_par_iter()
-        .filter(|&i| corr.w[i] > 0.0)
-        .map(|i| {
-            let (x, y) = ((i % w) as f64, (i / w) as f64);
-            (residual(&f, x, y, x + flow.u()[i] as f64, y + flow.v()[i] as f64).0.abs() / scale, corr.w[i] as f64)
-        })
-        .collect();
+    let mut r = weighted_residuals(flow, first, visible, scale)?;
+    // Stable, so the quantile is the serial one.
     r.par_sort_by(|a, b| a.0.total_cmp(&b.0));
     let total: f64 = r.iter().map(|p| p.1).sum();
     let mut acc = 0.0;
@@ -97,8 +106,16 @@ pub fn looks_rectified(flow: &Flow, first: &Frame, visible: &[f32], scale: f64) 
 }
 
 /// Whether one rigid motion explains `flow` (see the module's text); false when it cannot be told.
+///
+/// The quantile is at most the bound exactly when the pixels within the bound hold 90 % of the
+/// weight, so this sums the weights in pixel order instead of sorting the residuals as
+/// [`residual_quantile`] does (the sort was a few per cent of a `fast` solve).
 pub fn looks_rigid(flow: &Flow, first: &Frame, visible: &[f32], scale: f64) -> bool {
-    residual_quantile(flow, first, visible, scale, 0.9).is_some_and(|r| r <= RIGID_P90_PX)
+    let Some(r) = weighted_residuals(flow, first, visible, scale) else {
+        return false;
+    };
+    let (within, total) = r.iter().fold((0.0f64, 0.0f64), |(a, t), &(d, w)| (if d <= RIGID_P90_PX { a + w } else { a }, t + w));
+    total > 0.0 && within >= 0.9 * total
 }
 
 #[cfg(test)]
@@ -194,6 +211,28 @@ mod tests {
         assert_eq!(looks_rectified(&small, &frame, &vis, 1.0), None);
         assert_eq!(looks_rectified(&small, &frame, &vis, 0.5), None);
         assert_eq!(looks_rectified(&Flow::zeros(160, 120), &frame, &vis, 1.0), None);
+    }
+
+    /// The weight sum of `looks_rigid` decides as the sorted quantile does: on static scenes
+    /// with noise added until their 90th percentile crosses the bound, both ways.
+    #[test]
+    fn the_weight_sum_decides_as_the_quantile() {
+        let mut rng = data_synth::rng::Rng::new(11);
+        let (mut rigid, mut not) = (0, 0);
+        for seed in [3, 4, 5, 6] {
+            let (exact, frame, vis, _) = scene(0, seed);
+            for sigma in [0.0, 0.1, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.8] {
+                let flow = Flow::from_vec(exact.width, exact.height, exact.data.iter().map(|&x| x + (sigma * rng.normal()) as f32).collect());
+                for scale in [1.0, 0.5] {
+                    let q = residual_quantile(&flow, &frame, &vis, scale, 0.9);
+                    let want = q.is_some_and(|q| q <= RIGID_P90_PX);
+                    assert_eq!(looks_rigid(&flow, &frame, &vis, scale), want, "scene {seed}, noise {sigma}, scale {scale}: q0.9 = {q:?}");
+                    if want { rigid += 1 } else { not += 1 }
+                }
+            }
+        }
+        println!("{rigid} rigid and {not} not, the same verdict both ways");
+        assert!(rigid >= 8 && not >= 8, "{rigid} {not}");
     }
 
     /// The quantile is in full-resolution pixels: a level's residuals are divided by its scale.
