@@ -3,9 +3,8 @@
 
 use crate::flow::Flow;
 
-/// Appends `flow`'s body to `out`.
+/// Appends `flow`'s body to `out` (whose capacity the caller sized with its header).
 pub(super) fn push(out: &mut Vec<u8>, flow: &Flow) {
-    out.reserve(8 * flow.pixels());
     for (u, v) in flow.u().iter().zip(flow.v()) {
         out.extend_from_slice(&u.to_le_bytes());
         out.extend_from_slice(&v.to_le_bytes());
